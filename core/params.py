@@ -1,0 +1,188 @@
+"""Physical parameters of the track and absorber (SI units); the paper's values are the defaults.
+
+These frozen dataclasses are the single source of truth for every default value: `schemas/` reads
+its defaults from here. Each class validates itself on construction and raises `ValueError` naming the
+offending parameter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+AbsorberModel = Literal["beam", "rigid"]
+
+STEEL_YOUNGS_MODULUS = 2.1e11  # Pa
+STEEL_DENSITY = 7850.0  # kg/m^3
+
+
+def _positive(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+
+
+def _non_negative(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Rail:
+    """Timoshenko rail (UIC60 by default); damping enters as E(1+i eta), G(1+i eta)."""
+
+    youngs_modulus: float = 2.1e11  # Pa
+    shear_modulus: float = 0.77e11  # Pa
+    loss_factor: float = 0.01  # -
+    shear_coefficient: float = 0.4  # -
+    density: float = 7850.0  # kg/m^3
+    area: float = 7.69e-3  # m^2
+    second_moment: float = 30.55e-6  # m^4
+
+    def __post_init__(self) -> None:
+        for name in ("youngs_modulus", "shear_modulus", "shear_coefficient", "density", "area",
+                     "second_moment"):
+            _positive(f"rail.{name}", getattr(self, name))
+        _non_negative("rail.loss_factor", self.loss_factor)
+
+
+@dataclass(frozen=True)
+class Support:
+    """Discrete support: rail pad -> sleeper mass -> ballast to ground (Eq. 10)."""
+
+    pad_stiffness: float = 350e6  # N/m
+    pad_loss_factor: float = 0.2  # -
+    sleeper_mass: float = 162.0  # kg
+    ballast_stiffness: float = 50e6  # N/m
+    ballast_loss_factor: float = 1.0  # -
+
+    def __post_init__(self) -> None:
+        for name in ("pad_stiffness", "sleeper_mass", "ballast_stiffness"):
+            _positive(f"support.{name}", getattr(self, name))
+        for name in ("pad_loss_factor", "ballast_loss_factor"):
+            _non_negative(f"support.{name}", getattr(self, name))
+
+
+@dataclass(frozen=True)
+class Bar:
+    """Free-free Euler-Bernoulli mass-bar of an absorber (both sides of the web together)."""
+
+    bending_stiffness: float  # EI, N m^2
+    mass_per_length: float  # rho A, kg/m
+    loss_factor: float = 0.01  # the bar's own (steel) loss factor, -
+
+    def __post_init__(self) -> None:
+        _positive("bar.bending_stiffness", self.bending_stiffness)
+        _positive("bar.mass_per_length", self.mass_per_length)
+        _non_negative("bar.loss_factor", self.loss_factor)
+
+    @classmethod
+    def from_section(cls, width: float, height: float, *, youngs_modulus: float = STEEL_YOUNGS_MODULUS,
+                     density: float = STEEL_DENSITY, loss_factor: float = 0.01,
+                     sides: int = 2) -> Bar:
+        """Bar from a rectangular cross-section (m) on each of `sides` sides of the rail web.
+
+        Table 2 of the paper lists one side; the model's EI and rho*A cover both (sides=2).
+        """
+        _positive("bar.width", width)
+        _positive("bar.height", height)
+        if sides not in (1, 2):
+            raise ValueError(f"bar.sides must be 1 or 2, got {sides!r}")
+        second_moment = width * height**3 / 12.0
+        return cls(bending_stiffness=sides * youngs_modulus * second_moment,
+                   mass_per_length=sides * density * width * height, loss_factor=loss_factor)
+
+
+def _default_bottom() -> Bar:
+    return Bar(bending_stiffness=2.8e4, mass_per_length=14.0)
+
+
+def _default_upper() -> Bar:
+    return Bar(bending_stiffness=2.1e3, mass_per_length=6.0)
+
+
+@dataclass(frozen=True)
+class Absorber:
+    """Two free-free bars on discrete springs: K1 rail-bottom, K2 bottom-upper, K3 rail-upper.
+
+    `stations` defaults to round(length / station_spacing); the stations sit symmetrically about the
+    bar centre (for the paper's values at (j - 1/2) d, j = 1..8). `k3` defaults to k2 / 4. `centres`
+    are absolute positions (m) of the absorber centres on the rail; None tiles the rail (see
+    `core.geometry.absorber_centres`).
+    """
+
+    model: AbsorberModel = "beam"
+    length: float = 1.2  # m
+    station_spacing: float = 0.15  # m
+    stations: int | None = None
+    k1: float = 39e6  # N/m
+    k2: float = 1.8e6  # N/m
+    k3: float | None = None  # N/m, default k2/4
+    loss_factor: float = 0.25  # of the springs, -
+    bottom: Bar = field(default_factory=_default_bottom)
+    upper: Bar = field(default_factory=_default_upper)
+    centres: tuple[float, ...] | None = None  # m
+
+    def __post_init__(self) -> None:
+        if self.model not in ("beam", "rigid"):
+            raise ValueError(f"absorber.model must be 'beam' or 'rigid', got {self.model!r}")
+        _positive("absorber.length", self.length)
+        _positive("absorber.station_spacing", self.station_spacing)
+        for name in ("k1", "k2"):
+            _positive(f"absorber.{name}", getattr(self, name))
+        if self.k3 is not None:
+            _positive("absorber.k3", self.k3)
+        _non_negative("absorber.loss_factor", self.loss_factor)
+        n = self.n_stations
+        if n < 1:
+            raise ValueError(f"absorber.stations must be at least 1, got {n}")
+        if (n - 1) * self.station_spacing > self.length * (1 + 1e-12):
+            raise ValueError(
+                f"absorber.stations: {n} stations spaced {self.station_spacing} m span "
+                f"{(n - 1) * self.station_spacing:.4g} m, more than the bar length {self.length} m")
+        if self.centres is not None:
+            object.__setattr__(self, "centres", tuple(float(c) for c in self.centres))
+            for c in self.centres:
+                if not math.isfinite(c):
+                    raise ValueError(f"absorber.centres must be finite, got {c!r}")
+
+    @property
+    def n_stations(self) -> int:
+        if self.stations is not None:
+            return int(self.stations)
+        return max(1, round(self.length / self.station_spacing))
+
+    @property
+    def k3_value(self) -> float:
+        return self.k2 / 4.0 if self.k3 is None else self.k3
+
+    def station_positions(self) -> tuple[float, ...]:
+        """Station positions (m) in the bar's local coordinate, 0 <= z <= length."""
+        n = self.n_stations
+        mid = 0.5 * self.length
+        return tuple(mid + (j - 0.5 * (n - 1)) * self.station_spacing for j in range(n))
+
+
+@dataclass(frozen=True)
+class Track:
+    """Half a track: rail on 2*sleepers_each_side+1 discrete supports at z = n D, optional absorbers."""
+
+    rail: Rail = field(default_factory=Rail)
+    support: Support = field(default_factory=Support)
+    sleepers_each_side: int = 100
+    sleeper_spacing: float = 0.6  # m
+    absorber: Absorber | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.sleepers_each_side, int) or self.sleepers_each_side < 1:
+            raise ValueError(
+                f"track.sleepers_each_side must be an integer >= 1, got {self.sleepers_each_side!r}")
+        _positive("track.sleeper_spacing", self.sleeper_spacing)
+
+    @property
+    def supported_half_length(self) -> float:
+        """Distance (m) from z = 0 to the outermost support."""
+        return self.sleepers_each_side * self.sleeper_spacing
+
+
+NAMED_POSITIONS = {"sleeper": 0.0, "midspan": 0.5}  # in units of the sleeper spacing

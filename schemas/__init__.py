@@ -1,0 +1,1 @@
+"""railsweep schemas: the pydantic contract between API, workers, archive and CLI."""

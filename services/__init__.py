@@ -1,0 +1,1 @@
+"""railsweep services: bus, coordinator, workers, archive, API, CLI."""
