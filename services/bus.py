@@ -1,0 +1,60 @@
+"""Zenoh plumbing shared by coordinator, workers and replay: config builder, sessions, publishing.
+
+The coordinating process opens a *router* listening on `settings.listen` unless `settings.connect`
+names endpoints, in which case it (like every worker) is a *client* of those. Multicast scouting is
+always off: peers find each other only through explicit endpoints.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections.abc import Iterable
+
+import zenoh
+
+log = logging.getLogger(__name__)
+
+_LOG_ONCE = threading.Lock()
+_log_initialised = False
+
+
+def _init_zenoh_log() -> None:
+    global _log_initialised
+    with _LOG_ONCE:
+        if not _log_initialised:
+            zenoh.init_log_from_env_or("error")
+            _log_initialised = True
+
+
+def zenoh_config(mode: str, *, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> zenoh.Config:
+    """A zenoh config: `mode` is "router", "client" or "peer"; multicast scouting off."""
+    if mode not in ("router", "client", "peer"):
+        raise ValueError(f"zenoh mode must be router, client or peer, got {mode!r}")
+    listen, connect = list(listen), list(connect)
+    if mode == "router" and not listen:
+        raise ValueError("a zenoh router needs at least one listen endpoint")
+    if mode == "client" and not connect:
+        raise ValueError("a zenoh client needs at least one connect endpoint (tcp/HOST:7447)")
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps(listen))
+    conf.insert_json5("connect/endpoints", json.dumps(connect))
+    return conf
+
+
+def open_session(mode: str, *, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> zenoh.Session:
+    """Open a zenoh session (close it, or use it in a `with` block)."""
+    _init_zenoh_log()
+    conf = zenoh_config(mode, listen=listen, connect=connect)
+    session = zenoh.open(conf)
+    log.info("zenoh %s session %s open (listen=%s connect=%s)", mode, session.zid(),
+             list(listen), list(connect))
+    return session
+
+
+def put(session: zenoh.Session, key: str, payload: bytes) -> None:
+    """Publish reliably: block rather than drop when the transmit queue is full."""
+    session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)

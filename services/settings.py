@@ -1,0 +1,111 @@
+"""The one settings object of a railsweep process, read from flags and ``RAILSWEEP_*`` variables.
+
+| variable | default | meaning |
+|---|---|---|
+| RAILSWEEP_LISTEN | tcp/127.0.0.1:7447 | where the embedded zenoh router listens (comma separated) |
+| RAILSWEEP_CONNECT | (empty) | zenoh endpoints to connect to instead (comma separated); a worker needs one |
+| RAILSWEEP_NAMESPACE | default | key namespace: railsweep/<namespace>/... |
+| RAILSWEEP_WORKERS | os.cpu_count() | local worker processes the coordinating process starts (0: none) |
+| RAILSWEEP_CHUNK_SIZE | 512 | frequency points per chunk |
+| RAILSWEEP_ARCHIVE | ./archive | directory of the studies' MCAP archives |
+| RAILSWEEP_HOST / RAILSWEEP_PORT | 127.0.0.1 / 8000 | HTTP bind address |
+| RAILSWEEP_API_TOKEN | (unset) | bearer token required by the API when set |
+| RAILSWEEP_MAX_BODY_BYTES | 1048576 | largest accepted request body |
+| RAILSWEEP_MAX_WORK | 1000000 | most variant x frequency points one study may ask for |
+| RAILSWEEP_LEASE_SECONDS | 120 | a chunk not returned within this is handed out again |
+| RAILSWEEP_MAX_RETRIES | 2 | retries of a chunk whose computation raised, before the study fails |
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Annotated, Any
+
+from pydantic import Field, SecretStr, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+from schemas.keys import check_chunk
+
+_ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
+
+
+def _split(value: Any) -> Any:
+    if isinstance(value, str):
+        return [part.strip() for part in value.split(",") if part.strip()]
+    return value
+
+
+def _check_endpoints(values: list[str], what: str) -> list[str]:
+    for ep in values:
+        if not _ENDPOINT_RE.match(ep):
+            raise ValueError(f"{what} endpoint {ep!r} is not a zenoh locator like tcp/HOST:PORT")
+        if ep.startswith(("tcp/", "udp/", "tls/", "quic/")) and ":" not in ep.split("/", 1)[1]:
+            raise ValueError(f"{what} endpoint {ep!r} lacks a port (tcp/HOST:PORT)")
+    return values
+
+
+class Settings(BaseSettings):
+    """Configuration of one railsweep process; validated on construction."""
+
+    model_config = SettingsConfigDict(env_prefix="RAILSWEEP_", extra="forbid")
+
+    listen: Annotated[list[str], NoDecode] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    connect: Annotated[list[str], NoDecode] = Field(default_factory=list)
+    namespace: str = "default"
+    workers: int = Field(default_factory=lambda: os.cpu_count() or 1, ge=0, le=1024)
+    chunk_size: int = Field(512, ge=1, le=1_000_000)
+    archive: Path = Path("./archive")
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=0, le=65535)
+    api_token: SecretStr | None = None
+    max_body_bytes: int = Field(1_048_576, ge=1024)
+    max_work: int = Field(1_000_000, ge=1)
+    lease_seconds: float = Field(120.0, gt=0)
+    max_retries: int = Field(2, ge=0, le=100)
+
+    @field_validator("listen", "connect", mode="before")
+    @classmethod
+    def _split_endpoints(cls, value: Any) -> Any:
+        return _split(value)
+
+    @field_validator("listen")
+    @classmethod
+    def _listen(cls, value: list[str]) -> list[str]:
+        return _check_endpoints(value, "listen")
+
+    @field_validator("connect")
+    @classmethod
+    def _connect(cls, value: list[str]) -> list[str]:
+        return _check_endpoints(value, "connect")
+
+    @field_validator("namespace")
+    @classmethod
+    def _namespace(cls, value: str) -> str:
+        return check_chunk(value, "namespace")
+
+    @field_validator("api_token")
+    @classmethod
+    def _token(cls, value: SecretStr | None) -> SecretStr | None:
+        if value is not None and not value.get_secret_value():
+            return None
+        return value
+
+    @property
+    def embedded(self) -> bool:
+        """True when this process runs the zenoh router itself (nothing to connect to)."""
+        return not self.connect
+
+    def worker_endpoints(self) -> list[str]:
+        """Endpoints a local worker connects to: `connect`, or the embedded router's `listen`."""
+        if self.connect:
+            return list(self.connect)
+        out = []
+        for ep in self.listen:
+            proto, _, addr = ep.partition("/")
+            host, sep, port = addr.rpartition(":")
+            if host in ("0.0.0.0", "[::]", ""):
+                host = "127.0.0.1" if host != "[::]" else "[::1]"
+            out.append(f"{proto}/{host}{sep}{port}" if sep else ep)
+        return out
