@@ -1,0 +1,562 @@
+"""The MCAP archive of a study: written as results arrive, read back, recovered after a crash.
+
+One file per study, ``<archive_dir>/<study_id>.mcap`` (the id is server-generated and checked by
+`check_study_id`), zstd-chunked, with four `json` channels described by `jsonschema` schemas:
+
+========== ============================ ===============================================
+topic      schema (pydantic model)       messages
+========== ============================ ===============================================
+/study     archive_records.StudyRecord   one: the request, its resolved variants, plan
+/chunk     archive_records.ChunkRecord   one per accepted chunk result (each chunk once)
+/progress  schemas.messages.ProgressEvent progress events
+/summary   schemas.messages.StudySummary one, written by `ArchiveWriter.finish`
+========== ============================ ===============================================
+
+Log and publish times are ns since the Unix epoch. The writer flushes a closed MCAP chunk after
+every message, so a SIGKILL loses at most the message being written; `read_archive` recovers every
+complete message of an unfinished or truncated file. MCAP cannot append to an unfinished file, so
+`ArchiveWriter.resume` rewrites the recovered messages into a fresh file (temp file, then
+`os.replace`) and carries on writing there.
+
+Restart recipe for the coordinator::
+
+    for study in scan_archive_dir(settings.archive):
+        if not study.complete:
+            writer = ArchiveWriter.resume(settings.archive, study.study_id)
+            todo = missing_chunks(writer.study, planned_chunk_ids)   # plan again, or None
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import struct
+import threading
+import time
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, NamedTuple
+
+import numpy as np
+import zstandard
+from mcap.exceptions import EndOfFile, InvalidMagic, McapError, RecordLengthLimitExceeded
+from mcap.reader import make_reader
+from mcap.records import Channel, Footer, Message
+from mcap.stream_reader import CRCValidationError, StreamReader
+from mcap.writer import CompressionType, Writer
+from pydantic import BaseModel, ValidationError
+
+from schemas.messages import ChunkResult, ProgressEvent, StudySummary
+from services.archive_records import (
+    SCHEMA_VERSION,
+    TOPIC_CHUNK,
+    TOPIC_PROGRESS,
+    TOPIC_STUDY,
+    TOPIC_SUMMARY,
+    ChunkRecord,
+    StudyRecord,
+    check_study_id,
+    decode_array,
+    encode_array,
+)
+
+log = logging.getLogger(__name__)
+
+SUFFIX = ".mcap"
+TEMP_SUFFIX = ".mcap.rewrite"
+PROFILE = "railsweep"
+LIBRARY = f"railsweep-archive/{SCHEMA_VERSION}"
+MAGIC = b"\x89MCAP0\r\n"
+
+#: topic -> the pydantic model whose JSON schema describes it
+CHANNEL_MODELS: dict[str, type[BaseModel]] = {
+    TOPIC_STUDY: StudyRecord,
+    TOPIC_CHUNK: ChunkRecord,
+    TOPIC_PROGRESS: ProgressEvent,
+    TOPIC_SUMMARY: StudySummary,
+}
+
+
+class ArchiveError(ValueError):
+    """A file that is not a readable railsweep archive (not MCAP, or no /study record)."""
+
+
+class ArchiveFinished(ValueError):
+    """The archive was finished (it has a summary section): it cannot be written to again."""
+
+
+def archive_path(archive_dir: str | os.PathLike[str], study_id: str) -> Path:
+    """``<archive_dir>/<study_id>.mcap`` for a server-generated `study_id` (InvalidStudyId else)."""
+    return Path(archive_dir) / f"{check_study_id(study_id)}{SUFFIX}"
+
+
+# --------------------------------------------------------------------------- reading
+
+
+class RawMessage(NamedTuple):
+    """One complete message as stored: topic, times (ns) and the JSON bytes."""
+
+    topic: str
+    log_time: int
+    publish_time: int
+    data: bytes
+
+
+class _ExactReads:
+    """A read-only view of a file whose short reads return nothing.
+
+    The mcap stream reader only raises EndOfFile on an empty read; a read cut short by a truncated
+    file would otherwise surface as a struct or zstd error deep inside a record. With this wrapper
+    every incomplete record ends the stream cleanly with EndOfFile.
+    """
+
+    def __init__(self, raw: IO[bytes]) -> None:
+        self._raw = raw
+
+    def read(self, size: int = -1) -> bytes:
+        data = self._raw.read(size)
+        if size is not None and size >= 0 and len(data) < size:
+            return b""
+        return data
+
+
+def _ends_with_magic(f: IO[bytes]) -> bool:
+    size = f.seek(0, os.SEEK_END)
+    if size < 2 * len(MAGIC):
+        return False
+    f.seek(size - len(MAGIC))
+    return f.read(len(MAGIC)) == MAGIC
+
+
+def _read_finished(f: IO[bytes]) -> list[RawMessage] | None:
+    """Messages of a finished file via its summary and chunk indexes; None if it is not one."""
+    if not _ends_with_magic(f):
+        return None
+    f.seek(0)
+    try:
+        reader = make_reader(f, validate_crcs=True)
+        if reader.get_summary() is None:
+            return None
+        return [RawMessage(channel.topic, m.log_time, m.publish_time, bytes(m.data))
+                for _, channel, m in reader.iter_messages(log_time_order=False)]
+    except (McapError, CRCValidationError, struct.error, zstandard.ZstdError) as exc:
+        log.warning("archive summary unreadable (%s): scanning the data section instead", exc)
+        return None
+
+
+def _recover(f: IO[bytes]) -> tuple[list[RawMessage], bool]:
+    """Every complete message in file order, and whether the file's footer was reached."""
+    f.seek(0)
+    channels: dict[int, str] = {}
+    out: list[RawMessage] = []
+    footer = False
+    reader = StreamReader(_ExactReads(f), validate_crcs=True)  # type: ignore[arg-type]
+    try:
+        for record in reader.records:
+            if isinstance(record, Channel):
+                channels[record.id] = record.topic
+            elif isinstance(record, Message):
+                topic = channels.get(record.channel_id)
+                if topic is None:
+                    raise ArchiveError(f"message on unknown channel {record.channel_id}")
+                out.append(RawMessage(topic, record.log_time, record.publish_time,
+                                      bytes(record.data)))
+            elif isinstance(record, Footer):
+                footer = True
+    except EndOfFile:
+        pass  # an unfinished or truncated file: everything complete so far is in `out`
+    except (RecordLengthLimitExceeded, CRCValidationError) as exc:
+        log.warning("archive damaged after %d messages (%s): keeping those", len(out), exc)
+    return out, footer
+
+
+def read_raw(path: str | os.PathLike[str]) -> tuple[list[RawMessage], bool]:
+    """(messages in file order, finished) of an archive file, finished or not.
+
+    ArchiveError if the file is not MCAP at all.
+    """
+    with open(path, "rb") as f:
+        try:
+            finished = _read_finished(f)
+            if finished is not None:
+                return finished, True
+            messages, _footer = _recover(f)
+        except InvalidMagic as exc:
+            raise ArchiveError(f"{path} is not an MCAP file ({exc})") from None
+    return messages, False
+
+
+@dataclass(frozen=True)
+class ArchivedChunk:
+    """One archived chunk result, arrays decoded (bitwise equal to what was archived)."""
+
+    chunk_id: str
+    variant_id: str
+    worker_id: str
+    attempt: int
+    elapsed_s: float
+    frequency_hz: np.ndarray
+    arrays: dict[str, np.ndarray]
+    log_time_ns: int
+
+    def to_result(self, study_id: str) -> ChunkResult:
+        """The bus message this chunk came from (for replay)."""
+        return ChunkResult(study_id=study_id, chunk_id=self.chunk_id, worker_id=self.worker_id,
+                           attempt=self.attempt, elapsed_s=self.elapsed_s,
+                           arrays=dict(self.arrays))
+
+
+@dataclass
+class ArchivedStudy:
+    """Everything an archive holds. `complete` is True when the file was finished (has a summary
+    section); a study that was cancelled or failed is complete too (see `summary.status`)."""
+
+    path: Path
+    study_id: str
+    study: StudyRecord
+    chunks: dict[str, ArchivedChunk] = field(default_factory=dict)
+    progress: list[ProgressEvent] = field(default_factory=list)
+    summary: StudySummary | None = None
+    complete: bool = False
+    message_counts: dict[str, int] = field(default_factory=dict)
+    start_ns: int = 0
+
+    @property
+    def request(self) -> dict[str, Any]:
+        return self.study.request
+
+    @property
+    def variants(self) -> list[dict[str, Any]]:
+        return self.study.variants
+
+
+def _decode_chunk(raw: RawMessage) -> tuple[ChunkRecord, ArchivedChunk]:
+    record = ChunkRecord.model_validate_json(raw.data)
+    chunk = ArchivedChunk(
+        chunk_id=record.chunk_id, variant_id=record.variant_id, worker_id=record.worker_id,
+        attempt=record.attempt, elapsed_s=record.elapsed_s,
+        frequency_hz=np.asarray(record.frequency_hz, dtype=np.float64),
+        arrays={name: decode_array(a) for name, a in record.arrays.items()},
+        log_time_ns=raw.log_time)
+    return record, chunk
+
+
+def study_from_messages(path: Path, messages: Iterable[RawMessage],
+                        complete: bool) -> ArchivedStudy:
+    """Build an ArchivedStudy from stored messages (a chunk id seen twice keeps the first)."""
+    study: ArchivedStudy | None = None
+    counts: dict[str, int] = {}
+    for raw in messages:
+        counts[raw.topic] = counts.get(raw.topic, 0) + 1
+        try:
+            if raw.topic == TOPIC_STUDY:
+                if study is None:
+                    record = StudyRecord.model_validate_json(raw.data)
+                    study = ArchivedStudy(path=path, study_id=record.study_id, study=record,
+                                          complete=complete, start_ns=raw.log_time)
+                continue
+            if study is None:
+                raise ArchiveError(f"{path}: {raw.topic} message before the /study record")
+            if raw.topic == TOPIC_CHUNK:
+                _, chunk = _decode_chunk(raw)
+                study.chunks.setdefault(chunk.chunk_id, chunk)
+            elif raw.topic == TOPIC_PROGRESS:
+                study.progress.append(ProgressEvent.model_validate_json(raw.data))
+            elif raw.topic == TOPIC_SUMMARY:
+                study.summary = StudySummary.model_validate_json(raw.data)
+        except ValidationError as exc:
+            raise ArchiveError(f"{path}: invalid {raw.topic} record: {exc.errors()[0]['loc']} "
+                               f"{exc.errors()[0]['msg']}") from None
+    if study is None:
+        raise ArchiveError(f"{path} holds no /study record (not a railsweep archive, or cut "
+                           "before its first chunk was flushed)")
+    study.message_counts = counts
+    return study
+
+
+def read_archive(path: str | os.PathLike[str]) -> ArchivedStudy:
+    """Read a finished archive, or recover every complete message of an unfinished one."""
+    messages, finished = read_raw(path)
+    return study_from_messages(Path(path), messages, finished)
+
+
+def scan_archive_dir(archive_dir: str | os.PathLike[str]) -> list[ArchivedStudy]:
+    """Every readable archive in `archive_dir` (sorted by start time), skipping other files.
+
+    A file named ``<valid study id>.mcap`` that cannot be read is logged and skipped; leftovers of an
+    interrupted rewrite (``*.mcap.rewrite``) are ignored (the original is intact).
+    """
+    root = Path(archive_dir)
+    if not root.is_dir():
+        return []
+    studies: list[ArchivedStudy] = []
+    for path in sorted(root.glob(f"*{SUFFIX}")):
+        try:
+            check_study_id(path.name[: -len(SUFFIX)])
+        except ValueError:
+            log.debug("not an archive name, skipped: %s", path)
+            continue
+        try:
+            study = read_archive(path)
+        except (ArchiveError, OSError) as exc:
+            log.warning("archive %s skipped: %s", path, exc)
+            continue
+        if study.study_id != path.name[: -len(SUFFIX)]:
+            log.warning("archive %s holds study %s: skipped", path, study.study_id)
+            continue
+        studies.append(study)
+    studies.sort(key=lambda s: (s.start_ns, s.study_id))
+    return studies
+
+
+def missing_chunks(study: ArchivedStudy, all_chunk_ids: Iterable[str] | None = None) -> list[str]:
+    """Planned chunk ids not yet in the archive, in plan order.
+
+    `all_chunk_ids` defaults to the plan recorded in the /study record; ValueError if neither.
+    """
+    planned = list(all_chunk_ids) if all_chunk_ids is not None else study.study.chunk_ids
+    if planned is None:
+        raise ValueError(f"study {study.study_id}: no chunk plan recorded; pass all_chunk_ids")
+    return [c for c in planned if c not in study.chunks]
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def _json_schema(model: type[BaseModel]) -> bytes:
+    return json.dumps(model.model_json_schema(), separators=(",", ":")).encode()
+
+
+def _dump(payload: Mapping[str, Any]) -> bytes:
+    return json.dumps(payload, separators=(",", ":"), allow_nan=False).encode()
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class ArchiveWriter:
+    """Writes one study's archive incrementally; thread-safe; one writer per file.
+
+    Use `create` for a new study and `resume` for an unfinished archive; `with` closes the file
+    (without finishing it, if `finish` was not called: the archive stays resumable).
+    """
+
+    def __init__(self, path: Path, study_id: str, *, fsync: bool = False) -> None:
+        self.path = path
+        self.study_id = study_id
+        self._fsync = fsync
+        self._lock = threading.Lock()
+        self._file: IO[bytes] | None = None
+        self._writer: Writer | None = None
+        self._channels: dict[str, int] = {}
+        self._chunk_ids: set[str] = set()
+        self._last_ns = 0
+        self.finished = False
+        self.study: ArchivedStudy | None = None
+
+    # ----- construction
+
+    @classmethod
+    def create(cls, archive_dir: str | os.PathLike[str], study_id: str,
+               request: BaseModel | Mapping[str, Any],
+               variants: Iterable[BaseModel | Mapping[str, Any]],
+               chunk_ids: Iterable[str] | None = None, *, fsync: bool = False) -> ArchiveWriter:
+        """Start the archive of a new study and write its /study record.
+
+        FileExistsError if the study already has an archive (use `resume`).
+        """
+        path = archive_path(archive_dir, study_id)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        record = StudyRecord(
+            study_id=study_id,
+            request=_as_json(request),
+            variants=[_as_json(v) for v in variants],
+            chunk_ids=list(chunk_ids) if chunk_ids is not None else None)
+        self = cls(path, study_id, fsync=fsync)
+        self._open(open(path, "xb"))
+        now = self._now()
+        self._add(TOPIC_STUDY, _dump(record.model_dump(mode="json")), now, now)
+        self.study = ArchivedStudy(path=path, study_id=study_id, study=record, start_ns=now)
+        log.info("archive %s: created", study_id)
+        return self
+
+    @classmethod
+    def resume(cls, archive_dir: str | os.PathLike[str], study_id: str, *,
+               fsync: bool = False) -> ArchiveWriter:
+        """Reopen an unfinished archive: recover its complete messages into a fresh file.
+
+        The rewrite goes to a temp file replaced atomically over the original, so a crash during
+        the rewrite leaves the original as it was. Each chunk is kept once. `.study` holds what
+        was recovered. ArchiveFinished if the archive was finished; FileNotFoundError if absent.
+        """
+        path = archive_path(archive_dir, study_id)
+        messages, finished = read_raw(path)
+        if finished:
+            raise ArchiveFinished(f"archive of study {study_id} is finished; it cannot be resumed")
+        recovered = study_from_messages(path, messages, complete=False)
+        if recovered.study_id != study_id:
+            raise ArchiveError(f"{path} holds study {recovered.study_id}, not {study_id}")
+        temp = path.with_name(path.name[: -len(SUFFIX)] + TEMP_SUFFIX)
+        self = cls(path, study_id, fsync=fsync)
+        self._open(open(temp, "wb"))
+        kept = 0
+        seen_study = False
+        for raw in messages:
+            if raw.topic == TOPIC_STUDY:
+                if seen_study:
+                    continue
+                seen_study = True
+            elif raw.topic == TOPIC_CHUNK:
+                chunk_id = ChunkRecord.model_validate_json(raw.data).chunk_id
+                if chunk_id in self._chunk_ids:
+                    continue
+                self._chunk_ids.add(chunk_id)
+            elif raw.topic == TOPIC_SUMMARY:
+                continue  # a summary belongs only in a finished file
+            self._add(raw.topic, raw.data, raw.log_time, raw.publish_time, flush=False)
+            kept += 1
+        self._flush(sync=True)
+        os.replace(temp, path)
+        _fsync_dir(path.parent)
+        recovered.summary = None
+        self.study = recovered
+        log.info("archive %s: resumed with %d chunks (%d messages kept of %d)", study_id,
+                 len(self._chunk_ids), kept, len(messages))
+        return self
+
+    # ----- writing
+
+    @property
+    def chunk_ids(self) -> frozenset[str]:
+        """Chunk ids in the archive so far."""
+        return frozenset(self._chunk_ids)
+
+    def write_chunk(self, result: ChunkResult, variant_id: str,
+                    frequency_hz: Any | None = None) -> bool:
+        """Archive one accepted chunk result and flush; False (nothing written) if already there.
+
+        `frequency_hz` (Hz) defaults to the result's ``frequency_hz`` array. ValueError for a
+        result of another study or one that carries an error instead of arrays.
+        """
+        if result.study_id != self.study_id:
+            raise ValueError(f"chunk {result.chunk_id} belongs to study {result.study_id}, "
+                             f"not {self.study_id}")
+        if result.error is not None:
+            raise ValueError(f"chunk {result.chunk_id} failed ({result.error}): only results "
+                             "are archived")
+        freq = result.arrays.get("frequency_hz") if frequency_hz is None else frequency_hz
+        if freq is None:
+            raise ValueError(f"chunk {result.chunk_id}: no frequency_hz given or in its arrays")
+        payload = {
+            "schema_version": SCHEMA_VERSION, "study_id": result.study_id,
+            "chunk_id": result.chunk_id, "variant_id": variant_id,
+            "worker_id": result.worker_id, "attempt": result.attempt,
+            "elapsed_s": result.elapsed_s,
+            "frequency_hz": np.asarray(freq, dtype=np.float64).reshape(-1).tolist(),
+            "arrays": {name: encode_array(a) for name, a in result.arrays.items()},
+        }
+        data = _dump(payload)
+        with self._lock:
+            if result.chunk_id in self._chunk_ids:
+                log.debug("archive %s: chunk %s already archived", self.study_id,
+                          result.chunk_id)
+                return False
+            now = self._now()
+            self._add(TOPIC_CHUNK, data, now, now)
+            self._chunk_ids.add(result.chunk_id)
+        return True
+
+    def write_progress(self, event: ProgressEvent) -> None:
+        """Archive one progress event and flush."""
+        data = event.model_dump_json().encode()
+        with self._lock:
+            now = self._now()
+            self._add(TOPIC_PROGRESS, data, now, now)
+
+    def finish(self, summary: StudySummary) -> None:
+        """Write the /summary record, the summary section and index, and close the file."""
+        data = summary.model_dump_json().encode()
+        with self._lock:
+            writer, f = self._require_open()
+            now = self._now()
+            self._add(TOPIC_SUMMARY, data, now, now, flush=False)
+            writer.finish()
+            f.flush()
+            os.fsync(f.fileno())
+            f.close()
+            self._file = self._writer = None
+            self.finished = True
+        log.info("archive %s: finished (%s, %d chunks)", self.study_id, summary.status,
+                 len(self._chunk_ids))
+
+    def close(self) -> None:
+        """Close without finishing (the archive stays resumable); idempotent."""
+        with self._lock:
+            if self._file is None:
+                return
+            self._flush(sync=self._fsync)
+            self._file.close()
+            self._file = self._writer = None
+
+    def __enter__(self) -> ArchiveWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ----- internals
+
+    def _open(self, f: IO[bytes]) -> None:
+        writer = Writer(f, compression=CompressionType.ZSTD, chunk_size=8 * 1024 * 1024)
+        writer.start(profile=PROFILE, library=LIBRARY)
+        for topic, model in CHANNEL_MODELS.items():
+            schema_id = writer.register_schema(name=model.__name__, encoding="jsonschema",
+                                               data=_json_schema(model))
+            self._channels[topic] = writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_id,
+                metadata={"schema_version": str(SCHEMA_VERSION)})
+        self._file, self._writer = f, writer
+
+    def _require_open(self) -> tuple[Writer, IO[bytes]]:
+        if self._writer is None or self._file is None:
+            state = "finished" if self.finished else "closed"
+            raise ArchiveFinished(f"archive of study {self.study_id} is {state}")
+        return self._writer, self._file
+
+    def _now(self) -> int:
+        # log times never go backwards, so replay pacing and time-ordered reads stay sane
+        self._last_ns = max(time.time_ns(), self._last_ns)
+        return self._last_ns
+
+    def _add(self, topic: str, data: bytes, log_time: int, publish_time: int, *,
+             flush: bool = True) -> None:
+        writer, _ = self._require_open()
+        self._last_ns = max(self._last_ns, log_time)
+        writer.add_message(channel_id=self._channels[topic], log_time=log_time, data=data,
+                           publish_time=publish_time)
+        if flush:
+            self._flush(sync=self._fsync)
+
+    def _flush(self, *, sync: bool) -> None:
+        writer, f = self._require_open()
+        writer.flush()  # closes the MCAP chunk: everything written so far is recoverable
+        if sync:
+            os.fsync(f.fileno())
+
+
+def _as_json(value: BaseModel | Mapping[str, Any]) -> dict[str, Any]:
+    if isinstance(value, BaseModel):
+        return value.model_dump(mode="json")
+    return json.loads(json.dumps(dict(value), allow_nan=False))
+
+
+def iter_chunks_in_time_order(study: ArchivedStudy) -> Iterator[ArchivedChunk]:
+    """The study's chunks in the order they were archived (by log time)."""
+    return iter(sorted(study.chunks.values(), key=lambda c: c.log_time_ns))

@@ -1,0 +1,156 @@
+"""The JSON records on the archive's MCAP channels and the exact JSON encoding of numpy arrays.
+
+Every archive channel carries `json` messages described by a `jsonschema` schema (the pydantic
+model's `model_json_schema()`), so Foxglove and the mcap library read them without railsweep.
+
+Arrays are stored flat in C order with their dtype and shape; complex arrays as separate `re` and
+`im` lists. Finite floats are written with Python's shortest round-trip repr, so decoding gives
+bitwise the same float64 values; the non-finite values nan, inf and -inf (which strict JSON cannot
+hold) are written as the strings "NaN", "Infinity" and "-Infinity" (pydantic's convention). NaN
+payload bits are not kept: every decoded NaN is numpy's canonical quiet NaN.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+SCHEMA_VERSION = 1
+
+TOPIC_STUDY = "/study"
+TOPIC_CHUNK = "/chunk"
+TOPIC_PROGRESS = "/progress"
+TOPIC_SUMMARY = "/summary"
+
+_STUDY_ID_RE = re.compile(
+    r"^(?:[0-9a-f]{8,64}|[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12})$")
+
+NonFinite = Literal["NaN", "Infinity", "-Infinity"]
+Scalar = float | int | bool | NonFinite
+ArrayDtype = Literal["<f8", "<c16", "<i8", "|b1"]
+
+_DTYPES: dict[str, np.dtype] = {
+    "<f8": np.dtype("<f8"), "<c16": np.dtype("<c16"), "<i8": np.dtype("<i8"),
+    "|b1": np.dtype("|b1"),
+}
+_NONFINITE_TEXT = {"nan": "NaN", "inf": "Infinity", "-inf": "-Infinity"}
+
+
+class InvalidStudyId(ValueError):
+    """A study id that is not a server-generated hex or UUID id (it would name a file)."""
+
+
+def check_study_id(study_id: str) -> str:
+    """Return `study_id` if it is 8-64 lowercase hex digits or a canonical UUID; else raise.
+
+    Archive file names are built from it, so anything else (paths, dots, user text) is refused.
+    """
+    if not isinstance(study_id, str) or not _STUDY_ID_RE.match(study_id):
+        raise InvalidStudyId(
+            "study id must be a server-generated id (8-64 lowercase hex digits or a canonical "
+            f"UUID), got {study_id!r:.80}")
+    return study_id
+
+
+class _Record(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ArrayRecord(_Record):
+    """One numpy array, flat in C order: `re` holds the values (real parts if complex)."""
+
+    dtype: ArrayDtype
+    shape: list[int] = Field(description="array shape; len(re) == prod(shape)")
+    re: list[Scalar] = Field(description="values (real parts of a complex array), C order")
+    im: list[Scalar] | None = Field(None, description="imaginary parts; only for dtype <c16")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ArrayRecord:
+        size = int(np.prod(self.shape, dtype=np.int64)) if self.shape else 1
+        if any(n < 0 for n in self.shape) or len(self.re) != size:
+            raise ValueError(f"array has {len(self.re)} values but shape {self.shape}")
+        if (self.dtype == "<c16") != (self.im is not None):
+            raise ValueError("im must be present exactly when dtype is <c16")
+        if self.im is not None and len(self.im) != size:
+            raise ValueError(f"array has {len(self.im)} imaginary parts but shape {self.shape}")
+        return self
+
+
+def _dtype_name(arr: np.ndarray) -> str:
+    kind = arr.dtype.kind
+    if kind == "f":
+        return "<f8"
+    if kind == "c":
+        return "<c16"
+    if kind in "iu":
+        return "<i8"
+    if kind == "b":
+        return "|b1"
+    raise TypeError(f"cannot archive an array of dtype {arr.dtype}")
+
+
+def _float_list(values: np.ndarray) -> list[Any]:
+    out: list[Any] = values.tolist()
+    bad = ~np.isfinite(values)
+    if bad.any():
+        for i in np.flatnonzero(bad):
+            out[i] = _NONFINITE_TEXT[str(values[i])]
+    return out
+
+
+def encode_array(value: Any) -> dict[str, Any]:
+    """`value` as an ArrayRecord-shaped dict (plain JSON types; see the module docstring)."""
+    arr = np.asarray(value)
+    name = _dtype_name(arr)
+    flat = np.ascontiguousarray(arr, dtype=_DTYPES[name]).reshape(-1)
+    record: dict[str, Any] = {"dtype": name, "shape": [int(n) for n in arr.shape]}
+    if name == "<c16":
+        record["re"] = _float_list(flat.real)
+        record["im"] = _float_list(flat.imag)
+    elif name == "<f8":
+        record["re"] = _float_list(flat)
+    else:
+        record["re"] = flat.tolist()
+    return record
+
+
+def decode_array(record: ArrayRecord) -> np.ndarray:
+    """The numpy array an ArrayRecord holds (bitwise equal to what `encode_array` was given)."""
+    dtype = _DTYPES[record.dtype]
+    shape = tuple(record.shape)
+    if record.dtype == "<c16":
+        out = np.empty(len(record.re), dtype=dtype)
+        out.real = np.asarray(record.re, dtype=np.float64)
+        out.imag = np.asarray(record.im, dtype=np.float64)
+        return out.reshape(shape)
+    return np.asarray(record.re, dtype=dtype).reshape(shape)
+
+
+class ChunkRecord(_Record):
+    """One chunk result on /chunk: its variant, frequencies and every output array."""
+
+    schema_version: int = SCHEMA_VERSION
+    study_id: str
+    chunk_id: str
+    variant_id: str = Field(description="content hash of the resolved variant")
+    worker_id: str
+    attempt: int = Field(1, ge=1)
+    elapsed_s: float = Field(0.0, description="worker time spent on the chunk, s")
+    frequency_hz: list[float] = Field(description="frequencies of this chunk, Hz")
+    arrays: dict[str, ArrayRecord] = Field(
+        description="every array of the chunk result, by name (as on the bus)")
+
+
+class StudyRecord(_Record):
+    """The first message on /study: the request as submitted and its resolved variants."""
+
+    schema_version: int = SCHEMA_VERSION
+    study_id: str
+    request: dict[str, Any]
+    variants: list[dict[str, Any]]
+    chunk_ids: list[str] | None = Field(
+        None, description="every planned chunk id, if the coordinator recorded its plan")
+    meta: dict[str, Any] = Field(default_factory=dict)
