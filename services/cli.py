@@ -1,0 +1,519 @@
+"""The `railsweep` command: argument parsing, each subcommand delegating to the module that owns it.
+
+Exit codes: 0 success, 1 the work failed (study failed, service error), 2 bad usage or an invalid
+study document (the message names the field), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import logging
+import re
+import shutil
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from services.progress import ProgressBar
+
+log = logging.getLogger("railsweep.cli")
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class UsageError(ValueError):
+    """Bad input from the user (file, JSON or study document): exit code 2."""
+
+
+class CommandFailed(RuntimeError):
+    """The command ran but the work failed (study failed, service answered an error): exit 1."""
+
+
+def _say(text: str) -> None:
+    """User-facing output of the command (stdout)."""
+    sys.stdout.write(text + "\n")
+    sys.stdout.flush()
+
+
+# --------------------------------------------------------------------------- study documents
+
+
+def canonical_json(doc: Any) -> bytes:
+    """Canonical JSON bytes (sorted keys, no spaces, UTF-8) of a JSON-compatible value."""
+    return json.dumps(doc, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
+                      allow_nan=False).encode()
+
+
+def idempotency_key(doc: Any) -> str:
+    """The content-derived Idempotency-Key of a study document: sha256 of its canonical JSON."""
+    return hashlib.sha256(canonical_json(doc)).hexdigest()
+
+
+def safe_name(name: str | None, fallback: str = "study") -> str:
+    """A file-name-safe form of a study name."""
+    cleaned = re.sub(r"[^A-Za-z0-9._-]+", "_", name or "").strip("._")
+    return cleaned or fallback
+
+
+def read_study_documents(path: Path) -> list[tuple[str, dict[str, Any]]]:
+    """The study documents in a file: one JSON object, or JSON lines (`.jsonl`, one per line).
+
+    Returns (source, document) pairs; source is `path` or `path:line`. Raises UsageError.
+    """
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise UsageError(f"cannot read study file {path}: {exc.strerror or exc}") from exc
+    docs: list[tuple[str, Any]] = []
+    if str(path).endswith((".jsonl", ".ndjson")):
+        for lineno, line in enumerate(text.splitlines(), 1):
+            if line.strip():
+                docs.append((f"{path}:{lineno}", _parse_json(line, f"{path}:{lineno}")))
+    else:
+        docs.append((str(path), _parse_json(text, str(path))))
+    for source, doc in docs:
+        if not isinstance(doc, dict):
+            raise UsageError(f"{source}: a study document must be a JSON object, "
+                             f"got {type(doc).__name__}")
+    return docs
+
+
+def _parse_json(text: str, source: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{source}: not valid JSON: {exc.msg} at line {exc.lineno} "
+                         f"column {exc.colno}") from exc
+
+
+def validate_study(doc: dict[str, Any], source: str) -> Any:
+    """The StudyRequest of a document; UsageError naming each bad field otherwise."""
+    from pydantic import ValidationError
+
+    from schemas.study import StudyRequest
+
+    try:
+        return StudyRequest.model_validate(doc)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors(include_url=False):
+            loc = ".".join(str(p) for p in err.get("loc", ())) or "(document)"
+            lines.append(f"  {loc}: {err.get('msg', 'invalid')}")
+        raise UsageError(f"{source}: invalid study ({len(lines)} error"
+                         f"{'s' if len(lines) != 1 else ''}):\n" + "\n".join(lines)) from exc
+    except ValueError as exc:  # a model validator may raise a plain ValueError naming the field
+        raise UsageError(f"{source}: invalid study: {exc}") from exc
+
+
+# --------------------------------------------------------------------------- settings
+
+
+def build_settings(args: argparse.Namespace) -> Any:
+    """One Settings object from the environment, overridden by the flags given."""
+    from pydantic import ValidationError
+
+    from services.settings import Settings
+
+    overrides: dict[str, Any] = {}
+    for flag in ("listen", "connect", "namespace", "workers", "chunk_size", "archive", "host",
+                 "port", "api_token"):
+        value = getattr(args, flag, None)
+        if value is not None:
+            overrides[flag] = value
+    try:
+        return Settings(**overrides)
+    except ValidationError as exc:
+        msgs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
+                         for e in exc.errors(include_url=False))
+        raise UsageError(f"invalid settings: {msgs}") from exc
+
+
+# --------------------------------------------------------------------------- the embedded run
+
+
+@dataclass(frozen=True)
+class RunOutputs:
+    """Where `railsweep run` put a study's outputs."""
+
+    study_id: str
+    name: str
+    results: Path
+    archive: Path
+    plots: list[Path]
+
+
+def wait_for_study(coord: Any, study_id: str, bar: ProgressBar | None = None,
+                   poll_seconds: float = 5.0) -> Any:
+    """Block until the study is final, following its events; the final StudyStatus."""
+    after = 0
+    status = coord.get(study_id)
+    while not status.final:
+        for event in coord.events(study_id, after=after, timeout=poll_seconds):
+            after = max(after, event.id)
+        status = coord.get(study_id)
+        if bar is not None:
+            bar.update(status.chunks_done, status.chunks_total)
+    if bar is not None:
+        bar.update(status.chunks_done, status.chunks_total)
+    return status
+
+
+def run_on(coord: Any, request: Any, out_dir: Path, *, plots: bool = True,
+           progress: bool = True, fallback_name: str = "study") -> RunOutputs:
+    """Submit `request` to a started coordinator, wait, and write results, archive and plots."""
+    from services.plots import write_standard_plots
+
+    name = safe_name(getattr(request, "name", None), fallback_name)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    status = coord.submit(request)
+    log.info("study %s (%s) submitted: %d chunks", status.id, name, status.chunks_total)
+    bar = ProgressBar(status.chunks_total, label=name) if progress else None
+    try:
+        status = wait_for_study(coord, status.id, bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    if status.status != "done":
+        raise CommandFailed(f"study {name} ({status.id}) {status.status}"
+                            + (f": {status.error}" if status.error else ""))
+    doc = coord.results(status.id)
+    results_path = out_dir / f"{name}.json"
+    results_path.write_text(json.dumps(doc), encoding="utf-8")
+    archive_path = out_dir / f"{name}.mcap"
+    shutil.copyfile(coord.archive_path(status.id), archive_path)
+    plot_paths = write_standard_plots(doc, out_dir, prefix=f"{name}-") if plots else []
+    return RunOutputs(status.id, name, results_path, archive_path, plot_paths)
+
+
+def run_study(request: Any, settings: Any, out_dir: Path, **kwargs: Any) -> RunOutputs:
+    """Compute one study through the embedded router, coordinator and local workers."""
+    from services.embedded import EmbeddedService
+
+    with EmbeddedService(settings) as coord:
+        return run_on(coord, request, out_dir, **kwargs)
+
+
+# --------------------------------------------------------------------------- batch submission
+
+
+def submit_batch(client: Any, docs: Sequence[tuple[str, dict[str, Any]]], *, wait: bool,
+                 out_dir: Path | None, progress: bool = True, poll_seconds: float = 1.0) -> bool:
+    """Submit each document with its content-derived Idempotency-Key; optionally wait and download.
+
+    A rerun of the same batch returns the studies already created instead of creating new ones.
+    Returns True when every study was accepted (and, with `wait`, finished `done`).
+    """
+    submitted: list[tuple[str, str, dict[str, Any]]] = []  # (source, name, status)
+    for source, doc in docs:
+        key = idempotency_key(doc)
+        status = client.submit(doc, idempotency_key=key)
+        name = safe_name(doc.get("name"), Path(source.split(":")[0]).stem)
+        submitted.append((source, name, status))
+        _say(f"submitted {source}: id {status['id']} ({status.get('chunks_total', '?')} chunks, "
+             f"key {key[:12]})")
+    if not wait:
+        return True
+    ids = [status["id"] for _, _, status in submitted]
+    final = wait_for_remote(client, ids, progress=progress, poll_seconds=poll_seconds)
+    out = out_dir or Path("out")
+    out.mkdir(parents=True, exist_ok=True)
+    ok = True
+    used: set[str] = set()
+    for (_source, name, _), study_id in zip(submitted, ids, strict=True):
+        status = final[study_id]
+        stem = name if name not in used else f"{name}-{study_id}"
+        used.add(stem)
+        if status["status"] != "done":
+            ok = False
+            _say(f"study {study_id} ({name}) {status['status']}: {status.get('error') or ''}")
+            continue
+        results_path = out / f"{stem}.json"
+        results_path.write_text(json.dumps(client.results(study_id)), encoding="utf-8")
+        archive_path = out / f"{stem}.mcap"
+        client.download_archive(study_id, archive_path)
+        _say(f"study {study_id} ({name}) done: results {results_path}, archive {archive_path}")
+    return ok
+
+
+def wait_for_remote(client: Any, ids: Sequence[str], *, progress: bool = True,
+                    poll_seconds: float = 1.0) -> dict[str, dict[str, Any]]:
+    """Poll the service until every study is final, with one progress bar over all of them."""
+    import time
+
+    final_states = {"done", "failed", "cancelled"}
+    statuses = {i: client.status(i) for i in ids}
+    bar = ProgressBar(sum(s.get("chunks_total", 0) for s in statuses.values()),
+                      label=f"{len(ids)} studies") if progress else None
+    try:
+        while True:
+            if bar is not None:
+                bar.update(sum(s.get("chunks_done", 0) for s in statuses.values()),
+                           sum(s.get("chunks_total", 0) for s in statuses.values()))
+            pending = [i for i, s in statuses.items() if s["status"] not in final_states]
+            if not pending:
+                return statuses
+            time.sleep(poll_seconds)  # polling a remote HTTP service: no event to await here
+            for i in pending:
+                statuses[i] = client.status(i)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+# --------------------------------------------------------------------------- subcommands
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Compute a study on local workers through the embedded router and coordinator."""
+    (source, doc), *rest = read_study_documents(args.study)
+    if rest:
+        raise UsageError(f"{args.study}: `run` takes one study; use `submit` for batches")
+    request = validate_study(doc, source)
+    settings = build_settings(args)
+    out_dir = Path(args.out)
+    outputs = run_study(request, settings, out_dir, plots=not args.no_plots,
+                        progress=not args.quiet,
+                        fallback_name=Path(args.study).stem)
+    _say(f"results: {outputs.results}")
+    _say(f"archive: {outputs.archive}")
+    if outputs.plots:
+        _say(f"plots:   {len(outputs.plots)} PNG in {out_dir} "
+             f"({', '.join(p.name for p in outputs.plots)})")
+    return EXIT_OK
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    """Start the HTTP API with the coordinator (embedded router and local workers by default)."""
+    from services.server import serve
+
+    serve(build_settings(args))
+    return EXIT_OK
+
+
+def cmd_worker(args: argparse.Namespace) -> int:
+    """Start one worker that pulls chunks from a coordinator over zenoh."""
+    from services.worker import main as worker_main
+
+    result = worker_main(build_settings(args))
+    return int(result) if isinstance(result, int) else EXIT_OK
+
+
+def _client(args: argparse.Namespace) -> Any:
+    from services.client import Client
+
+    return Client(args.api, token=args.token)
+
+
+def cmd_submit(args: argparse.Namespace) -> int:
+    """Submit studies (files or JSON lines) with content-derived idempotency keys."""
+    docs: list[tuple[str, dict[str, Any]]] = []
+    for path in args.studies:
+        docs.extend(read_study_documents(path))
+    for source, doc in docs:
+        validate_study(doc, source)  # fail before anything is sent
+    with _client(args) as client:
+        ok = submit_batch(client, docs, wait=args.wait,
+                          out_dir=Path(args.out) if args.out else None, progress=not args.quiet)
+    return EXIT_OK if ok else EXIT_FAILED
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    """Print a study's status as JSON."""
+    with _client(args) as client:
+        _say(json.dumps(client.status(args.id), indent=2, default=str))
+    return EXIT_OK
+
+
+def cmd_results(args: argparse.Namespace) -> int:
+    """Print (or write with --out) a study's results document."""
+    with _client(args) as client:
+        doc = client.results(args.id)
+    text = json.dumps(doc, indent=None if args.out else 2)
+    if args.out:
+        Path(args.out).write_text(text, encoding="utf-8")
+        _say(f"results: {args.out}")
+    else:
+        _say(text)
+    return EXIT_OK
+
+
+def cmd_cancel(args: argparse.Namespace) -> int:
+    """Cancel a study."""
+    with _client(args) as client:
+        _say(json.dumps(client.cancel(args.id), indent=2, default=str))
+    return EXIT_OK
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """Print, plot, rebuild or re-publish an archived study (services.replay)."""
+    from services.replay import main as replay_main
+
+    result = replay_main(args)
+    return int(result) if isinstance(result, int) else EXIT_OK
+
+
+def load_results(path: Path) -> dict[str, Any]:
+    """A results document from a results JSON file or a study's MCAP archive."""
+    path = Path(path)
+    if path.suffix == ".mcap":
+        from services.replay import results_document
+
+        return results_document(path)
+    (source, doc), *rest = read_study_documents(path)
+    if "variants" not in doc:
+        raise UsageError(f"{source}: not a results document (no 'variants')")
+    return doc
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """Write the standard plots of a results document or archive."""
+    from services.plots import QuantityUnavailable, UnknownQuantity, write_standard_plots
+
+    doc = load_results(args.source)
+    name = safe_name((doc.get("study") or {}).get("name"), Path(args.source).stem)
+    try:
+        paths = write_standard_plots(doc, Path(args.out), prefix=f"{name}-",
+                                     quantities=args.quantity or None)
+    except (UnknownQuantity, QuantityUnavailable) as exc:
+        raise UsageError(str(exc.args[0] if exc.args else exc)) from exc
+    for p in paths:
+        _say(f"plot: {p}")
+    return EXIT_OK
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    """Recompute the paper's figures and tables and write DIR/report.md."""
+    from services.paper import reproduce_paper
+
+    report = reproduce_paper(build_settings(args), Path(args.out), progress=not args.quiet)
+    _say(f"report: {report}")
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------- parser
+
+
+def _add_bus_flags(p: argparse.ArgumentParser, *, listen: bool = True, connect: bool = False,
+                   workers: bool = True) -> None:
+    if listen:
+        p.add_argument("--listen", help="zenoh endpoint(s) of the embedded router, comma "
+                       "separated (default tcp/127.0.0.1:7447; env RAILSWEEP_LISTEN)")
+    if connect:
+        p.add_argument("--connect", help="zenoh endpoint(s) to connect to, e.g. tcp/HOST:7447 "
+                       "(env RAILSWEEP_CONNECT)")
+    if workers:
+        p.add_argument("--workers", type=int, help="local worker processes (default: one per "
+                       "core; 0 for none; env RAILSWEEP_WORKERS)")
+    p.add_argument("--namespace", help="key namespace railsweep/<ns>/... (env RAILSWEEP_NAMESPACE)")
+    p.add_argument("--chunk-size", dest="chunk_size", type=int,
+                   help="frequency points per chunk (env RAILSWEEP_CHUNK_SIZE)")
+
+
+def _add_api_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--api", default=None, help="base URL of the service "
+                   "(default $RAILSWEEP_API_URL or http://127.0.0.1:8000)")
+    p.add_argument("--token", default=None, help="API bearer token (default $RAILSWEEP_API_TOKEN)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of `railsweep` (one subparser per subcommand)."""
+    parser = argparse.ArgumentParser(
+        prog="railsweep",
+        description="Frequency sweeps of railway track with rail vibration absorbers "
+                    "(Liu, Wu & Li 2009 model) on zenoh workers.")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="more log output on stderr (-vv for debug)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("run", help="compute a study locally (embedded router and workers)")
+    p.add_argument("study", type=Path, help="study document (JSON)")
+    p.add_argument("--out", default="out", help="output directory (default ./out)")
+    p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
+    p.add_argument("--no-plots", action="store_true", help="skip the plots")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_bus_flags(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("serve", help="run the HTTP API with coordinator and local workers")
+    p.add_argument("--host", help="HTTP bind address (default 127.0.0.1; env RAILSWEEP_HOST)")
+    p.add_argument("--port", type=int, help="HTTP port (default 8000; env RAILSWEEP_PORT)")
+    p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
+    _add_bus_flags(p, connect=True)
+    p.set_defaults(func=cmd_serve)
+
+    p = sub.add_parser("worker", help="run one worker connected to a coordinator's router")
+    _add_bus_flags(p, listen=False, connect=True, workers=False)
+    p.set_defaults(func=cmd_worker)
+
+    p = sub.add_parser("submit", help="submit studies to a running service")
+    p.add_argument("studies", nargs="+", type=Path,
+                   help="study documents (JSON), or JSON-lines files (.jsonl) of studies")
+    p.add_argument("--wait", action="store_true", help="wait for the studies and download "
+                   "results and archives")
+    p.add_argument("--out", help="directory for the downloads of --wait (default ./out)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_api_flags(p)
+    p.set_defaults(func=cmd_submit)
+
+    for name, func, text in (("status", cmd_status, "status of a submitted study"),
+                             ("results", cmd_results, "results document of a study"),
+                             ("cancel", cmd_cancel, "cancel a study")):
+        p = sub.add_parser(name, help=text)
+        p.add_argument("id", help="study id")
+        if name == "results":
+            p.add_argument("--out", help="write the document to this file")
+        _add_api_flags(p)
+        p.set_defaults(func=func)
+
+    p = sub.add_parser("replay", help="print, plot, rebuild or re-publish an archived study")
+    p.add_argument("archive_file", type=Path, metavar="FILE.mcap")
+    p.add_argument("--plot", type=Path, metavar="DIR", help="write the standard plots to DIR")
+    p.add_argument("--json", action="store_true", help="print the rebuilt results document")
+    p.add_argument("--publish", action="store_true",
+                   help="re-publish the chunk results on the zenoh results keys")
+    p.add_argument("--speed", type=float, default=None,
+                   help="pace of --publish relative to the original (default: as fast as possible)")
+    _add_bus_flags(p, connect=True, workers=False)
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("plot", help="standard plots of a results document or an archive")
+    p.add_argument("source", type=Path, metavar="RESULTS.json|FILE.mcap")
+    p.add_argument("--out", default="out", help="output directory (default ./out)")
+    p.add_argument("--quantity", action="append", help="only this plot (repeatable)")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("paper", help="reproduce the paper's figures and tables with a report")
+    p.add_argument("--out", default="paper", help="output directory (default ./paper)")
+    p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_bus_flags(p)
+    p.set_defaults(func=cmd_paper)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `railsweep` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = {0: logging.WARNING, 1: logging.INFO}.get(args.verbose, logging.DEBUG)
+    logging.basicConfig(level=level, stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        return int(args.func(args))
+    except UsageError as exc:
+        sys.stderr.write(f"railsweep {args.command}: {exc}\n")
+        return EXIT_USAGE
+    except CommandFailed as exc:
+        sys.stderr.write(f"railsweep {args.command}: {exc}\n")
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        sys.stderr.write(f"railsweep {args.command}: interrupted\n")
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())
