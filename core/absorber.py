@@ -1,0 +1,129 @@
+"""One absorber condensed to the rail: its dynamic stiffness at the stations and its bars' response.
+
+Bottom bar on K1 to the rail, upper bar on K3 to the rail and K2 to the bottom bar, at the same M_p
+stations. All absorbers are identical, so everything here is computed once per frequency and shared.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.polynomial.legendre import leggauss
+
+from core import bars
+from core.params import Absorber
+
+
+@dataclass(frozen=True)
+class CondensedAbsorber:
+    """Per-frequency absorber data (nf leading axis).
+
+    stiffness (nf, Mp, Mp): rail forces at the stations per unit rail displacement there, N/m.
+    transfer (nf, 2, Mp, Mp): bottom/upper bar displacement at the stations per rail displacement.
+    k1, k2, k3: complex spring stiffnesses (N/m). quad_z, quad_w: quadrature nodes/weights (m) along
+    the bar; field (2, nf, nq, Mp): bar displacement at quad_z per unit force at each station.
+    rigid (2, 2, nq): the two rigid-body mode shapes (mass-normalised) of each bar at quad_z;
+    rigid_at_stations (2, 2, Mp).
+    """
+
+    omega: np.ndarray
+    stations: np.ndarray
+    k1: complex
+    k2: complex
+    k3: complex
+    stiffness: np.ndarray
+    transfer: np.ndarray
+    quad_z: np.ndarray
+    quad_w: np.ndarray
+    field: np.ndarray
+    rigid: np.ndarray
+    rigid_at_stations: np.ndarray
+    mass_per_length: tuple[float, float]
+
+
+def _bar_quadrature(length: float, stations: np.ndarray, per_interval: int = 6):
+    """Composite Gauss-Legendre nodes/weights on [0, L], split at the stations (kinks of the field)."""
+    edges = np.unique(np.concatenate([[0.0], stations, [length]]))
+    edges = edges[(edges >= 0) & (edges <= length)]
+    x, w = leggauss(per_interval)
+    zs, ws = [], []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        if b - a <= 0:
+            continue
+        zs.append(0.5 * (b - a) * x + 0.5 * (a + b))
+        ws.append(0.5 * (b - a) * w)
+    return np.concatenate(zs), np.concatenate(ws)
+
+
+def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
+    """Condense one absorber onto its rail stations at angular frequencies `omega` (rad/s)."""
+    w = np.atleast_1d(np.asarray(omega, dtype=float))
+    xs = np.asarray(absorber.station_positions())
+    mp = xs.size
+    length = absorber.length
+    c = 1 + 1j * absorber.loss_factor
+    k1, k2, k3 = absorber.k1 * c, absorber.k2 * c, absorber.k3_value * c
+    b1 = bars.receptance(absorber.bottom, length, w, xs, xs, absorber.model)
+    b2 = bars.receptance(absorber.upper, length, w, xs, xs, absorber.model)
+    eye = np.eye(mp)
+    s = np.empty((w.size, 2 * mp, 2 * mp), dtype=complex)
+    s[:, :mp, :mp] = eye + b1 * (k1 + k2)
+    s[:, :mp, mp:] = -b1 * k2
+    s[:, mp:, :mp] = -b2 * k2
+    s[:, mp:, mp:] = eye + b2 * (k2 + k3)
+    rhs = np.concatenate([b1 * k1, b2 * k3], axis=1)
+    t = np.linalg.solve(s, rhs)  # (nf, 2Mp, Mp)
+    t1, t2 = t[:, :mp], t[:, mp:]
+    stiff = (k1 + k3) * eye - k1 * t1 - k3 * t2
+    qz, qw = _bar_quadrature(length, xs)
+    f1 = bars.receptance(absorber.bottom, length, w, qz, xs, absorber.model)
+    f2 = bars.receptance(absorber.upper, length, w, qz, xs, absorber.model)
+    rig = np.stack([bars.mode_shapes(b, length, 2, qz) for b in (absorber.bottom, absorber.upper)])
+    rig_s = np.stack([bars.mode_shapes(b, length, 2, xs) for b in (absorber.bottom, absorber.upper)])
+    return CondensedAbsorber(
+        omega=w, stations=xs, k1=k1, k2=k2, k3=k3, stiffness=stiff,
+        transfer=np.stack([t1, t2], axis=1), quad_z=qz, quad_w=qw, field=np.stack([f1, f2]),
+        rigid=rig, rigid_at_stations=rig_s,
+        mass_per_length=(absorber.bottom.mass_per_length, absorber.upper.mass_per_length))
+
+
+@dataclass(frozen=True)
+class BarResponse:
+    """Response of all absorbers given the rail displacement at their stations.
+
+    u_bars (2, nf, Ma, Mp): bottom/upper displacement at the stations (m/N);
+    forces (nf, Ma, Mp, 3): spring forces K1 (rail-bottom), K2 (upper-bottom), K3 (rail-upper), N;
+    energy, energy_rigid, energy_bending (2, nf): integral of |v|^2 along the bars summed over
+    absorbers (m^3/s^2 per N^2), bottom first.
+    """
+
+    u_bars: np.ndarray
+    forces: np.ndarray
+    energy: np.ndarray
+    energy_rigid: np.ndarray
+    energy_bending: np.ndarray
+
+
+def bar_response(ca: CondensedAbsorber, u_rail: np.ndarray) -> BarResponse:
+    """Bars' response for rail displacements `u_rail` (nf, Ma, Mp) at every absorber's stations."""
+    u1 = np.einsum("fij,faj->fai", ca.transfer[:, 0], u_rail)
+    u2 = np.einsum("fij,faj->fai", ca.transfer[:, 1], u_rail)
+    f1 = ca.k1 * (u_rail - u1)  # spring K1 force: pushes the bottom bar up
+    f2 = ca.k2 * (u2 - u1)  # spring K2 force: pulls the bottom bar up, the upper bar down
+    f3 = ca.k3 * (u_rail - u2)
+    loads = (f1 + f2, f3 - f2)  # net force on bottom, upper bar at each station
+    w2 = ca.omega[:, None] ** 2
+    energy, e_rig, e_bend = [], [], []
+    for b, p in enumerate(loads):
+        field = np.einsum("fqj,faj->faq", ca.field[b], p)  # displacement along every bar
+        # Rigid-body part: modal coordinates q_n = sum_j W_n(z_j) P_j / (0 - w^2), n = 1, 2.
+        q = -np.einsum("nj,faj->fan", ca.rigid_at_stations[b], p) / w2[..., None]
+        rigid_field = np.einsum("fan,nq->faq", q, ca.rigid[b])
+        bend_field = field - rigid_field
+        energy.append(w2[:, 0] * np.einsum("q,faq->f", ca.quad_w, np.abs(field) ** 2))
+        e_rig.append(w2[:, 0] * np.einsum("q,faq->f", ca.quad_w, np.abs(rigid_field) ** 2))
+        e_bend.append(w2[:, 0] * np.einsum("q,faq->f", ca.quad_w, np.abs(bend_field) ** 2))
+    return BarResponse(u_bars=np.stack([u1, u2]), forces=np.stack([f1, f2, f3], axis=-1),
+                       energy=np.stack(energy), energy_rigid=np.stack(e_rig),
+                       energy_bending=np.stack(e_bend))

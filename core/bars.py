@@ -1,0 +1,154 @@
+"""Free-free Euler-Bernoulli mass-bar: modes (Appendix A, corrected sign), modal and exact receptance.
+
+The bar occupies 0 <= z <= L; EI* = EI (1 + i eta). A receptance beta(z, z1) is the displacement (m)
+at z due to a unit harmonic force (N) at z1. Functions are vectorised over angular frequency
+`omega` (rad/s, shape (nf,)) and return arrays of shape (nf, len(z), len(z1)).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import brentq
+
+from core.params import Bar
+
+
+def free_free_roots(n_bending: int) -> np.ndarray:
+    """First `n_bending` positive roots k_n L of cos(x) cosh(x) = 1 (4.7300, 7.8532, 10.9956, ...)."""
+    roots = np.empty(n_bending)
+    for m in range(n_bending):
+        guess = (2 * m + 3) * np.pi / 2
+        if guess > 30:  # cos x cosh x = 1 -> cos x = 1/cosh x, below double precision's reach
+            roots[m] = guess + (-1) ** m * 2 * np.exp(-guess)
+            continue
+        f = lambda x: np.cos(x) - 1.0 / np.cosh(x)  # noqa: E731 - same roots, well scaled
+        roots[m] = brentq(f, guess - 0.4, guess + 0.4, xtol=1e-15, rtol=1e-15)
+    return roots
+
+
+def sigma(kl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mode-shape constant sigma_n and 1 - sigma_n (computed without cancellation)."""
+    kl = np.asarray(kl, dtype=float)
+    # (-e^-K - sin K + cos K) / (sinh K - sin K), the denominator scaled by 2 e^-K against overflow
+    den = 1.0 - np.exp(-2 * kl) - 2 * np.exp(-kl) * np.sin(kl)
+    one_minus = 2 * np.exp(-kl) * (-np.exp(-kl) - np.sin(kl) + np.cos(kl)) / den
+    return 1.0 - one_minus, one_minus
+
+
+def mode_shapes(bar: Bar, length: float, n_modes: int, z: np.ndarray) -> np.ndarray:
+    """Mass-normalised free-free mode shapes W_n(z) (n_modes, nz), 1/sqrt(kg): int rhoA W^2 = 1.
+
+    Modes 1-2 are rigid translation and rotation; n >= 3 are
+    cosh kz + cos kz - sigma (sinh kz + sin kz), written as
+    exp(-kz) + cos kz - sigma sin kz + (1 - sigma) sinh kz to stay accurate at large kL.
+    """
+    z = np.asarray(z, dtype=float)
+    norm = 1.0 / np.sqrt(bar.mass_per_length * length)
+    out = np.empty((n_modes, z.size))
+    out[0] = norm
+    if n_modes > 1:
+        out[1] = norm * np.sqrt(3.0) * (1 - 2 * z / length)
+    if n_modes > 2:
+        kl = free_free_roots(n_modes - 2)
+        sg, one_minus = sigma(kl)
+        for i, (k_l, s, om) in enumerate(zip(kl, sg, one_minus, strict=True)):
+            x = k_l * z / length
+            # (1 - sigma) sinh x: sinh would overflow where 1 - sigma underflows; combine in log form
+            big = np.sign(om) * 0.5 * np.exp(np.log(abs(om)) + x) if om != 0 else 0.0
+            sinh_part = big - 0.5 * om * np.exp(-x)
+            out[2 + i] = norm * (np.exp(-x) + np.cos(x) - s * np.sin(x) + sinh_part)
+    return out
+
+
+def natural_frequencies(bar: Bar, length: float, n_modes: int) -> np.ndarray:
+    """Angular natural frequencies (rad/s) of the free-free bar, rigid modes first (0, 0, ...)."""
+    w = np.zeros(n_modes)
+    if n_modes > 2:
+        k = free_free_roots(n_modes - 2) / length
+        w[2:] = k**2 * np.sqrt(bar.bending_stiffness / bar.mass_per_length)
+    return w
+
+
+def modes_needed(bar: Bar, length: float, omega_max: float, factor: float = 10.0) -> int:
+    """Number of modes whose natural frequencies reach `factor` * omega_max (at least 12)."""
+    c = np.sqrt(bar.bending_stiffness / bar.mass_per_length)
+    kl_needed = np.sqrt(factor * omega_max / c) * length
+    n_bend = int(np.ceil(kl_needed / np.pi + 1.5))
+    return max(12, n_bend + 2)
+
+
+def modal_receptance(bar: Bar, length: float, omega: np.ndarray, z: np.ndarray, z1: np.ndarray,
+                     n_modes: int | None = None) -> np.ndarray:
+    """Receptance by the modal sum (A.9), truncated at `n_modes` (default: omega_n > 10 omega_max).
+
+    `n_modes=2` gives exactly the rigid-body (mass-spring) bar.
+    """
+    w = np.atleast_1d(np.asarray(omega, dtype=float))
+    if n_modes is None:
+        n_modes = modes_needed(bar, length, float(w.max()))
+    wz = mode_shapes(bar, length, n_modes, np.atleast_1d(z))
+    wz1 = mode_shapes(bar, length, n_modes, np.atleast_1d(z1))
+    wn2 = natural_frequencies(bar, length, n_modes) ** 2
+    den = wn2[None, :] * (1 + 1j * bar.loss_factor) - w[:, None] ** 2  # (nf, n)
+    return np.einsum("ni,nj,fn->fij", wz, wz1, 1.0 / den)
+
+
+def rigid_receptance(bar: Bar, length: float, omega: np.ndarray, z: np.ndarray,
+                     z1: np.ndarray) -> np.ndarray:
+    """Receptance of the rigid bar (translation and rotation only): the mass-spring model."""
+    return modal_receptance(bar, length, omega, z, z1, n_modes=2)
+
+
+def exact_receptance(bar: Bar, length: float, omega: np.ndarray, z: np.ndarray,
+                     z1: np.ndarray) -> np.ndarray:
+    """Closed-form receptance of the damped free-free bar (all modes, no truncation).
+
+    Infinite-beam Green's function plus the four free waves exp(-kz), exp(-k(L-z)), exp(-ikz),
+    exp(-ik(L-z)) chosen to cancel moment and shear at both ends; the wave basis stays well
+    conditioned for any kL.
+    """
+    w = np.atleast_1d(np.asarray(omega, dtype=float))
+    z = np.atleast_1d(np.asarray(z, dtype=float))
+    z1 = np.atleast_1d(np.asarray(z1, dtype=float))
+    ei = bar.bending_stiffness * (1 + 1j * bar.loss_factor)
+    k = (bar.mass_per_length * w**2 / ei) ** 0.25  # principal root: Re k > 0, Im k < 0
+    amp = -1.0 / (4 * ei * k**3)
+    kk = k[:, None]
+    # Green's function derivatives wrt distance d, scaled by k^2 and k^3 (rows scaled alike below).
+    def g2(d: np.ndarray) -> np.ndarray:
+        return amp[:, None] * (np.exp(-kk * d) - 1j * np.exp(-1j * kk * d))
+
+    def g3(d: np.ndarray) -> np.ndarray:
+        return amp[:, None] * (-np.exp(-kk * d) - np.exp(-1j * kk * d))
+
+    d0, dl = z1[None, :], (length - z1)[None, :]
+    # BCs (u''/k^2, u'''/k^3 at z=0 and z=L) of the Green's part; d/dz = -d/dd on the left end.
+    rhs = -np.stack([g2(d0), -g3(d0), g2(dl), g3(dl)], axis=1)  # (nf, 4, n1)
+    e = np.exp(-k * length)
+    ei_ = np.exp(-1j * k * length)
+    one = np.ones_like(k)
+    # Columns: psi1 = e^{-kz}, psi2 = e^{-k(L-z)}, psi3 = e^{-ikz}, psi4 = e^{-ik(L-z)}
+    m = np.empty((w.size, 4, 4), dtype=complex)
+    m[:, 0] = np.stack([one, e, -one, -ei_], axis=-1)  # u''/k^2 at 0
+    m[:, 1] = np.stack([-one, e, 1j * one, -1j * ei_], axis=-1)  # u'''/k^3 at 0
+    m[:, 2] = np.stack([e, one, -ei_, -one], axis=-1)  # u''/k^2 at L
+    m[:, 3] = np.stack([-e, one, 1j * ei_, -1j * one], axis=-1)  # u'''/k^3 at L
+    coef = np.linalg.solve(m, rhs)  # (nf, 4, n1)
+    zz = z[None, :, None]
+    psi = np.stack([np.exp(-kk[..., None] * zz), np.exp(-kk[..., None] * (length - zz)),
+                    np.exp(-1j * kk[..., None] * zz), np.exp(-1j * kk[..., None] * (length - zz))],
+                   axis=1)  # (nf, 4, nz, 1)
+    hom = np.einsum("fpz,fpj->fzj", psi[..., 0], coef)
+    d = np.abs(z[:, None] - z1[None, :])[None]
+    green = amp[:, None, None] * (np.exp(-k[:, None, None] * d) + 1j * np.exp(-1j * k[:, None, None] * d))
+    return green + hom
+
+
+def receptance(bar: Bar, length: float, omega: np.ndarray, z: np.ndarray, z1: np.ndarray,
+               model: str = "beam") -> np.ndarray:
+    """Bar receptance for the absorber model: 'beam' (exact, all modes) or 'rigid' (modes 1-2)."""
+    if model == "beam":
+        return exact_receptance(bar, length, omega, z, z1)
+    if model == "rigid":
+        return rigid_receptance(bar, length, omega, z, z1)
+    raise ValueError(f"absorber.model must be 'beam' or 'rigid', got {model!r}")

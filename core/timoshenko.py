@@ -1,0 +1,169 @@
+"""Infinite Timoshenko rail: wavenumbers, receptance, and exact segment dynamic stiffness.
+
+Convention: harmonic time dependence exp(i w t); displacement u (m), rotation phi (rad); shear force
+Q = kappa G A (u' - phi), bending moment M = E I phi'. Damping enters through complex moduli
+E(1 + i eta), G(1 + i eta). All functions are vectorised over angular frequency `omega` (rad/s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.params import Rail
+
+
+@dataclass(frozen=True)
+class RailWaves:
+    """Per-frequency wave data of a Timoshenko rail (arrays of shape (nf,) unless noted).
+
+    `lam` (nf, 2): decay constants lambda_j, Re > 0; a free wave is exp(-lambda_j |z|).
+    `r` (nf, 2): rotation per unit displacement of the wave exp(-lambda_j z), phi = r u.
+    """
+
+    omega: np.ndarray
+    a: np.ndarray  # kappa G* A, N
+    ei: np.ndarray  # E* I, N m^2
+    rho_a_w2: np.ndarray  # rho A omega^2, N/m^2
+    lam: np.ndarray
+    r: np.ndarray
+
+
+def rail_waves(rail: Rail, omega: np.ndarray) -> RailWaves:
+    """Decay constants of the two Timoshenko wave types at angular frequencies `omega` (rad/s)."""
+    w = np.atleast_1d(np.asarray(omega, dtype=float))
+    if np.any(~np.isfinite(w)) or np.any(w <= 0):
+        raise ValueError("frequency must be positive and finite")
+    e_c = rail.youngs_modulus * (1 + 1j * rail.loss_factor)
+    g_c = rail.shear_modulus * (1 + 1j * rail.loss_factor)
+    rho, area, inertia, kappa = rail.density, rail.area, rail.second_moment, rail.shear_coefficient
+    a = kappa * g_c * area * np.ones_like(w)
+    ei = e_c * inertia * np.ones_like(w)
+    w2 = w**2
+    b = w2 * rho * (1 / (kappa * g_c) + 1 / e_c)
+    c = rho * area * w2 * (rho * inertia * w2 - a) / (a * ei)
+    disc = np.sqrt(b * b - 4 * c + 0j)
+    # Two roots of s^2 + b s + c = 0, each computed in its numerically stable form.
+    q = -0.5 * (b + np.where(np.real(np.conj(b) * disc) >= 0, disc, -disc))
+    s = np.stack([q, c / q], axis=-1)
+    lam = np.sqrt(s)
+    lam = np.where(np.real(lam) < 0, -lam, lam)
+    rho_a_w2 = rho * area * w2
+    # For u = exp(-lam z): -rho A w^2 - a(lam^2 + lam r) = 0  ->  r = -(rho A w^2 + a lam^2)/(a lam)
+    r = -(rho_a_w2[:, None] + a[:, None] * lam**2) / (a[:, None] * lam)
+    return RailWaves(omega=w, a=a, ei=ei, rho_a_w2=rho_a_w2, lam=lam, r=r)
+
+
+def receptance(rail: Rail, omega: np.ndarray, dz: np.ndarray) -> np.ndarray:
+    """Displacement (m/N) of the infinite free rail at distance `dz` (m) from a unit force.
+
+    Returns shape (nf,) + dz.shape. Closed form of physics.md section 2 (alpha(dz)).
+    """
+    wv = rail_waves(rail, omega)
+    return receptance_from_waves(wv, dz)
+
+
+def receptance_from_waves(wv: RailWaves, dz: np.ndarray) -> np.ndarray:
+    """`receptance` for precomputed waves; shape (nf,) + dz.shape."""
+    d = np.abs(np.asarray(dz, dtype=float))
+    lam1, lam2 = wv.lam[:, 0], wv.lam[:, 1]
+    c1 = (wv.rho_a_w2 + wv.a * lam1**2) / lam1
+    c2 = (wv.rho_a_w2 + wv.a * lam2**2) / lam2
+    den = 2 * wv.a * (lam1 * c2 - lam2 * c1)
+    shape = (-1,) + (1,) * d.ndim
+    e1 = np.exp(-lam1.reshape(shape) * d)
+    e2 = np.exp(-lam2.reshape(shape) * d)
+    return (c2.reshape(shape) * e1 - c1.reshape(shape) * e2) / den.reshape(shape)
+
+
+def _end_forces(wv: RailWaves, s: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shear Q and moment M per unit amplitude of the wave u = exp(s z), phi = rot exp(s z)."""
+    q = wv.a[:, None] * (s - rot)
+    m = wv.ei[:, None] * rot * s
+    return q, m
+
+
+def segment_basis(wv: RailWaves, length: float) -> tuple[np.ndarray, np.ndarray]:
+    """Nodal DOFs `h` and nodal forces `p` (each (nf, 4, 4)) per unit amplitude of the four waves.
+
+    Waves (columns): exp(-lam_j z) (decaying from the left end) and exp(-lam_j (L - z)) (from the
+    right end), j = 1, 2; this keeps the basis well conditioned for long or damped segments.
+    DOFs [u0, phi0, u1, phi1]; forces [-Q(0), -M(0), Q(L), M(L)] applied to the segment ends.
+    """
+    if not length > 0:
+        raise ValueError(f"segment length must be positive, got {length!r}")
+    lam, r = wv.lam, wv.r
+    e = np.exp(-lam * length)  # (nf, 2)
+    nf = lam.shape[0]
+    h = np.empty((nf, 4, 4), dtype=complex)
+    p = np.empty((nf, 4, 4), dtype=complex)
+    qa, ma = _end_forces(wv, -lam, r)  # left-decaying: s = -lam, rotation r
+    qb, mb = _end_forces(wv, lam, -r)  # right-decaying: s = +lam, rotation -r
+    for j in range(2):
+        h[:, :, j] = np.stack([np.ones(nf), r[:, j], e[:, j], r[:, j] * e[:, j]], axis=-1)
+        p[:, :, j] = np.stack([-qa[:, j], -ma[:, j], qa[:, j] * e[:, j], ma[:, j] * e[:, j]], axis=-1)
+        h[:, :, 2 + j] = np.stack([e[:, j], -r[:, j] * e[:, j], np.ones(nf), -r[:, j]], axis=-1)
+        p[:, :, 2 + j] = np.stack([-qb[:, j] * e[:, j], -mb[:, j] * e[:, j], qb[:, j], mb[:, j]],
+                                  axis=-1)
+    return h, p
+
+
+def segment_stiffness(wv: RailWaves, length: float) -> np.ndarray:
+    """Exact dynamic stiffness (nf, 4, 4) of a rail segment of `length` (m): K = P H^-1."""
+    h, p = segment_basis(wv, length)
+    kt = np.linalg.solve(np.swapaxes(h, 1, 2), np.swapaxes(p, 1, 2))  # H^T K^T = P^T
+    return np.swapaxes(kt, 1, 2)
+
+
+def semi_infinite_stiffness(wv: RailWaves, side: str) -> np.ndarray:
+    """Dynamic stiffness (nf, 2, 2) of a semi-infinite rail seen from its end, DOFs [u, phi].
+
+    side='right': the rail extends to +inf from the node; side='left': to -inf.
+    """
+    lam, r = wv.lam, wv.r
+    nf = lam.shape[0]
+    h = np.empty((nf, 2, 2), dtype=complex)
+    p = np.empty((nf, 2, 2), dtype=complex)
+    if side == "right":
+        q, m = _end_forces(wv, -lam, r)
+        h[:, 0, :], h[:, 1, :] = 1.0, r
+        p[:, 0, :], p[:, 1, :] = -q, -m
+    elif side == "left":
+        q, m = _end_forces(wv, lam, -r)
+        h[:, 0, :], h[:, 1, :] = 1.0, -r
+        p[:, 0, :], p[:, 1, :] = q, m
+    else:
+        raise ValueError(f"side must be 'left' or 'right', got {side!r}")
+    kt = np.linalg.solve(np.swapaxes(h, 1, 2), np.swapaxes(p, 1, 2))
+    return np.swapaxes(kt, 1, 2)
+
+
+def segment_field(wv: RailWaves, length: float, dofs: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Displacement u(z) (nf, nz) inside a segment from its end DOFs `dofs` (nf, 4), 0 <= z <= L."""
+    h, _ = segment_basis(wv, length)
+    coef = np.linalg.solve(h, dofs[..., None])[..., 0]
+    zz = np.asarray(z, dtype=float)[None, :, None]
+    lam = wv.lam[:, None, :]
+    left = np.exp(-lam * zz)
+    right = np.exp(-lam * (length - zz))
+    return np.sum(coef[:, None, :2] * left + coef[:, None, 2:] * right, axis=-1)
+
+
+def segment_mean_square_integral(wv: RailWaves, length: float, coef: np.ndarray) -> np.ndarray:
+    """Exact integral over [0, L] of |u(z)|^2 (m^3 per N^2), from wave amplitudes `coef` (..., nf, 4).
+
+    u = sum_k c_k exp(s_k z + t_k) with s = (-lam1, -lam2, lam1, lam2), t = (0, 0, -lam L, -lam L).
+    """
+    lam = wv.lam
+    s = np.concatenate([-lam, lam], axis=-1)  # (nf, 4)
+    t = np.concatenate([np.zeros_like(lam), -lam * length], axis=-1)
+    # integral of exp((s_i + conj s_j) z + t_i + conj t_j) over [0, L]
+    sig = s[:, :, None] + np.conj(s)[:, None, :]
+    tau = t[:, :, None] + np.conj(t)[:, None, :]
+    small = np.abs(sig * length) < 1e-8
+    sig_safe = np.where(small, 1.0, sig)
+    integ = np.where(small, length * np.exp(tau),
+                     (np.exp(sig_safe * length + tau) - np.exp(tau)) / sig_safe)
+    val = np.einsum("...i,...ij,...j->...", coef, integ, np.conj(coef))
+    return np.real(val)
