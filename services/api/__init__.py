@@ -1,0 +1,1 @@
+"""The railsweep HTTP API (FastAPI): ``create_app(settings, coordinator)``."""

@@ -1,0 +1,39 @@
+"""Health checks: liveness (/healthz) and readiness (/readyz); open even when auth is on."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel
+
+from services.api.problems import PROBLEM_MEDIA_TYPE, Problem, problem_response
+
+router = APIRouter(tags=["health"])
+
+
+class Health(BaseModel):
+    status: str
+
+
+class Readiness(BaseModel):
+    status: str
+    workers: int
+
+
+@router.get("/healthz", response_model=Health)
+def healthz() -> Health:
+    """The process serves HTTP."""
+    return Health(status="ok")
+
+
+@router.get(
+    "/readyz",
+    response_model=Readiness,
+    responses={503: {"model": Problem, "content": {PROBLEM_MEDIA_TYPE: {}}}},
+)
+def readyz(request: Request) -> Readiness | JSONResponse:
+    """The coordinator is running and accepts studies; ``workers`` is how many are alive."""
+    coordinator = getattr(request.app.state, "coordinator", None)
+    if coordinator is None:
+        return problem_response(503, "the coordinator is not running", headers={"Retry-After": "1"})
+    return Readiness(status="ready", workers=len(coordinator.workers()))

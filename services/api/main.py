@@ -1,0 +1,61 @@
+"""Assemble the railsweep FastAPI app: routers, problem+json handlers, auth and body cap."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import Depends, FastAPI
+
+from services.api import health, problems, studies, workers
+from services.api.deps import documented_bearer
+from services.api.middleware import BearerAuthMiddleware, BodyLimitMiddleware
+from services.coordinator import Coordinator
+from services.settings import Settings
+
+API_PREFIX = "/v1"
+
+
+def create_app(settings: Settings, coordinator: Coordinator | None = None) -> FastAPI:
+    """The HTTP API over ``coordinator``.
+
+    A coordinator passed in is used as is and left running on shutdown (its owner stops it);
+    with none, the app's lifespan starts one from ``settings`` and stops it on shutdown.
+    """
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        if coordinator is not None:
+            app.state.coordinator = coordinator
+            try:
+                yield
+            finally:
+                app.state.coordinator = None
+            return
+        with Coordinator(settings) as owned:
+            app.state.coordinator = owned
+            try:
+                yield
+            finally:
+                app.state.coordinator = None
+
+    app = FastAPI(
+        title="railsweep",
+        summary="Frequency sweeps of railway track with tuned rail dampers, on zenoh workers",
+        version="0.1.0",
+        lifespan=lifespan,
+        responses=problems.PROBLEM_RESPONSES,
+    )
+    app.state.settings = settings
+    app.state.coordinator = None
+    problems.install(app)
+    token = settings.api_token.get_secret_value() if settings.api_token is not None else ""
+    secured = [Depends(documented_bearer)] if token else []
+    app.include_router(health.router)
+    app.include_router(studies.router, prefix=API_PREFIX, dependencies=secured)
+    app.include_router(workers.router, prefix=API_PREFIX, dependencies=secured)
+    # Added last = outermost: auth answers before the body cap reads anything.
+    app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
+    if token:
+        app.add_middleware(BearerAuthMiddleware, token=token)
+    return app

@@ -1,0 +1,136 @@
+"""RFC 9457 problem details: one response builder and the exception-to-status map of the API."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping, Sequence
+from http import HTTPStatus
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, Field
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from services.coordinator import IdempotencyConflict, StudyLimitExceeded, StudyNotFound
+
+log = logging.getLogger(__name__)
+
+PROBLEM_MEDIA_TYPE = "application/problem+json"
+PROBLEM_BASE = "urn:railsweep:problem:"
+
+
+class FieldError(BaseModel):
+    """One validation failure: where (dotted path) and why."""
+
+    field: str = Field(description="dotted path of the offending input, e.g. body.absorber.length")
+    message: str
+    type: str = Field(description="pydantic error type, e.g. greater_than")
+
+
+class Problem(BaseModel):
+    """An RFC 9457 problem details document (``application/problem+json``)."""
+
+    type: str = "about:blank"
+    title: str
+    status: int
+    detail: str | None = None
+    instance: str | None = None
+    errors: list[FieldError] | None = None
+
+
+def problem_response(
+    status: int,
+    detail: str | None = None,
+    *,
+    type_: str | None = None,
+    title: str | None = None,
+    instance: str | None = None,
+    errors: Sequence[FieldError] | None = None,
+    headers: Mapping[str, str] | None = None,
+) -> JSONResponse:
+    """Build a problem+json response; ``type_`` is a slug under PROBLEM_BASE or about:blank."""
+    phrase = HTTPStatus(status).phrase if status in HTTPStatus._value2member_map_ else "Error"
+    body: dict[str, Any] = {
+        "type": PROBLEM_BASE + type_ if type_ else "about:blank",
+        "title": title or phrase,
+        "status": status,
+    }
+    if detail is not None:
+        body["detail"] = detail
+    if instance is not None:
+        body["instance"] = instance
+    if errors is not None:
+        body["errors"] = [e.model_dump() for e in errors]
+    return JSONResponse(body, status_code=status, media_type=PROBLEM_MEDIA_TYPE, headers=headers)
+
+
+def field_errors(exc: RequestValidationError) -> list[FieldError]:
+    """Flatten pydantic/FastAPI errors to (dotted field path, message); the input is not echoed."""
+    out = []
+    for err in exc.errors():
+        loc = ".".join(str(part) for part in err.get("loc", ()))
+        out.append(FieldError(field=loc, message=str(err.get("msg", "")), type=err.get("type", "")))
+    return out
+
+
+# Problem documents that every operation may answer with, for the OpenAPI document.
+PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {
+    code: {"model": Problem, "content": {PROBLEM_MEDIA_TYPE: {}}, "description": desc}
+    for code, desc in (
+        (401, "Missing or wrong bearer token"),
+        (413, "Request body over the size limit"),
+        (422, "Invalid input; `errors` lists each field path and reason"),
+    )
+}
+NOT_FOUND_RESPONSE: dict[int | str, dict[str, Any]] = {
+    404: {"model": Problem, "content": {PROBLEM_MEDIA_TYPE: {}}, "description": "Unknown study"}
+}
+
+
+async def _http_exception(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, StarletteHTTPException)
+    detail = exc.detail if isinstance(exc.detail, str) else None
+    return problem_response(exc.status_code, detail, instance=request.url.path, headers=exc.headers)
+
+
+async def _validation(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)
+    errors = field_errors(exc)
+    summary = "; ".join(f"{e.field}: {e.message}" for e in errors[:5])
+    return problem_response(
+        422, summary or "invalid request", type_="validation", title="Invalid request",
+        instance=request.url.path, errors=errors,
+    )
+
+
+async def _not_found(request: Request, exc: Exception) -> JSONResponse:
+    return problem_response(404, "no study with that id", type_="not-found",
+                            title="Study not found", instance=request.url.path)
+
+
+async def _idempotency(request: Request, exc: Exception) -> JSONResponse:
+    return problem_response(409, str(exc), type_="idempotency-conflict",
+                            title="Idempotency-Key reused with a different body",
+                            instance=request.url.path)
+
+
+async def _limit(request: Request, exc: Exception) -> JSONResponse:
+    return problem_response(429, str(exc), type_="study-limit", title="Study limit exceeded",
+                            instance=request.url.path, headers={"Retry-After": "5"})
+
+
+async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
+    log.exception("unhandled error on %s %s", request.method, request.url.path)
+    return problem_response(500, "internal error; see the server log", instance=request.url.path)
+
+
+def install(app: FastAPI) -> None:
+    """Register every handler so that all error responses are problem+json."""
+    app.add_exception_handler(StarletteHTTPException, _http_exception)
+    app.add_exception_handler(RequestValidationError, _validation)
+    app.add_exception_handler(StudyNotFound, _not_found)
+    app.add_exception_handler(IdempotencyConflict, _idempotency)
+    app.add_exception_handler(StudyLimitExceeded, _limit)
+    app.add_exception_handler(Exception, _unexpected)

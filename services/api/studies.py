@@ -1,0 +1,209 @@
+"""Studies resource: submit, list, get, cancel, results, live events, archive and plots."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator, Iterator
+from functools import partial
+from pathlib import Path
+from typing import Annotated, Literal
+
+import anyio.to_thread
+from fastapi import APIRouter, Depends, Header, HTTPException, Query, Response
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, StreamingResponse
+from fastapi.sse import EventSourceResponse, ServerSentEvent
+from pydantic import ValidationError
+from schemas.study import StudyRequest
+
+from schemas.status import FINAL_STATES, StudyState, StudyStatus
+from services.api.deps import CoordinatorDep, StudyId
+from services.api.models import Page
+from services.api.problems import NOT_FOUND_RESPONSE, PROBLEM_MEDIA_TYPE, Problem
+from services.api.tables import results_csv
+from services.coordinator import Coordinator
+
+log = logging.getLogger(__name__)
+
+router = APIRouter(prefix="/studies", tags=["studies"])
+
+MCAP_MEDIA_TYPE = "application/x-mcap"
+# How long one blocking coord.events call may wait (s); bounds a worker thread per open stream.
+EVENTS_WAIT_S = 5.0
+
+
+def existing_study(study_id: StudyId, coord: CoordinatorDep) -> str:
+    """The id of a study the coordinator knows, else 404 (checked before a stream starts)."""
+    coord.get(study_id)
+    return study_id
+
+
+ExistingStudy = Annotated[str, Depends(existing_study)]
+
+
+def _idempotency_key(raw: str | None) -> str | None:
+    # The IETF draft sends the key as a structured-field string ("..."); accept a bare token too.
+    if raw is None:
+        return None
+    key = raw.strip()
+    if len(key) >= 2 and key[0] == key[-1] == '"':
+        key = key[1:-1]
+    return key or None
+
+
+@router.post(
+    "",
+    status_code=202,
+    response_model=StudyStatus,
+    responses={409: {"model": Problem, "content": {PROBLEM_MEDIA_TYPE: {}},
+                     "description": "Idempotency-Key reused with a different body"}},
+)
+def submit_study(
+    request: StudyRequest,
+    response: Response,
+    coord: CoordinatorDep,
+    idempotency_key: Annotated[
+        str | None,
+        Header(
+            max_length=255,
+            description="retrying with the same key and body returns the same study; "
+            "the same key with another body is refused (409)",
+        ),
+    ] = None,
+) -> StudyStatus:
+    """Queue a study; answers 202 with its status and a Location to poll."""
+    try:
+        status = coord.submit(request, idempotency_key=_idempotency_key(idempotency_key))
+    except ValidationError as exc:
+        # Raised when variants are resolved (e.g. a sweep value out of bounds): same 422 shape.
+        raise RequestValidationError(
+            [{**err, "loc": ("body", *err.get("loc", ()))} for err in exc.errors()]
+        ) from exc
+    response.headers["Location"] = f"/v1/studies/{status.id}"
+    log.info("study %s submitted (%d chunks)", status.id, status.chunks_total)
+    return status
+
+
+@router.get("", response_model=Page[StudyStatus])
+def list_studies(
+    coord: CoordinatorDep,
+    status: StudyState | None = None,
+    tag: Annotated[str | None, Query(max_length=200)] = None,
+    offset: Annotated[int, Query(ge=0, le=1_000_000_000)] = 0,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+) -> Page[StudyStatus]:
+    """Studies, newest first, optionally filtered by status and tag."""
+    items, count = coord.list(status=status, tag=tag, offset=offset, limit=limit)
+    return Page[StudyStatus](data=items, count=count)
+
+
+@router.get("/{study_id}", response_model=StudyStatus, responses=NOT_FOUND_RESPONSE)
+def get_study(study_id: StudyId, coord: CoordinatorDep) -> StudyStatus:
+    """Status, progress (chunks done of total), ETA and error of one study."""
+    return coord.get(study_id)
+
+
+@router.delete("/{study_id}", response_model=StudyStatus, responses=NOT_FOUND_RESPONSE)
+def cancel_study(study_id: StudyId, coord: CoordinatorDep) -> StudyStatus:
+    """Cancel a study: outstanding chunks are dropped; a finished study is left as it is."""
+    status = coord.cancel(study_id)
+    log.info("study %s cancel requested: now %s", study_id, status.status)
+    return status
+
+
+@router.get(
+    "/{study_id}/results",
+    responses={**NOT_FOUND_RESPONSE,
+               200: {"content": {"application/json": {}, "text/csv": {}},
+                     "description": "the results document (partial while running)"}},
+)
+def get_results(
+    study_id: StudyId,
+    coord: CoordinatorDep,
+    format: Literal["json", "csv"] = "json",
+) -> Response:
+    """The results document as JSON, or ``?format=csv`` for one row per variant and frequency."""
+    document = coord.results(study_id)
+    if format == "csv":
+        return PlainTextResponse(results_csv(document), media_type="text/csv")
+    return JSONResponse(document)
+
+
+async def _event_stream(
+    coord: Coordinator, study_id: str, after: int
+) -> AsyncIterator[ServerSentEvent]:
+    """Every event with id > ``after``, in order, until the study is final."""
+    draining = False
+    while True:
+        wait = 0.0 if draining else EVENTS_WAIT_S
+        batch = await anyio.to_thread.run_sync(
+            partial(coord.events, study_id, after=after, timeout=wait), abandon_on_cancel=True
+        )
+        for event in batch:
+            yield ServerSentEvent(id=str(event.id), event=event.kind, data=event.data)
+            after = event.id
+        if batch:
+            continue
+        if draining:
+            return
+        status = await anyio.to_thread.run_sync(coord.get, study_id)
+        # Final: one more non-blocking read picks up events written just before the state flip.
+        draining = status.status in FINAL_STATES
+
+
+@router.get(
+    "/{study_id}/events",
+    response_class=EventSourceResponse,
+    responses=NOT_FOUND_RESPONSE,
+)
+async def stream_events(
+    study_id: ExistingStudy,
+    coord: CoordinatorDep,
+    last_event_id: Annotated[
+        int | None,
+        Header(ge=0, le=2**53, description="resume after this event id (sent back by EventSource)"),
+    ] = None,
+) -> AsyncIterator[ServerSentEvent]:
+    """Server-Sent Events: progress, each chunk's results and status changes, with ``id:`` fields.
+
+    The stream ends after the study reaches a final state; reconnecting with ``Last-Event-ID``
+    resumes after that event without loss or duplication.
+    """
+    async for event in _event_stream(coord, study_id, last_event_id or 0):
+        yield event
+
+
+def _read_prefix(path: Path, size: int, chunk: int = 1 << 16) -> Iterator[bytes]:
+    # The archive may still grow: send exactly the bytes present when the request came.
+    with path.open("rb") as f:
+        remaining = size
+        while remaining > 0:
+            data = f.read(min(chunk, remaining))
+            if not data:
+                return
+            remaining -= len(data)
+            yield data
+
+
+@router.get(
+    "/{study_id}/archive",
+    response_class=FileResponse,
+    responses={**NOT_FOUND_RESPONSE,
+               200: {"content": {MCAP_MEDIA_TYPE: {}},
+                     "description": "the study's MCAP file (unfinished while running)"}},
+)
+def download_archive(study_id: StudyId, coord: CoordinatorDep) -> Response:
+    """The study's MCAP archive; while running, the part written so far."""
+    status = coord.get(study_id)
+    path = coord.archive_path(study_id)
+    filename = f"{study_id}.mcap"
+    if not path.is_file():
+        raise HTTPException(404, f"study {study_id} has no archive yet")
+    if status.status in FINAL_STATES:
+        return FileResponse(path, media_type=MCAP_MEDIA_TYPE, filename=filename)
+    size = path.stat().st_size
+    return StreamingResponse(
+        _read_prefix(path, size), media_type=MCAP_MEDIA_TYPE,
+        headers={"Content-Length": str(size),
+                 "Content-Disposition": f'attachment; filename="{filename}"'},
+    )

@@ -1,0 +1,54 @@
+"""Flatten a results document into one CSV table: a row per (variant, frequency)."""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+# Keys whose lists describe the inputs, not per-frequency outputs.
+_SKIP = frozenset({"parameters", "params", "resolved", "request", "outputs", "transfer_z"})
+
+
+def _per_frequency(obj: Any, prefix: str, nf: int) -> Iterator[tuple[str, list[Any]]]:
+    """Yield (column, values) for every list of length ``nf`` of scalars under ``obj``."""
+    if isinstance(obj, Mapping):
+        for key, value in obj.items():
+            if key in _SKIP:
+                continue
+            yield from _per_frequency(value, f"{prefix}.{key}" if prefix else str(key), nf)
+    elif isinstance(obj, list):
+        if len(obj) == nf and all(v is None or isinstance(v, int | float | str) for v in obj):
+            yield prefix, obj
+        elif all(isinstance(v, Mapping | list) for v in obj):
+            for i, item in enumerate(obj):
+                label = item.get("z") if isinstance(item, Mapping) else None
+                name = f"{prefix}[{label if label is not None else i}]"
+                yield from _per_frequency(item, name, nf)
+
+
+def results_csv(document: Mapping[str, Any]) -> str:
+    """CSV text with columns ``variant``, ``frequency_hz`` and every per-frequency array.
+
+    Complex arrays stored as ``{"re": [...], "im": [...]}`` become ``<name>.re`` and
+    ``<name>.im``; lists of per-point objects are indexed by their ``z`` (m) when they have one.
+    """
+    header: dict[str, None] = {"variant": None, "frequency_hz": None}
+    rows: list[dict[str, Any]] = []
+    for index, variant in enumerate(document.get("variants", [])):
+        freqs = variant.get("frequency_hz") or []
+        label = variant.get("content_hash") or variant.get("id") or index
+        columns = [(name, values) for name, values in _per_frequency(variant, "", len(freqs))
+                   if name != "frequency_hz"]
+        for name, _ in columns:
+            header.setdefault(name, None)
+        for i, f in enumerate(freqs):
+            row = {"variant": label, "frequency_hz": f}
+            row.update({name: values[i] for name, values in columns})
+            rows.append(row)
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=list(header), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return out.getvalue()

@@ -1,0 +1,262 @@
+"""HTTP client of the railsweep API: submit, poll, stream events, fetch results and archives."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import httpx
+
+log = logging.getLogger(__name__)
+
+FINAL_STATES = frozenset({"done", "failed", "cancelled"})
+
+
+class ApiError(RuntimeError):
+    """The API answered with an error; ``problem`` holds its problem+json body."""
+
+    def __init__(self, status: int, problem: Mapping[str, Any]) -> None:
+        self.status = status
+        self.problem = dict(problem)
+        detail = problem.get("detail") or problem.get("title") or ""
+        super().__init__(f"HTTP {status}: {detail}")
+
+
+class NotFound(ApiError, LookupError):
+    """404: no such study (or no archive/plot for it yet)."""
+
+
+class Unauthorized(ApiError, PermissionError):
+    """401: pass the server's RAILSWEEP_API_TOKEN as ``token``."""
+
+
+class Conflict(ApiError):
+    """409: an Idempotency-Key reused with a different body."""
+
+
+class InvalidRequest(ApiError, ValueError):
+    """422: the study document is invalid; ``errors`` lists each field path and reason."""
+
+    @property
+    def errors(self) -> list[dict[str, Any]]:
+        return list(self.problem.get("errors") or [])
+
+
+_ERRORS: dict[int, type[ApiError]] = {
+    401: Unauthorized, 404: NotFound, 409: Conflict, 422: InvalidRequest,
+}
+
+
+@dataclass(frozen=True)
+class SseEvent:
+    """One Server-Sent Event: ``id`` (str or None), ``event`` type and raw ``data`` text."""
+
+    id: str | None
+    event: str
+    data: str
+
+    def json(self) -> Any:
+        """The data field decoded as JSON."""
+        return json.loads(self.data)
+
+
+def parse_sse(lines: Iterable[str]) -> Iterator[SseEvent]:
+    """Events from text/event-stream lines (line terminators already removed), per WHATWG.
+
+    Comments (``:``) are skipped; ``data`` lines are joined with newlines; a block without data
+    dispatches nothing; the last ``id`` seen carries over to later events, as in EventSource.
+    """
+    last_id: str | None = None
+    event = ""
+    data: list[str] = []
+    for line in lines:
+        if line == "":
+            if data:
+                yield SseEvent(id=last_id, event=event or "message", data="\n".join(data))
+            event, data = "", []
+            continue
+        if line.startswith(":"):
+            continue
+        name, sep, value = line.partition(":")
+        if sep and value.startswith(" "):
+            value = value[1:]
+        if name == "data":
+            data.append(value)
+        elif name == "event":
+            event = value
+        elif name == "id" and "\0" not in value:
+            last_id = value
+        # "retry" and unknown fields: nothing to do for a non-reconnecting reader.
+
+
+class Client:
+    """Synchronous client of one railsweep server, e.g. ``Client("http://127.0.0.1:8000")``.
+
+    Use as a context manager (or call ``close()``). Methods return the decoded JSON bodies and
+    raise ApiError subclasses (NotFound, Unauthorized, Conflict, InvalidRequest) on errors.
+    """
+
+    def __init__(self, base_url: str, token: str | None = None, timeout: float = 30.0,
+                 transport: httpx.BaseTransport | None = None) -> None:
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self._http = httpx.Client(base_url=base_url.rstrip("/"), headers=headers,
+                                  timeout=timeout, transport=transport)
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the connection pool."""
+        self._http.close()
+
+    # -- plumbing
+    @staticmethod
+    def _raise_for(response: httpx.Response) -> None:
+        if response.is_success:
+            return
+        try:
+            problem = response.json()
+        except ValueError:
+            problem = {"title": response.reason_phrase, "detail": response.text[:500]}
+        if not isinstance(problem, dict):
+            problem = {"detail": str(problem)}
+        raise _ERRORS.get(response.status_code, ApiError)(response.status_code, problem)
+
+    def _request(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
+        response = self._http.request(method, path, **kwargs)
+        self._raise_for(response)
+        return response
+
+    # -- studies
+    def submit(self, study: Mapping[str, Any] | Any, idempotency_key: str | None = None
+               ) -> dict[str, Any]:
+        """Submit a study document (dict or StudyRequest); returns its status (202)."""
+        body = study.model_dump(mode="json") if hasattr(study, "model_dump") else dict(study)
+        headers = {"Idempotency-Key": idempotency_key} if idempotency_key else {}
+        return self._request("POST", "/v1/studies", json=body, headers=headers).json()
+
+    def get(self, study_id: str) -> dict[str, Any]:
+        """The study's status: status, chunks_done, chunks_total, eta_seconds, error."""
+        return self._request("GET", f"/v1/studies/{study_id}").json()
+
+    status = get
+
+    def list(self, status: str | None = None, tag: str | None = None, offset: int = 0,
+             limit: int = 50) -> dict[str, Any]:
+        """One page ``{"data": [...], "count": total}`` of studies, filtered by status and tag."""
+        params: dict[str, Any] = {"offset": offset, "limit": limit}
+        if status is not None:
+            params["status"] = status
+        if tag is not None:
+            params["tag"] = tag
+        return self._request("GET", "/v1/studies", params=params).json()
+
+    def cancel(self, study_id: str) -> dict[str, Any]:
+        """Cancel a study; returns its status."""
+        return self._request("DELETE", f"/v1/studies/{study_id}").json()
+
+    def results(self, study_id: str) -> dict[str, Any]:
+        """The results document (partial while the study runs)."""
+        return self._request("GET", f"/v1/studies/{study_id}/results").json()
+
+    def results_csv(self, study_id: str) -> str:
+        """The results as CSV text: one row per variant and frequency."""
+        return self._request("GET", f"/v1/studies/{study_id}/results",
+                             params={"format": "csv"}).text
+
+    def download_archive(self, study_id: str, dest: str | Path) -> Path:
+        """Stream the study's MCAP archive to ``dest``; returns the path."""
+        dest = Path(dest)
+        with self._http.stream("GET", f"/v1/studies/{study_id}/archive") as response:
+            if not response.is_success:
+                response.read()
+                self._raise_for(response)
+            with dest.open("wb") as f:
+                for chunk in response.iter_bytes():
+                    f.write(chunk)
+        return dest
+
+    def plot(self, study_id: str, quantity: str) -> bytes:
+        """A standard plot of the study as PNG bytes (e.g. quantity="receptance")."""
+        return self._request("GET", f"/v1/studies/{study_id}/plots/{quantity}.png").content
+
+    def events(self, study_id: str, last_event_id: str | int | None = None,
+               reconnect: bool = True) -> Iterator[SseEvent]:
+        """The study's Server-Sent Events from after ``last_event_id`` until it is final.
+
+        A dropped connection is resumed with Last-Event-ID, so each event arrives exactly once.
+        """
+        last = None if last_event_id is None else str(last_event_id)
+        while True:
+            headers = {"Accept": "text/event-stream"}
+            if last is not None:
+                headers["Last-Event-ID"] = last
+            try:
+                with self._http.stream("GET", f"/v1/studies/{study_id}/events", headers=headers,
+                                       timeout=httpx.Timeout(self._http.timeout.connect,
+                                                             read=None)) as response:
+                    if not response.is_success:
+                        response.read()
+                        self._raise_for(response)
+                    for event in parse_sse(response.iter_lines()):
+                        last = event.id if event.id is not None else last
+                        yield event
+                return
+            except (httpx.RemoteProtocolError, httpx.ReadError) as exc:
+                if not reconnect:
+                    raise
+                log.info("event stream of %s dropped (%s); resuming after %s", study_id, exc, last)
+
+    def wait(self, study_id: str, timeout: float | None = None) -> dict[str, Any]:
+        """Block until the study is final (following its event stream); returns its status.
+
+        Raises TimeoutError if ``timeout`` seconds pass first.
+        """
+        deadline = None if timeout is None else time.monotonic() + timeout
+        status = self.get(study_id)
+        last: str | None = None
+        while status["status"] not in FINAL_STATES:
+            # The stream ends when the study is final; a time-bounded read checks the deadline.
+            remaining = None if deadline is None else deadline - time.monotonic()
+            if remaining is not None and remaining <= 0:
+                raise TimeoutError(f"study {study_id} not final after {timeout} s "
+                                   f"({status['chunks_done']}/{status['chunks_total']} chunks)")
+            try:
+                with self._http.stream(
+                    "GET", f"/v1/studies/{study_id}/events",
+                    headers={"Last-Event-ID": last} if last else {},
+                    timeout=httpx.Timeout(self._http.timeout.connect, read=remaining),
+                ) as response:
+                    self._raise_for_stream(response)
+                    for event in parse_sse(response.iter_lines()):
+                        last = event.id or last
+            except httpx.ReadTimeout:
+                pass
+            except (httpx.RemoteProtocolError, httpx.ReadError) as exc:
+                log.info("event stream of %s dropped (%s); resuming", study_id, exc)
+            status = self.get(study_id)
+        return status
+
+    def _raise_for_stream(self, response: httpx.Response) -> None:
+        if not response.is_success:
+            response.read()
+            self._raise_for(response)
+
+    # -- workers and health
+    def workers(self) -> dict[str, Any]:
+        """``{"data": [...], "count": n}`` of the live workers."""
+        return self._request("GET", "/v1/workers").json()
+
+    def ready(self) -> bool:
+        """True when /readyz answers 200."""
+        return self._http.get("/readyz").status_code == 200
