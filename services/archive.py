@@ -285,8 +285,8 @@ def read_archive(path: str | os.PathLike[str]) -> ArchivedStudy:
 def scan_archive_dir(archive_dir: str | os.PathLike[str]) -> list[ArchivedStudy]:
     """Every readable archive in `archive_dir` (sorted by start time), skipping other files.
 
-    A file named ``<valid study id>.mcap`` that cannot be read is logged and skipped; leftovers of an
-    interrupted rewrite (``*.mcap.rewrite``) are ignored (the original is intact).
+    A file named ``<valid study id>.mcap`` that cannot be read is logged and skipped; leftovers
+    of an interrupted rewrite (``*.mcap.rewrite``) are ignored (the original is intact).
     """
     root = Path(archive_dir)
     if not root.is_dir():

@@ -160,7 +160,7 @@ def test_mcap_reader_sees_schemas_channels_counts_and_summary(tmp_path: Path) ->
         # one MCAP chunk per flushed message: a crash loses at most the message in flight
         assert len(summary.chunk_indexes) == 10
         seen = 0
-        for schema, channel, message in reader.iter_messages():
+        for schema, _channel, message in reader.iter_messages():
             assert schema is not None
             jsonschema.validate(json.loads(message.data), json.loads(schema.data))
             assert before <= message.log_time <= after  # ns since the epoch

@@ -1,0 +1,137 @@
+"""Replay of an archive: the description, the publish schedule, and re-publishing on real zenoh."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import queue
+import socket
+import time
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from schemas.keys import Keys
+from schemas.messages import ChunkResult, StudySummary
+from services.archive import ArchivedStudy, ArchiveWriter, archive_path, read_archive
+from services.bus import open_session
+from services.replay import describe, main, publish, schedule
+from tests.services.test_archive import REQUEST, VARIANTS, assert_bitwise, chunk_arrays, result
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def archived(tmp_path: Path) -> ArchivedStudy:
+    sid = uuid.uuid4().hex
+    with ArchiveWriter.create(tmp_path, sid, REQUEST, VARIANTS, ["c0", "c1", "c2"]) as w:
+        for i in range(3):
+            w.write_chunk(result(sid, f"c{i}", i), f"v{i % 2}")
+        w.finish(StudySummary(study_id=sid, status="done", chunks_done=3, chunks_total=3,
+                              elapsed_s=2.5, workers=["w1"]))
+    return read_archive(archive_path(tmp_path, sid))
+
+
+def with_log_times(study: ArchivedStudy, seconds: list[float]) -> ArchivedStudy:
+    """The study with its chunks' log times set to `seconds` after its start."""
+    chunks = {}
+    for (cid, chunk), s in zip(sorted(study.chunks.items()), seconds, strict=True):
+        chunks[cid] = dataclasses.replace(chunk, log_time_ns=study.start_ns + int(s * 1e9))
+    return dataclasses.replace(study, chunks=chunks)
+
+
+@pytest.fixture
+def router() -> Iterator[tuple[zenoh.Session, str]]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with open_session("router", listen=[endpoint]) as session:
+        yield session, endpoint
+
+
+def test_describe_names_study_chunks_and_summary(archived: ArchivedStudy) -> None:
+    text = describe(archived)
+    assert archived.study_id in text and "archive test" in text
+    assert "chunks archived: 3/3" in text and "(finished)" in text
+    assert "summary: done, 3/3 chunks, elapsed 2.500 s, workers: w1" in text
+
+
+def test_describe_unfinished_archive(tmp_path: Path) -> None:
+    sid = uuid.uuid4().hex
+    with ArchiveWriter.create(tmp_path, sid, REQUEST, VARIANTS) as w:
+        w.write_chunk(result(sid, "c0", 0), "v0")
+    text = describe(read_archive(archive_path(tmp_path, sid)))
+    assert "unfinished (resumable)" in text and "summary: none" in text
+
+
+def test_schedule_keeps_spacing_divided_by_speed(archived: ArchivedStudy) -> None:
+    study = with_log_times(archived, [1.0, 2.0, 4.0])
+    assert [s.delay_s for s in schedule(study, 1.0)] == [0.0, 1.0, 3.0]
+    assert [s.delay_s for s in schedule(study, 4.0)] == [0.0, 0.25, 0.75]
+    assert [s.delay_s for s in schedule(study, None)] == [0.0, 0.0, 0.0]
+    assert [s.chunk.chunk_id for s in schedule(study)] == ["c0", "c1", "c2"]
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="speed"):
+            schedule(study, bad)
+
+
+def test_publish_sends_every_chunk_bitwise_at_pace(archived: ArchivedStudy,
+                                                   router: tuple[zenoh.Session, str]) -> None:
+    session, endpoint = router
+    keys = Keys(f"t{uuid.uuid4().hex[:8]}")
+    got: queue.Queue[tuple[float, str, bytes]] = queue.Queue()
+    study = with_log_times(archived, [0.0, 1.0, 3.0])
+    with session.declare_subscriber(
+            keys.results(study.study_id),
+            lambda s: got.put((time.monotonic(), str(s.key_expr), s.payload.to_bytes()))):
+        with open_session("client", connect=[endpoint]) as client:
+            # wait until the router knows the subscriber (a put before that would be missed)
+            probe = keys.result(study.study_id, "probe")
+            deadline = time.monotonic() + 10
+            while True:
+                client.put(probe, b"")
+                try:
+                    item = got.get(timeout=0.2)
+                    if item[1] == probe:
+                        break
+                except queue.Empty:
+                    assert time.monotonic() < deadline, "subscriber never matched"
+            start = time.monotonic()
+            assert publish(study, client, keys, speed=10.0) == 3
+        received = [got.get(timeout=10) for _ in range(3)]
+    assert [key for _, key, _ in received] == [keys.result(study.study_id, f"c{i}")
+                                                for i in range(3)]
+    offsets = [t - start for t, _, _ in received]
+    assert offsets[1] >= 0.1 - 0.02 and offsets[2] >= 0.3 - 0.02  # never early
+    assert offsets[2] < 2.0
+    for i, (_, _, payload) in enumerate(received):
+        msg = ChunkResult.from_bytes(payload)
+        assert (msg.study_id, msg.chunk_id, msg.worker_id) == (study.study_id, f"c{i}", "w1")
+        for name, arr in chunk_arrays(i).items():
+            assert_bitwise(msg.arrays[name], arr)
+
+
+def test_replay_main_prints_description(archived: ArchivedStudy,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    args = argparse.Namespace(archive_file=archived.path, plot=None, json=False, publish=False,
+                              speed=None)
+    assert main(args) == 0
+    assert describe(archived) in capsys.readouterr().out
+
+
+def test_replay_main_reports_missing_and_bad_files(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"nothing like mcap")
+    for path in (tmp_path / "absent.mcap", junk):
+        args = argparse.Namespace(archive_file=path, plot=None, json=False, publish=False,
+                                  speed=None)
+        assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "no such archive" in err and "not an MCAP file" in err
+
