@@ -24,7 +24,8 @@ class CondensedAbsorber:
     k1, k2, k3: complex spring stiffnesses (N/m). quad_z, quad_w: quadrature nodes/weights (m) along
     the bar; field (2, nf, nq, Mp): bar displacement at quad_z per unit force at each station.
     rigid (2, 2, nq): the two rigid-body mode shapes (mass-normalised) of each bar at quad_z;
-    rigid_at_stations (2, 2, Mp).
+    rigid_at_stations (2, 2, Mp). gram, gram_bending (2, nf, Mp, Mp): Hermitian forms with
+    integral of |U|^2 along a bar = P^H gram P for station loads P (whole field, bending part).
     """
 
     omega: np.ndarray
@@ -40,6 +41,8 @@ class CondensedAbsorber:
     rigid: np.ndarray
     rigid_at_stations: np.ndarray
     mass_per_length: tuple[float, float]
+    gram: np.ndarray
+    gram_bending: np.ndarray
 
 
 def _bar_quadrature(length: float, stations: np.ndarray, per_interval: int = 6):
@@ -81,11 +84,18 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
     f2 = bars.receptance(absorber.upper, length, w, qz, xs, absorber.model)
     rig = np.stack([bars.mode_shapes(b, length, 2, qz) for b in (absorber.bottom, absorber.upper)])
     rig_s = np.stack([bars.mode_shapes(b, length, 2, xs) for b in (absorber.bottom, absorber.upper)])
+    field = np.stack([f1, f2])
+    # bending part of the field: remove the rigid-body modal part, sum_n W_n(z) W_n(z_j) / (0 - w^2)
+    rigid_part = -np.einsum("bnq,bnj->bqj", rig, rig_s)[:, None] / (w**2)[None, :, None, None]
+    bend = field - rigid_part
+    gram = np.einsum("q,bfqi,bfqj->bfij", qw, np.conj(field), field)
+    gram_b = np.einsum("q,bfqi,bfqj->bfij", qw, np.conj(bend), bend)
     return CondensedAbsorber(
         omega=w, stations=xs, k1=k1, k2=k2, k3=k3, stiffness=stiff,
-        transfer=np.stack([t1, t2], axis=1), quad_z=qz, quad_w=qw, field=np.stack([f1, f2]),
+        transfer=np.stack([t1, t2], axis=1), quad_z=qz, quad_w=qw, field=field,
         rigid=rig, rigid_at_stations=rig_s,
-        mass_per_length=(absorber.bottom.mass_per_length, absorber.upper.mass_per_length))
+        mass_per_length=(absorber.bottom.mass_per_length, absorber.upper.mass_per_length),
+        gram=gram, gram_bending=gram_b)
 
 
 @dataclass(frozen=True)
@@ -107,23 +117,27 @@ class BarResponse:
 
 def bar_response(ca: CondensedAbsorber, u_rail: np.ndarray) -> BarResponse:
     """Bars' response for rail displacements `u_rail` (nf, Ma, Mp) at every absorber's stations."""
-    u1 = np.einsum("fij,faj->fai", ca.transfer[:, 0], u_rail)
-    u2 = np.einsum("fij,faj->fai", ca.transfer[:, 1], u_rail)
+    # (nf, Ma, Mp) @ (nf, Mp, Mp)^T: batched matmul is far faster than einsum here
+    u1 = u_rail @ np.swapaxes(ca.transfer[:, 0], 1, 2)
+    u2 = u_rail @ np.swapaxes(ca.transfer[:, 1], 1, 2)
     f1 = ca.k1 * (u_rail - u1)  # spring K1 force: pushes the bottom bar up
     f2 = ca.k2 * (u2 - u1)  # spring K2 force: pulls the bottom bar up, the upper bar down
     f3 = ca.k3 * (u_rail - u2)
     loads = (f1 + f2, f3 - f2)  # net force on bottom, upper bar at each station
-    w2 = ca.omega[:, None] ** 2
+    w2 = ca.omega**2
     energy, e_rig, e_bend = [], [], []
     for b, p in enumerate(loads):
-        field = np.einsum("fqj,faj->faq", ca.field[b], p)  # displacement along every bar
-        # Rigid-body part: modal coordinates q_n = sum_j W_n(z_j) P_j / (0 - w^2), n = 1, 2.
-        q = -np.einsum("nj,faj->fan", ca.rigid_at_stations[b], p) / w2[..., None]
-        rigid_field = np.einsum("fan,nq->faq", q, ca.rigid[b])
-        bend_field = field - rigid_field
-        energy.append(w2[:, 0] * np.einsum("q,faq->f", ca.quad_w, np.abs(field) ** 2))
-        e_rig.append(w2[:, 0] * np.einsum("q,faq->f", ca.quad_w, np.abs(rigid_field) ** 2))
-        e_bend.append(w2[:, 0] * np.einsum("q,faq->f", ca.quad_w, np.abs(bend_field) ** 2))
+        # Rigid-body part: modal coordinates q_n = sum_j W_n(z_j) P_j / (0 - w^2), n = 1, 2; the
+        # rigid shapes are mass-orthonormal, so its integral is (|q1|^2 + |q2|^2) / rhoA.
+        q = -(p @ ca.rigid_at_stations[b].T) / w2[:, None, None]
+        e_rig.append(w2 * np.sum(np.abs(q) ** 2, axis=(1, 2)) / ca.mass_per_length[b])
+        energy.append(w2 * _hermitian_sum(ca.gram[b], p))
+        e_bend.append(w2 * _hermitian_sum(ca.gram_bending[b], p))
     return BarResponse(u_bars=np.stack([u1, u2]), forces=np.stack([f1, f2, f3], axis=-1),
                        energy=np.stack(energy), energy_rigid=np.stack(e_rig),
                        energy_bending=np.stack(e_bend))
+
+
+def _hermitian_sum(g: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """sum over absorbers of p^H g p; g (nf, Mp, Mp), p (nf, Ma, Mp) -> (nf,) real."""
+    return np.real(np.sum(np.conj(p) * (p @ np.swapaxes(g, 1, 2)), axis=(1, 2)))

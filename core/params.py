@@ -169,7 +169,7 @@ class Track:
 
     rail: Rail = field(default_factory=Rail)
     support: Support = field(default_factory=Support)
-    sleepers_each_side: int = 100
+    sleepers_each_side: int = 150  # converged to 1e-4 within 5 spans, 40-3000 Hz (tests)
     sleeper_spacing: float = 0.6  # m
     absorber: Absorber | None = None
 

@@ -158,38 +158,52 @@ class _Layout:
         return self.index[int(round(z * _KEY))]
 
 
-def _inv2(m: np.ndarray) -> np.ndarray:
-    """Inverse of stacked 2x2 matrices (..., 2, 2)."""
-    a, b, c, d = m[..., 0, 0], m[..., 0, 1], m[..., 1, 0], m[..., 1, 1]
-    det = a * d - b * c
-    out = np.empty_like(m)
-    out[..., 0, 0], out[..., 0, 1] = d / det, -b / det
-    out[..., 1, 0], out[..., 1, 1] = -c / det, a / det
-    return out
-
-
 def _block_thomas(diag: np.ndarray, upper: np.ndarray, lower: np.ndarray,
                   rhs: np.ndarray) -> np.ndarray:
     """Solve a block-tridiagonal system with 2x2 blocks.
 
     diag (nI, nf, 2, 2), upper/lower (nI-1, nf, 2, 2) (row n, column n+1 / row n+1, column n),
     rhs (nI, nf, 2). Returns (nI, nf, 2). The blocks are dynamic stiffnesses of a damped passive
-    structure (imaginary part positive definite), so the pivots cannot vanish.
+    structure (imaginary part positive definite), so the pivots cannot vanish. The 2x2 algebra is
+    written out on contiguous per-frequency arrays: numpy's stacked matmul is slow for 2x2 blocks.
     """
     n = diag.shape[0]
-    inv = np.empty_like(diag)
-    g = np.empty_like(rhs)
-    inv[0] = _inv2(diag[0])
-    g[0] = rhs[0]
+    dg = np.ascontiguousarray(np.moveaxis(diag, 1, -1))  # (nI, 2, 2, nf)
+    up = np.ascontiguousarray(np.moveaxis(upper, 1, -1))
+    lo = np.ascontiguousarray(np.moveaxis(lower, 1, -1))
+    g = np.ascontiguousarray(np.moveaxis(rhs, 1, -1))  # (nI, 2, nf)
+    inv = np.empty_like(dg)
+    a, b, c, d = dg[0, 0, 0], dg[0, 0, 1], dg[0, 1, 0], dg[0, 1, 1]
+    det = a * d - b * c
+    inv[0, 0, 0], inv[0, 0, 1], inv[0, 1, 0], inv[0, 1, 1] = d / det, -b / det, -c / det, a / det
     for i in range(1, n):
-        m = lower[i - 1] @ inv[i - 1]
-        inv[i] = _inv2(diag[i] - m @ upper[i - 1])
-        g[i] = rhs[i] - (m @ g[i - 1][..., None])[..., 0]
-    x = np.empty_like(rhs)
-    x[-1] = (inv[-1] @ g[-1][..., None])[..., 0]
+        l00, l01, l10, l11 = lo[i - 1, 0, 0], lo[i - 1, 0, 1], lo[i - 1, 1, 0], lo[i - 1, 1, 1]
+        p = inv[i - 1]
+        m00 = l00 * p[0, 0] + l01 * p[1, 0]
+        m01 = l00 * p[0, 1] + l01 * p[1, 1]
+        m10 = l10 * p[0, 0] + l11 * p[1, 0]
+        m11 = l10 * p[0, 1] + l11 * p[1, 1]
+        u = up[i - 1]
+        a = dg[i, 0, 0] - (m00 * u[0, 0] + m01 * u[1, 0])
+        b = dg[i, 0, 1] - (m00 * u[0, 1] + m01 * u[1, 1])
+        c = dg[i, 1, 0] - (m10 * u[0, 0] + m11 * u[1, 0])
+        d = dg[i, 1, 1] - (m10 * u[0, 1] + m11 * u[1, 1])
+        det = a * d - b * c
+        inv[i, 0, 0], inv[i, 0, 1], inv[i, 1, 0], inv[i, 1, 1] = d / det, -b / det, -c / det, a / det
+        g0, g1 = g[i - 1, 0], g[i - 1, 1]
+        g[i, 0] -= m00 * g0 + m01 * g1
+        g[i, 1] -= m10 * g0 + m11 * g1
+    x = np.empty_like(g)
+    r0, r1 = g[-1, 0], g[-1, 1]
+    x[-1, 0] = inv[-1, 0, 0] * r0 + inv[-1, 0, 1] * r1
+    x[-1, 1] = inv[-1, 1, 0] * r0 + inv[-1, 1, 1] * r1
     for i in range(n - 2, -1, -1):
-        x[i] = (inv[i] @ (g[i] - (upper[i] @ x[i + 1][..., None])[..., 0])[..., None])[..., 0]
-    return x
+        u = up[i]
+        r0 = g[i, 0] - (u[0, 0] * x[i + 1, 0] + u[0, 1] * x[i + 1, 1])
+        r1 = g[i, 1] - (u[1, 0] * x[i + 1, 0] + u[1, 1] * x[i + 1, 1])
+        x[i, 0] = inv[i, 0, 0] * r0 + inv[i, 0, 1] * r1
+        x[i, 1] = inv[i, 1, 0] * r0 + inv[i, 1, 1] * r1
+    return np.moveaxis(x, -1, 1)
 
 
 def _validate(frequency_hz: np.ndarray, transfer_z: np.ndarray, z_force: float) -> None:
@@ -337,11 +351,10 @@ def _rail_energy(lay: _Layout, wv, dofs: np.ndarray, w: np.ndarray) -> np.ndarra
     inside = (lay.z[:-1] >= -half - 1e-9) & (lay.z[1:] <= half + 1e-9)
     lengths = np.diff(zk)
     total = np.zeros(w.size)
+    u_phi = np.swapaxes(dofs, 0, 1)  # (nf, nnodes, 2)
     for lk in np.unique(lengths[inside]):
         segs = np.nonzero(inside & (lengths == lk))[0]
-        length = lk / _KEY
-        h, _ = timoshenko.segment_basis(wv, length)
-        ends = np.concatenate([dofs[segs], dofs[segs + 1]], axis=-1)  # (ns, nf, 4)
-        coef = np.linalg.solve(h[None], ends[..., None])[..., 0]
-        total += timoshenko.segment_mean_square_integral(wv, length, coef).sum(axis=0)
+        q = timoshenko.segment_energy_form(wv, lk / _KEY)  # (nf, 4, 4) Hermitian
+        ends = np.concatenate([u_phi[:, segs], u_phi[:, segs + 1]], axis=-1)  # (nf, ns, 4)
+        total += np.real(np.sum((ends @ np.swapaxes(q, 1, 2)) * np.conj(ends), axis=(1, 2)))
     return w**2 * total

@@ -150,20 +150,17 @@ def segment_field(wv: RailWaves, length: float, dofs: np.ndarray, z: np.ndarray)
     return np.sum(coef[:, None, :2] * left + coef[:, None, 2:] * right, axis=-1)
 
 
-def segment_mean_square_integral(wv: RailWaves, length: float, coef: np.ndarray) -> np.ndarray:
-    """Exact integral over [0, L] of |u(z)|^2 (m^3 per N^2), from wave amplitudes `coef` (..., nf, 4).
-
-    u = sum_k c_k exp(s_k z + t_k) with s = (-lam1, -lam2, lam1, lam2), t = (0, 0, -lam L, -lam L).
-    """
+def segment_energy_form(wv: RailWaves, length: float) -> np.ndarray:
+    """Hermitian Q (nf, 4, 4) with integral over the segment of |u|^2 = d^H Q d for end DOFs d."""
+    h, _ = segment_basis(wv, length)
+    hinv = np.linalg.inv(h)  # 4x4 change of basis, reused for every segment of this length
     lam = wv.lam
-    s = np.concatenate([-lam, lam], axis=-1)  # (nf, 4)
+    s = np.concatenate([-lam, lam], axis=-1)
     t = np.concatenate([np.zeros_like(lam), -lam * length], axis=-1)
-    # integral of exp((s_i + conj s_j) z + t_i + conj t_j) over [0, L]
-    sig = s[:, :, None] + np.conj(s)[:, None, :]
-    tau = t[:, :, None] + np.conj(t)[:, None, :]
+    sig = np.conj(s)[:, :, None] + s[:, None, :]
+    tau = np.conj(t)[:, :, None] + t[:, None, :]
     small = np.abs(sig * length) < 1e-8
     sig_safe = np.where(small, 1.0, sig)
     integ = np.where(small, length * np.exp(tau),
                      (np.exp(sig_safe * length + tau) - np.exp(tau)) / sig_safe)
-    val = np.einsum("...i,...ij,...j->...", coef, integ, np.conj(coef))
-    return np.real(val)
+    return np.conj(np.swapaxes(hinv, 1, 2)) @ integ @ hinv
