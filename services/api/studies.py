@@ -14,9 +14,10 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, StreamingResponse
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from pydantic import ValidationError
-from schemas.study import StudyRequest
 
 from schemas.status import FINAL_STATES, StudyState, StudyStatus
+from schemas.study import StudyRequest
+from services import plots
 from services.api.deps import CoordinatorDep, StudyId
 from services.api.models import Page
 from services.api.problems import NOT_FOUND_RESPONSE, PROBLEM_MEDIA_TYPE, Problem
@@ -207,3 +208,24 @@ def download_archive(study_id: StudyId, coord: CoordinatorDep) -> Response:
         headers={"Content-Length": str(size),
                  "Content-Disposition": f'attachment; filename="{filename}"'},
     )
+
+
+@router.get(
+    "/{study_id}/plots/{quantity}.png",
+    response_class=Response,
+    responses={**NOT_FOUND_RESPONSE,
+               200: {"content": {"image/png": {}},
+                     "description": "a standard plot of the results so far (PNG)"}},
+)
+def get_plot(study_id: StudyId, quantity: str, coord: CoordinatorDep) -> Response:
+    """One standard plot (receptance, transfer_receptance, decay_rate, decay_rate_bands, energy,
+    rigid_bending, noise_reduction) of every variant, as PNG; 404 if the study lacks its data."""
+    if quantity not in plots.QUANTITIES:
+        raise HTTPException(404, f"unknown plot {quantity!r}; choose one of "
+                                 f"{', '.join(plots.QUANTITIES)}")
+    document = coord.results(study_id)
+    try:
+        png = plots.plot_quantity(document, quantity)
+    except plots.QuantityUnavailable as exc:
+        raise HTTPException(404, str(exc)) from exc
+    return Response(png, media_type="image/png")

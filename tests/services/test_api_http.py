@@ -1,0 +1,235 @@
+"""HTTP behaviour of the API that needs no computation: problem+json errors, auth, body cap, ids.
+
+One router + coordinator (no workers) serves several apps built over it, each on its own
+ephemeral loopback port via real uvicorn.
+"""
+
+from __future__ import annotations
+
+import socket
+from collections.abc import Iterator
+
+import httpx
+import pytest
+from pydantic import SecretStr
+
+from services.api.main import create_app
+from services.server import running
+from tests.services.test_api_support import (
+    PROBLEM_JSON,
+    LiveService,
+    live_service,
+    service_settings,
+    small_study,
+)
+
+TOKEN = "s3cr3t-token-\u00e9"  # non-ASCII on purpose: compared as bytes
+BODY_CAP = 4096
+
+
+@pytest.fixture(scope="module")
+def svc(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveService]:
+    archive = tmp_path_factory.mktemp("archive")
+    with live_service(service_settings(archive, workers=0, max_body_bytes=BODY_CAP)) as service:
+        yield service
+
+
+@pytest.fixture()
+def http(svc: LiveService) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=svc.url, timeout=10) as client:
+        yield client
+
+
+@pytest.fixture(scope="module")
+def token_url(svc: LiveService) -> Iterator[str]:
+    settings = svc.settings.model_copy(update={"api_token": SecretStr(TOKEN)})
+    with running(create_app(settings, svc.coordinator)) as url:
+        yield url
+
+
+def assert_problem(response: httpx.Response, status: int) -> dict:
+    assert response.status_code == status, response.text
+    assert response.headers["content-type"].startswith(PROBLEM_JSON)
+    body = response.json()
+    assert body["status"] == status
+    assert body["title"]
+    assert "type" in body
+    return body
+
+
+# -- 404 ----------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("path", ["", "/results", "/events", "/archive", "/plots/receptance.png"])
+def test_unknown_study_is_404_problem(http: httpx.Client, path: str) -> None:
+    body = assert_problem(http.get(f"/v1/studies/doesnotexist0{path}"), 404)
+    assert body["instance"] == f"/v1/studies/doesnotexist0{path}"
+
+
+def test_cancel_unknown_study_is_404(http: httpx.Client) -> None:
+    assert_problem(http.delete("/v1/studies/doesnotexist0"), 404)
+
+
+@pytest.mark.parametrize("bad_id", ["..", "a.b", "-leading-dash", "x" * 65, "%2E%2E%2Fetc",
+                                    "a%00b", "%E2%82%AC"])
+def test_ids_outside_the_pattern_are_404_not_422(http: httpx.Client, bad_id: str) -> None:
+    assert_problem(http.get(f"/v1/studies/{bad_id}/archive"), 404)
+
+
+def test_unknown_route_is_problem_json(http: httpx.Client) -> None:
+    assert_problem(http.get("/v1/nothing-here"), 404)
+
+
+def test_wrong_method_is_405_problem(http: httpx.Client) -> None:
+    assert_problem(http.put("/v1/studies"), 405)
+
+
+# -- 422 ----------------------------------------------------------------------------------------
+
+def test_invalid_study_lists_each_field_path(http: httpx.Client) -> None:
+    doc = small_study()
+    doc["frequencies"] = {"start": -5, "stop": 3000, "count": 10, "spacing": "log"}
+    doc["pad"] = {"stiffness": "stiff"}
+    body = assert_problem(http.post("/v1/studies", json=doc), 422)
+    fields = {e["field"] for e in body["errors"]}
+    assert any(f.startswith("body.pad.stiffness") for f in fields), fields
+    assert any(f.startswith("body.frequencies") for f in fields), fields
+    assert all(e["message"] for e in body["errors"])
+
+
+def test_malformed_json_is_422_with_body_location(http: httpx.Client) -> None:
+    response = http.post("/v1/studies", content=b'{"name": ', headers={"content-type":
+                                                                        "application/json"})
+    body = assert_problem(response, 422)
+    assert body["errors"][0]["field"].startswith("body")
+
+
+@pytest.mark.parametrize("query", ["status=sleeping", "limit=0", "limit=100000", "offset=-1"])
+def test_bad_list_query_is_422_naming_the_parameter(http: httpx.Client, query: str) -> None:
+    body = assert_problem(http.get(f"/v1/studies?{query}"), 422)
+    assert body["errors"][0]["field"] == "query." + query.split("=")[0]
+
+
+def test_bad_last_event_id_is_422(http: httpx.Client) -> None:
+    body = assert_problem(http.get("/v1/studies/doesnotexist0/events",
+                                   headers={"Last-Event-ID": "abc"}), 422)
+    assert body["errors"][0]["field"] == "header.last-event-id"
+
+
+# -- 413 ----------------------------------------------------------------------------------------
+
+def test_declared_oversize_body_is_413(http: httpx.Client) -> None:
+    response = http.post("/v1/studies", content=b"x" * (BODY_CAP + 1),
+                         headers={"content-type": "application/json"})
+    body = assert_problem(response, 413)
+    assert str(BODY_CAP) in body["detail"]
+
+
+def test_chunked_oversize_body_is_413(http: httpx.Client) -> None:
+    def chunks() -> Iterator[bytes]:
+        for _ in range(BODY_CAP // 512 + 4):
+            yield b" " * 512
+
+    response = http.post("/v1/studies", content=chunks(),
+                         headers={"content-type": "application/json"})
+    assert "content-length" not in response.request.headers
+    assert_problem(response, 413)
+
+
+def _raw_exchange(url: str, head: bytes, body: bytes) -> bytes:
+    """Send a request head and part of a body on a raw socket; return the status line."""
+    host, port = url.removeprefix("http://").split(":")
+    with socket.create_connection((host, int(port)), timeout=10) as sock:
+        sock.sendall(head + body)
+        reply = sock.recv(65536)
+    return reply.split(b"\r\n", 1)[0]
+
+
+def test_oversize_content_length_is_refused_before_any_body_arrives(svc: LiveService) -> None:
+    head = (b"POST /v1/studies HTTP/1.1\r\nHost: t\r\nContent-Type: application/json\r\n"
+            b"Content-Length: 100000000\r\n\r\n")
+    # No body is ever sent: an answer at all proves the server did not wait to read it.
+    assert _raw_exchange(svc.url, head, b"").startswith(b"HTTP/1.1 413")
+
+
+def test_streamed_body_is_refused_once_past_the_cap(svc: LiveService) -> None:
+    head = (b"POST /v1/studies HTTP/1.1\r\nHost: t\r\nContent-Type: application/json\r\n"
+            b"Transfer-Encoding: chunked\r\n\r\n")
+    piece = b" " * 1024
+    chunked = b"".join(b"400\r\n" + piece + b"\r\n" for _ in range(BODY_CAP // 1024 + 1))
+    # The terminating 0-chunk is never sent: the body is still streaming when refused.
+    assert _raw_exchange(svc.url, head, chunked).startswith(b"HTTP/1.1 413")
+
+
+def test_body_at_the_cap_is_not_refused(http: httpx.Client) -> None:
+    doc = small_study()
+    raw = httpx.Request("POST", "/", json=doc).content
+    padded = raw + b" " * (BODY_CAP - len(raw))
+    assert len(padded) == BODY_CAP
+    response = http.post("/v1/studies", content=padded,
+                         headers={"content-type": "application/json"})
+    assert response.status_code == 202, response.text
+
+
+# -- 401 ----------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("path", ["/v1/studies", "/v1/workers", "/v1/studies/doesnotexist0",
+                                  "/openapi.json", "/docs", "/v1/nothing-here"])
+@pytest.mark.parametrize("auth", [None, "Bearer wrong", f"Basic {TOKEN}", "Bearer", TOKEN])
+def test_missing_or_wrong_token_is_401(token_url: str, path: str, auth: str | None) -> None:
+    headers = {} if auth is None else {"Authorization": auth.encode()}
+    response = httpx.get(token_url + path, headers=headers)
+    assert_problem(response, 401)
+    assert response.headers["www-authenticate"].startswith("Bearer")
+    assert TOKEN not in response.text
+
+
+def test_oversize_body_without_token_is_401(token_url: str) -> None:
+    response = httpx.post(token_url + "/v1/studies", content=b"x" * (BODY_CAP + 1))
+    assert_problem(response, 401)
+
+
+@pytest.mark.parametrize("path", ["/healthz", "/readyz"])
+def test_health_checks_are_open(token_url: str, path: str) -> None:
+    assert httpx.get(token_url + path).status_code == 200
+
+
+def test_right_token_is_let_through(token_url: str) -> None:
+    headers = {"Authorization": b"Bearer " + TOKEN.encode()}
+    response = httpx.get(token_url + "/v1/studies", headers=headers)
+    assert response.status_code == 200
+    assert response.json()["count"] >= 0
+    spec = httpx.get(token_url + "/openapi.json", headers=headers).json()
+    assert "HTTPBearer" in spec["components"]["securitySchemes"]
+
+
+def test_no_token_configured_means_open(http: httpx.Client) -> None:
+    assert http.get("/v1/studies").status_code == 200
+    assert "securitySchemes" not in http.get("/openapi.json").json().get("components", {})
+
+
+# -- health and the document --------------------------------------------------------------------
+
+def test_healthz_and_readyz(http: httpx.Client) -> None:
+    assert http.get("/healthz").json() == {"status": "ok"}
+    ready = http.get("/readyz").json()
+    assert ready["status"] == "ready"
+    assert ready["workers"] == 0
+
+
+def test_readyz_is_503_without_a_running_coordinator(svc: LiveService) -> None:
+    # Before its lifespan has run an app has no coordinator: probe it in-process (TestClient
+    # outside a `with` block never runs the lifespan).
+    from starlette.testclient import TestClient
+
+    client = TestClient(create_app(svc.settings, svc.coordinator))
+    assert_problem(client.get("/readyz"), 503)
+    assert client.get("/healthz").status_code == 200
+
+
+def test_openapi_documents_every_endpoint(http: httpx.Client) -> None:
+    paths = http.get("/openapi.json").json()["paths"]
+    for path in ("/v1/studies", "/v1/studies/{study_id}", "/v1/studies/{study_id}/results",
+                 "/v1/studies/{study_id}/events", "/v1/studies/{study_id}/archive",
+                 "/v1/studies/{study_id}/plots/{quantity}.png", "/v1/workers", "/healthz",
+                 "/readyz"):
+        assert path in paths, path
