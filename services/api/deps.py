@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import re
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Path, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
+from services.archive_records import InvalidStudyId, check_study_id
 from services.coordinator import Coordinator, StudyNotFound
 from services.settings import Settings
-
-# Server-generated study ids: anything else is unknown (404) and never reaches the filesystem.
-STUDY_ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
 
 # Enforcement lives in BearerAuthMiddleware (it also covers /docs and unknown paths); this scheme
 # only documents the requirement in the OpenAPI document.
@@ -44,10 +41,14 @@ def documented_bearer(
 def study_id(
     study_id: Annotated[str, Path(description="server-generated study id")],
 ) -> str:
-    """A syntactically valid study id, else 404 (StudyNotFound)."""
-    if STUDY_ID_PATTERN.fullmatch(study_id) is None:
-        raise StudyNotFound(study_id)
-    return study_id
+    """A server-generated study id (hex or UUID), else 404: other text never names a file."""
+    try:
+        # check_study_id's `$` would accept one trailing newline: refuse any whitespace first.
+        if study_id != "".join(study_id.split()):
+            raise InvalidStudyId(f"study id {study_id!r:.80} contains whitespace")
+        return check_study_id(study_id)
+    except InvalidStudyId as exc:
+        raise StudyNotFound(study_id) from exc
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]

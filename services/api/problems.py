@@ -13,7 +13,12 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from services.coordinator import IdempotencyConflict, StudyLimitExceeded, StudyNotFound
+from services.coordinator import (
+    CoordinatorNotRunning,
+    IdempotencyConflict,
+    StudyLimitExceeded,
+    StudyNotFound,
+)
 
 log = logging.getLogger(__name__)
 
@@ -116,9 +121,15 @@ async def _idempotency(request: Request, exc: Exception) -> JSONResponse:
                             instance=request.url.path)
 
 
-async def _limit(request: Request, exc: Exception) -> JSONResponse:
-    return problem_response(429, str(exc), type_="study-limit", title="Study limit exceeded",
-                            instance=request.url.path, headers={"Retry-After": "5"})
+async def _too_much_work(request: Request, exc: Exception) -> JSONResponse:
+    return problem_response(422, str(exc), type_="too-much-work",
+                            title="Study larger than this server's max_work",
+                            instance=request.url.path, errors=[])
+
+
+async def _not_running(request: Request, exc: Exception) -> JSONResponse:
+    return problem_response(503, str(exc) or "the coordinator is not running",
+                            instance=request.url.path, headers={"Retry-After": "1"})
 
 
 async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
@@ -132,5 +143,6 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(RequestValidationError, _validation)
     app.add_exception_handler(StudyNotFound, _not_found)
     app.add_exception_handler(IdempotencyConflict, _idempotency)
-    app.add_exception_handler(StudyLimitExceeded, _limit)
+    app.add_exception_handler(StudyLimitExceeded, _too_much_work)
+    app.add_exception_handler(CoordinatorNotRunning, _not_running)
     app.add_exception_handler(Exception, _unexpected)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import AsyncIterator, Iterator
 from functools import partial
 from pathlib import Path
@@ -22,7 +23,7 @@ from services.api.deps import CoordinatorDep, StudyId
 from services.api.models import Page
 from services.api.problems import NOT_FOUND_RESPONSE, PROBLEM_MEDIA_TYPE, Problem
 from services.api.tables import results_csv
-from services.coordinator import Coordinator
+from services.coordinator import Coordinator, IdempotencyConflict, StudyLimitExceeded
 
 log = logging.getLogger(__name__)
 
@@ -75,10 +76,17 @@ def submit_study(
     """Queue a study; answers 202 with its status and a Location to poll."""
     try:
         status = coord.submit(request, idempotency_key=_idempotency_key(idempotency_key))
+    except (IdempotencyConflict, StudyLimitExceeded):
+        raise  # their own problem types (409, 422)
     except ValidationError as exc:
         # Raised when variants are resolved (e.g. a sweep value out of bounds): same 422 shape.
         raise RequestValidationError(
             [{**err, "loc": ("body", *err.get("loc", ()))} for err in exc.errors()]
+        ) from exc
+    except ValueError as exc:
+        # core's parameter checks name the parameter in the message (e.g. absorber.centres).
+        raise RequestValidationError(
+            [{"type": "value_error", "loc": ("body",), "msg": str(exc)}]
         ) from exc
     response.headers["Location"] = f"/v1/studies/{status.id}"
     log.info("study %s submitted (%d chunks)", status.id, status.chunks_total)
@@ -137,6 +145,7 @@ async def _event_stream(
     draining = False
     while True:
         wait = 0.0 if draining else EVENTS_WAIT_S
+        started = time.monotonic()
         batch = await anyio.to_thread.run_sync(
             partial(coord.events, study_id, after=after, timeout=wait), abandon_on_cancel=True
         )
@@ -150,6 +159,11 @@ async def _event_stream(
         status = await anyio.to_thread.run_sync(coord.get, study_id)
         # Final: one more non-blocking read picks up events written just before the state flip.
         draining = status.status in FINAL_STATES
+        if not draining and time.monotonic() - started < wait / 2:
+            # Nothing new, not final, yet no wait: the coordinator is stopping. End the stream;
+            # the client resumes with Last-Event-ID.
+            log.info("event stream of %s ends early: coordinator not waiting", study_id)
+            return
 
 
 @router.get(

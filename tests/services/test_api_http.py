@@ -61,16 +61,17 @@ def assert_problem(response: httpx.Response, status: int) -> dict:
 
 @pytest.mark.parametrize("path", ["", "/results", "/events", "/archive", "/plots/receptance.png"])
 def test_unknown_study_is_404_problem(http: httpx.Client, path: str) -> None:
-    body = assert_problem(http.get(f"/v1/studies/doesnotexist0{path}"), 404)
-    assert body["instance"] == f"/v1/studies/doesnotexist0{path}"
+    body = assert_problem(http.get(f"/v1/studies/0123456789abcdef{path}"), 404)
+    assert body["instance"] == f"/v1/studies/0123456789abcdef{path}"
 
 
 def test_cancel_unknown_study_is_404(http: httpx.Client) -> None:
-    assert_problem(http.delete("/v1/studies/doesnotexist0"), 404)
+    assert_problem(http.delete("/v1/studies/0123456789abcdef"), 404)
 
 
-@pytest.mark.parametrize("bad_id", ["..", "a.b", "-leading-dash", "x" * 65, "%2E%2E%2Fetc",
-                                    "a%00b", "%E2%82%AC"])
+@pytest.mark.parametrize("bad_id", ["..", "a.b", "not-hex-at-all", "ABCDEF0123456789", "0" * 65,
+                                    "%2E%2E%2Fetc", "0123456789abcdef%00", "0123456789abcdef%0A",
+                                    "%E2%82%AC"])
 def test_ids_outside_the_pattern_are_404_not_422(http: httpx.Client, bad_id: str) -> None:
     assert_problem(http.get(f"/v1/studies/{bad_id}/archive"), 404)
 
@@ -110,7 +111,7 @@ def test_bad_list_query_is_422_naming_the_parameter(http: httpx.Client, query: s
 
 
 def test_bad_last_event_id_is_422(http: httpx.Client) -> None:
-    body = assert_problem(http.get("/v1/studies/doesnotexist0/events",
+    body = assert_problem(http.get("/v1/studies/0123456789abcdef/events",
                                    headers={"Last-Event-ID": "abc"}), 422)
     assert body["errors"][0]["field"] == "header.last-event-id"
 
@@ -172,7 +173,7 @@ def test_body_at_the_cap_is_not_refused(http: httpx.Client) -> None:
 
 # -- 401 ----------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("path", ["/v1/studies", "/v1/workers", "/v1/studies/doesnotexist0",
+@pytest.mark.parametrize("path", ["/v1/studies", "/v1/workers", "/v1/studies/0123456789abcdef",
                                   "/openapi.json", "/docs", "/v1/nothing-here"])
 @pytest.mark.parametrize("auth", [None, "Bearer wrong", f"Basic {TOKEN}", "Bearer", TOKEN])
 def test_missing_or_wrong_token_is_401(token_url: str, path: str, auth: str | None) -> None:
