@@ -18,7 +18,13 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from core.metrics import ENERGY_REFERENCE, ISO3095_LIMIT, band_average, third_octave_centres
+from core.metrics import (
+    ENERGY_REFERENCE,
+    ISO3095_LIMIT,
+    band_average,
+    noise_reduction_db,
+    third_octave_centres,
+)
 
 FIGSIZE_IN = (9.0, 6.0)
 DPI = 100
@@ -241,8 +247,9 @@ def noise_reductions(variants: Sequence[VariantSeries]) -> list[NoiseReduction]:
         e = band_means(v.frequency_hz, v.energy["rail"], centres)
         ok = np.isfinite(e) & np.isfinite(e_ref) & (e > 0)
         with np.errstate(divide="ignore", invalid="ignore"):
-            per_band = np.where(ok, 10.0 * np.log10(e_ref / e), np.nan)
-        overall = float(10.0 * np.log10(np.sum(e_ref[ok]) / np.sum(e[ok]))) if ok.any() else math.nan
+            per_band = np.where(ok, noise_reduction_db(e_ref, e), np.nan)
+        overall = (float(noise_reduction_db(np.sum(e_ref[ok]), np.sum(e[ok]))) if ok.any()
+                   else math.nan)
         out.append(NoiseReduction(v.label, centres, per_band, overall))
     return out
 
@@ -329,6 +336,7 @@ def draw_decay_rate(fig: Figure, axes: list[Axes], variants: Sequence[VariantSer
     top, bottom = axes
     for ax, attr, name in ((top, "decay_rate_5span", "DR\u2085 (5 spans)"),
                            (bottom, "decay_rate_en15461", "EN 15461")):
+        flagged = False
         for i, v in enumerate(variants):
             dr = getattr(v, attr)
             if dr is None:
@@ -337,10 +345,12 @@ def draw_decay_rate(fig: Figure, axes: list[Axes], variants: Sequence[VariantSer
             if v.decay_rate_unreliable is not None and v.decay_rate_unreliable.any():
                 bad = v.decay_rate_unreliable
                 ax.plot(v.frequency_hz[bad], dr[bad], "x", color=_style(i, v)["color"],
-                        markersize=4, label=f"{v.label}: unreliable")
+                        markersize=3, alpha=0.6,
+                        label=None if flagged else "x: unreliable (receptance dip or DR < limit)")
+                flagged = True
         _finish(ax, f"decay rate {name}, dB/m")
-        ax.set_yscale("log")
-    if not top.lines and not bottom.lines:
+        ax.axhline(0.0, color="k", linewidth=0.6)
+    if len(top.lines) + len(bottom.lines) <= 2:  # only the two zero lines
         raise QuantityUnavailable("the study has no decay-rate output")
     bottom.set_xlabel("frequency, Hz")
     top.set_title(title)
