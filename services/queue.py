@@ -53,9 +53,14 @@ class WorkQueue:
             added += 1
         return added
 
-    def lease(self, worker_id: str, capacity: int = 1) -> Lease | None:
-        """Lease the next pending chunk to `worker_id`, or None (nothing pending or at capacity)."""
-        if len(self._by_worker.get(worker_id, ())) >= capacity:
+    def lease(self, worker_id: str, capacity: int = 1, held: int | None = None) -> Lease | None:
+        """Lease the next pending chunk to `worker_id`, or None (nothing pending or at capacity).
+
+        `held` is how many chunks the worker says it holds (default: the leases it has here); a
+        worker's own count is the better one, since its last result may still be in flight.
+        """
+        count = len(self._by_worker.get(worker_id, ())) if held is None else held
+        if count >= capacity:
             return None
         while self._pending:
             key = self._pending.popleft()

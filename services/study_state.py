@@ -1,0 +1,258 @@
+"""One study as the coordinator tracks it: its chunk plan, accepted results, events and state.
+
+Chunks are variant x block of frequencies. Variants with the same content hash share their chunks
+(computed once, their results serve every such variant). Chunk ids are derived from content (variant
+hash and frequency block), so planning the same study again gives the same ids: that is how a resumed
+study finds its missing chunks.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+
+from schemas.status import FINAL_STATES, StudyEvent, StudyState, StudyStatus
+
+
+@dataclass(frozen=True)
+class ChunkPlan:
+    """One chunk: frequencies [start, stop) of the variants sharing content hash `variant_id`.
+
+    `variants` are the indices of those variants in the study (the first one is sent to workers).
+    """
+
+    chunk_id: str
+    variant_id: str
+    variants: tuple[int, ...]
+    start: int
+    stop: int
+
+
+def chunk_id_for(variant_id: str, frequency_hz: np.ndarray) -> str:
+    """Deterministic, key-safe chunk id from a variant's content hash and its frequency block."""
+    digest = hashlib.sha256(variant_id.encode())
+    digest.update(np.ascontiguousarray(frequency_hz, dtype="<f8").tobytes())
+    return digest.hexdigest()[:24]
+
+
+def plan_chunks(variant_ids: list[str], frequencies: list[np.ndarray],
+                chunk_size: int) -> list[ChunkPlan]:
+    """Chunks of a study: each distinct variant hash x block of `chunk_size` of its frequencies.
+
+    `variant_ids[i]` is the content hash of variant i (which covers its frequencies), and
+    `frequencies[i]` its frequency array (Hz).
+    """
+    if chunk_size < 1:
+        raise ValueError(f"chunk_size must be at least 1, got {chunk_size}")
+    if len(variant_ids) != len(frequencies):
+        raise ValueError("one frequency array per variant is needed")
+    by_hash: dict[str, list[int]] = {}
+    for index, vid in enumerate(variant_ids):
+        by_hash.setdefault(vid, []).append(index)
+    plan: list[ChunkPlan] = []
+    for vid, indices in by_hash.items():
+        f = frequencies[indices[0]]
+        for start in range(0, int(f.size), chunk_size):
+            stop = min(start + chunk_size, int(f.size))
+            plan.append(ChunkPlan(chunk_id_for(vid, f[start:stop]), vid, tuple(indices),
+                                  start, stop))
+    return plan
+
+
+def now_utc() -> datetime:
+    return datetime.now(UTC)
+
+
+@dataclass
+class Study:
+    """Mutable state of one study; the coordinator changes it under its lock."""
+
+    id: str
+    request: Any  # schemas.study.StudyRequest
+    variants: list[Any]  # schemas.variant.Variant
+    plan: dict[str, ChunkPlan]
+    name: str | None = None
+    tags: list[str] = field(default_factory=list)
+    status: StudyState = "queued"
+    error: str | None = None
+    created: datetime = field(default_factory=now_utc)
+    updated: datetime = field(default_factory=now_utc)
+    results: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    accepted: list[Any] = field(default_factory=list)  # ChunkResult in arrival order
+    failures: dict[str, int] = field(default_factory=dict)
+    events: list[StudyEvent] = field(default_factory=list)
+    workers: set[str] = field(default_factory=set)
+    idempotency_key: str | None = None
+    fingerprint: str | None = None
+    archive: Any = None  # services.archive.ArchiveWriter while the study is open
+    started: float | None = None  # monotonic s when this process began computing it
+    done_at_start: int = 0  # chunks already done when this process began (resume)
+
+    @property
+    def final(self) -> bool:
+        return self.status in FINAL_STATES
+
+    @property
+    def chunks_total(self) -> int:
+        return len(self.plan)
+
+    @property
+    def chunks_done(self) -> int:
+        return len(self.results)
+
+    def frequencies(self, chunk: ChunkPlan) -> np.ndarray:
+        """The chunk's frequencies (Hz)."""
+        return self.variants[chunk.variants[0]].frequency_hz[chunk.start:chunk.stop]
+
+    def missing(self) -> list[str]:
+        """Planned chunk ids without an accepted result, in plan order."""
+        return [cid for cid in self.plan if cid not in self.results]
+
+    def elapsed(self) -> float:
+        return 0.0 if self.started is None else time.monotonic() - self.started
+
+    def eta_seconds(self) -> float | None:
+        """Seconds to completion, linear in the chunks done by this process; None before one."""
+        if self.final:
+            return 0.0 if self.status == "done" else None
+        done_here = self.chunks_done - self.done_at_start
+        if self.started is None or done_here <= 0:
+            return None
+        return self.elapsed() / done_here * (self.chunks_total - self.chunks_done)
+
+    def add_event(self, kind: str, data: dict[str, Any]) -> StudyEvent:
+        event = StudyEvent(id=len(self.events) + 1, kind=kind, data=data)  # type: ignore[arg-type]
+        self.events.append(event)
+        return event
+
+    def set_status(self, status: StudyState, error: str | None = None) -> StudyEvent:
+        self.status = status
+        self.error = error
+        self.updated = now_utc()
+        return self.add_event("status", {"status": status, "error": error,
+                                         "chunks_done": self.chunks_done,
+                                         "chunks_total": self.chunks_total})
+
+    def snapshot(self) -> StudyStatus:
+        return StudyStatus(id=self.id, name=self.name, tags=list(self.tags), status=self.status,
+                           chunks_done=self.chunks_done, chunks_total=self.chunks_total,
+                           eta_seconds=self.eta_seconds(), error=self.error, created=self.created,
+                           updated=self.updated)
+
+
+def chunk_event_data(study: Study, chunk: ChunkPlan, result: Any) -> dict[str, Any]:
+    """JSON data of a "chunk" event: which variants, which frequencies, every output array.
+
+    Arrays use the archive's JSON encoding (services.archive_records.encode_array: flat C-order
+    values, complex as re/im lists, non-finite values as "NaN"/"Infinity" strings).
+    """
+    from services.archive_records import encode_array
+
+    return {
+        "chunk_id": chunk.chunk_id,
+        "variant_id": chunk.variant_id,
+        "variants": list(chunk.variants),
+        "start": chunk.start,
+        "stop": chunk.stop,
+        "chunks_done": study.chunks_done,
+        "chunks_total": study.chunks_total,
+        "frequency_hz": study.frequencies(chunk).tolist(),
+        "arrays": {name: encode_array(arr) for name, arr in result.arrays.items()},
+    }
+
+
+def variant_arrays(study: Study, index: int) -> dict[str, np.ndarray] | None:
+    """Variant `index`'s arrays over the frequencies computed so far, in frequency order.
+
+    Chunks are joined along the frequency axis (first); `z_force` and `transfer_z` are taken from
+    the first chunk. None when no chunk of the variant is in yet.
+    """
+    vid = study.variants[index].content_hash
+    chunks = sorted((c for c in study.plan.values() if c.variant_id == vid and c.chunk_id in
+                     study.results), key=lambda c: c.start)
+    if not chunks:
+        return None
+    parts = [study.results[c.chunk_id] for c in chunks]
+    out: dict[str, np.ndarray] = {}
+    for name in parts[0]:
+        if name in ("z_force", "transfer_z"):
+            out[name] = parts[0][name]
+        else:
+            out[name] = np.concatenate([p[name] for p in parts if name in p], axis=0)
+    return out
+
+
+def results_document(study: Study) -> dict[str, Any]:
+    """The study's results document (partial while it runs): see schemas.results."""
+    from schemas.results import build_results_document  # type: ignore[import-not-found]
+
+    return build_results_document(study)  # type: ignore[no-any-return]
+
+
+def _restore_chunk_size(archived: Any, variants: list[Any], default: int) -> tuple[int, list[ChunkPlan]]:
+    """The chunk size whose plan reproduces the archive's recorded chunk ids, and that plan."""
+    recorded = archived.study.chunk_ids
+    meta = archived.study.meta or {}
+    candidates = [meta.get("chunk_size"), default]
+    candidates += sorted({len(c.frequency_hz) for c in archived.chunks.values()}, reverse=True)
+    ids = [v.content_hash for v in variants]
+    freqs = [v.frequency_hz for v in variants]
+    first: list[ChunkPlan] | None = None
+    for size in candidates:
+        if not isinstance(size, int) or size < 1:
+            continue
+        plan = plan_chunks(ids, freqs, size)
+        if first is None:
+            first = plan
+        if recorded is None or [c.chunk_id for c in plan] == list(recorded):
+            return size, plan
+    assert first is not None
+    return default, first
+
+
+def study_from_archive(archived: Any, chunk_size: int) -> Study:
+    """Rebuild a Study (request, variants, plan, accepted chunks, events) from its archive.
+
+    ValueError (e.g. pydantic's ValidationError) when the archived request or variants are no
+    longer valid documents.
+    """
+    from schemas.study import StudyRequest  # type: ignore[import-not-found]
+
+    from schemas.variant import Variant
+
+    request = StudyRequest.model_validate(archived.request)
+    variants = [Variant.model_validate(v) for v in archived.variants]
+    _, plan = _restore_chunk_size(archived, variants, chunk_size)
+    meta = archived.study.meta or {}
+    created = (datetime.fromisoformat(meta["created"]) if meta.get("created")
+               else datetime.fromtimestamp(archived.start_ns / 1e9, UTC))
+    study = Study(id=archived.study_id, request=request, variants=variants,
+                  plan={c.chunk_id: c for c in plan}, name=meta.get("name", getattr(request, "name", None)),
+                  tags=list(meta.get("tags") or getattr(request, "tags", None) or []),
+                  created=created, idempotency_key=meta.get("idempotency_key"),
+                  fingerprint=meta.get("fingerprint"))
+    study.set_status("queued")
+    for chunk in sorted(archived.chunks.values(), key=lambda c: c.log_time_ns):
+        planned = study.plan.get(chunk.chunk_id)
+        if planned is None:
+            continue
+        result = chunk.to_result(study.id)
+        study.results[chunk.chunk_id] = dict(result.arrays)
+        study.accepted.append(result)
+        study.workers.add(chunk.worker_id)
+        study.add_event("chunk", chunk_event_data(study, planned, result))
+        study.add_event("progress", {"study_id": study.id, "chunks_done": study.chunks_done,
+                                     "chunks_total": study.chunks_total, "elapsed_s": 0.0,
+                                     "eta_seconds": None})
+    if archived.complete and archived.summary is not None:
+        study.set_status(archived.summary.status, archived.summary.error)
+    elif archived.complete:
+        study.set_status("done" if not study.missing() else "failed",
+                         None if not study.missing() else "archive finished without a summary")
+    study.updated = now_utc()
+    return study

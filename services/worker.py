@@ -1,0 +1,261 @@
+"""A railsweep worker: pulls leased chunks from the coordinator, solves them, publishes results.
+
+Pull loop: `get` on ``railsweep/<ns>/work/next`` with a WorkRequest; the coordinator answers with
+one ChunkTask (or holds the query while it has no work, then answers IdleReply). The worker solves the
+task with `core.solver.solve` on the variant's `to_core()` and puts a ChunkResult (arrays, or the
+solver's error message) on the chunk's result key with congestion control BLOCK. A liveliness token
+``railsweep/<ns>/workers/<id>`` announces the worker; malformed replies are logged and dropped.
+
+Fault injection (tests and drills): a worker started with the environment variable
+``RAILSWEEP_WORKER_FAULT`` set to a message raises ``InjectedFault(<message>)`` for every chunk instead
+of solving it, so the coordinator's retry-then-fail path can be exercised through real workers.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import socket
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from schemas.keys import Keys
+from schemas.messages import (
+    CancelNotice,
+    ChunkResult,
+    ChunkTask,
+    IdleReply,
+    MalformedMessage,
+    WorkRequest,
+    decode_message,
+)
+from services.bus import open_session, put
+from services.settings import Settings
+
+log = logging.getLogger(__name__)
+
+FAULT_ENV = "RAILSWEEP_WORKER_FAULT"
+QUERY_TIMEOUT_S = 15.0  # longer than the coordinator's long-poll hold (coordinator.HOLD_S)
+BACKOFF_S = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)  # waits between attempts to reach the coordinator
+
+
+class InjectedFault(RuntimeError):
+    """The failure injected by RAILSWEEP_WORKER_FAULT (see the module docstring)."""
+
+
+def new_worker_id() -> str:
+    """A unique, key-safe worker id: host-pid-random."""
+    host = "".join(c if c.isalnum() or c in "-_" else "-" for c in socket.gethostname())[:40]
+    return f"{host or 'host'}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+
+
+def compute(task: ChunkTask) -> dict[str, np.ndarray]:
+    """Solve one chunk: every output array of `core.solver.solve` for the task's variant."""
+    from core.solver import solve
+    from schemas.variant import Variant
+
+    fault = os.environ.get(FAULT_ENV)
+    if fault:
+        raise InjectedFault(fault)
+    variant = Variant.model_validate(task.variant)
+    track, z_force, transfer_z = variant.to_core()
+    response = solve(track, task.frequency_hz, z_force=z_force, transfer_z=transfer_z,
+                     forces=bool(task.options.get("forces", False)))
+    return response.arrays()
+
+
+def _error_text(exc: BaseException) -> str:
+    return str(exc) or type(exc).__name__
+
+
+class Worker:
+    """One worker's pull loop over a zenoh client session (run it in a process or a thread)."""
+
+    def __init__(self, settings: Settings, *, worker_id: str | None = None, burst: bool = False,
+                 compute_fn: Callable[[ChunkTask], dict[str, np.ndarray]] = compute) -> None:
+        self.settings = settings
+        self.keys = Keys(settings.namespace)
+        self.worker_id = worker_id or new_worker_id()
+        self.burst = burst
+        self.stop_event = threading.Event()
+        self.chunks_done = 0
+        self._compute = compute_fn
+        self._cancelled: set[str] = set()
+        self._cancel_lock = threading.Lock()
+
+    def stop(self) -> None:
+        """Ask the loop to end after the current request or chunk."""
+        self.stop_event.set()
+
+    def run(self) -> int:
+        """Pull and solve chunks until stopped (or, in burst mode, until no work is left).
+
+        Returns the number of chunks this worker computed.
+        """
+        session = self._open()
+        if session is None:
+            return self.chunks_done
+        with session:
+            token = session.liveliness().declare_token(self.keys.worker(self.worker_id))
+            cancel_sub = session.declare_subscriber(self.keys.cancel())
+            listener = threading.Thread(target=self._listen_cancel, args=(cancel_sub,),
+                                        name=f"worker-cancel-{self.worker_id}", daemon=True)
+            listener.start()
+            log.info("worker %s ready on %s", self.worker_id, self.keys.prefix)
+            try:
+                self._loop(session)
+            finally:
+                cancel_sub.undeclare()
+                token.undeclare()
+                listener.join(timeout=2.0)
+        log.info("worker %s stopped after %d chunks", self.worker_id, self.chunks_done)
+        return self.chunks_done
+
+    # ----- internals
+
+    def _open(self) -> zenoh.Session | None:
+        endpoints = self.settings.worker_endpoints()
+        for attempt in range(10_000):
+            try:
+                return open_session("client", connect=endpoints)
+            except zenoh.ZError as exc:
+                if self.burst and attempt >= 5:
+                    log.error("worker %s: cannot reach %s: %s", self.worker_id, endpoints, exc)
+                    return None
+                wait = BACKOFF_S[min(attempt, len(BACKOFF_S) - 1)]
+                log.info("worker %s: router %s not reachable yet, retrying in %.2f s",
+                         self.worker_id, endpoints, wait)
+                if self.stop_event.wait(wait):
+                    return None
+        return None
+
+    def _listen_cancel(self, sub: zenoh.Subscriber) -> None:
+        for sample in sub:
+            try:
+                notice = CancelNotice.from_bytes(sample.payload.to_bytes())
+            except MalformedMessage as exc:
+                log.warning("worker %s: dropped malformed cancel notice on %s: %s",
+                            self.worker_id, sample.key_expr, exc)
+                continue
+            with self._cancel_lock:
+                self._cancelled.add(notice.study_id)
+
+    def _is_cancelled(self, study_id: str) -> bool:
+        with self._cancel_lock:
+            return study_id in self._cancelled
+
+    def _loop(self, session: zenoh.Session) -> None:
+        misses = 0
+        request = WorkRequest(worker_id=self.worker_id, capacity=1).to_bytes()
+        while not self.stop_event.is_set():
+            task, idle = self._ask(session, request)
+            if task is not None:
+                misses = 0
+                self._run_task(session, task)
+                continue
+            if idle is not None:
+                misses = 0
+                if self.burst:
+                    return
+                continue
+            # no coordinator answered: back off (bounded) instead of spinning
+            if self.burst and misses >= 5:
+                return
+            wait = BACKOFF_S[min(misses, len(BACKOFF_S) - 1)]
+            misses += 1
+            self.stop_event.wait(wait)
+
+    def _ask(self, session: zenoh.Session,
+             request: bytes) -> tuple[ChunkTask | None, IdleReply | None]:
+        task: ChunkTask | None = None
+        idle: IdleReply | None = None
+        for reply in session.get(self.keys.work, payload=request, timeout=QUERY_TIMEOUT_S):
+            if reply.ok is None:
+                log.warning("worker %s: coordinator replied with an error: %s", self.worker_id,
+                            reply.err.payload.to_bytes()[:200] if reply.err else None)
+                continue
+            try:
+                msg = decode_message(reply.ok.payload.to_bytes())
+            except MalformedMessage as exc:
+                log.warning("worker %s: dropped malformed work reply: %s", self.worker_id, exc)
+                continue
+            if isinstance(msg, ChunkTask) and task is None:
+                task = msg
+            elif isinstance(msg, IdleReply):
+                idle = msg
+            else:
+                log.warning("worker %s: dropped unexpected %s on the work key", self.worker_id,
+                            type(msg).__name__)
+        return task, idle
+
+    def _run_task(self, session: zenoh.Session, task: ChunkTask) -> None:
+        if self._is_cancelled(task.study_id):
+            log.info("worker %s: chunk %s of cancelled study %s dropped", self.worker_id,
+                     task.chunk_id, task.study_id)
+            return
+        t0 = time.perf_counter()
+        arrays: dict[str, Any] = {}
+        error: str | None = None
+        try:
+            arrays = self._compute(task)
+        except Exception as exc:  # noqa: BLE001 - any solver failure is reported, not fatal
+            error = _error_text(exc)
+            log.warning("worker %s: chunk %s/%s attempt %d raised %s: %s", self.worker_id,
+                        task.study_id, task.chunk_id, task.attempt, type(exc).__name__, error)
+        elapsed = time.perf_counter() - t0
+        if self._is_cancelled(task.study_id):
+            return
+        result = ChunkResult(study_id=task.study_id, chunk_id=task.chunk_id,
+                             worker_id=self.worker_id, attempt=task.attempt, elapsed_s=elapsed,
+                             error=error, arrays=arrays)
+        put(session, self.keys.result(task.study_id, task.chunk_id), result.to_bytes())
+        if error is None:
+            self.chunks_done += 1
+        log.info("worker %s: chunk %s/%s (%d freqs) %s in %.3f s", self.worker_id,
+                 task.study_id, task.chunk_id, task.frequency_hz.size,
+                 "done" if error is None else "failed", elapsed)
+
+
+def _watch_parent(conn: Any, worker: Worker) -> None:
+    """Stop the worker when the parent's end of the pipe closes (the parent exited or died)."""
+    try:
+        conn.recv()
+    except (EOFError, OSError):
+        pass
+    worker.stop()
+
+
+def process_main(settings_json: str, worker_id: str | None = None, burst: bool = False,
+                 parent_conn: Any = None, log_level: int = logging.INFO,
+                 env: dict[str, str] | None = None) -> None:
+    """Entry of a spawned local worker process (services.embedded starts these)."""
+    os.environ.update(env or {})
+    logging.basicConfig(level=log_level,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    settings = Settings.model_validate_json(settings_json)
+    worker = Worker(settings, worker_id=worker_id, burst=burst)
+    signal.signal(signal.SIGTERM, lambda *_: worker.stop())
+    if parent_conn is not None:
+        threading.Thread(target=_watch_parent, args=(parent_conn, worker), daemon=True).start()
+    worker.run()
+
+
+def main(settings: Settings, *, burst: bool = False) -> int:
+    """`railsweep worker`: run one worker in this process until SIGINT/SIGTERM; exit code 0."""
+    worker = Worker(settings, burst=burst)
+
+    def _stop(signum: int, _frame: object) -> None:
+        log.info("worker %s: signal %d, stopping", worker.worker_id, signum)
+        worker.stop()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    worker.run()
+    return 0
