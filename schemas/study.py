@@ -1,0 +1,300 @@
+"""The study request (the public document), its sweep/variant expansion and the work cap.
+
+`StudyRequest.model_validate(doc)` validates the document and resolves it into variants at once, so
+every error (a sweep path that names no parameter, a swept value out of bounds, geometry that does
+not fit, too much work) is a pydantic ValidationError whose `loc` names the field.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from collections.abc import Mapping
+from typing import Annotated, Any
+
+from pydantic import (
+    AfterValidator, Field, PrivateAttr, Strict, TypeAdapter, ValidationError, ValidationInfo,
+    WithJsonSchema, model_validator,
+)
+
+from schemas.base import (
+    DEFAULT_MAX_WORK, MAX_NAME_LENGTH, MAX_SWEEP_PATHS, MAX_SWEEP_VALUES, MAX_VARIANTS, Loc, Model,
+    Name, relocated, validation_error,
+)
+from schemas.frequencies import (
+    FrequencyGrid, FrequencyList, FrequencyRange, ThirdOctaveBands,
+)
+from schemas.outputs import OutputOptions
+from schemas.parameters import (
+    DEFAULT_EXCITATION, AbsorberParams, BallastParams, BarProperties, BarSection, Excitation,
+    ExcitationPosition, ExcitationZ, PadParams, RailParams, SleeperParams, TrackParams,
+    excitation_z,
+)
+from schemas.paths import PathError, check_json, check_path, flatten, merge, set_path
+from schemas.variant import (
+    ResolvedAbsorber, ResolvedExcitation, ResolvedParameters, Variant, canonical_json,
+)
+
+__all__ = [
+    "StudyCase", "StudyRequest", "Variant", "ResolvedParameters", "ResolvedAbsorber",
+    "ResolvedExcitation", "RailParams", "PadParams", "SleeperParams", "BallastParams",
+    "TrackParams", "AbsorberParams", "BarProperties", "BarSection", "ExcitationZ",
+    "ExcitationPosition", "FrequencyList", "FrequencyRange", "ThirdOctaveBands", "OutputOptions",
+    "CASE_GROUPS", "DEFAULT_MAX_WORK", "check_work", "total_work",
+]
+
+CASE_GROUPS = ("rail", "pad", "sleeper", "ballast", "track", "absorber", "excitation",
+               "frequencies", "outputs")
+_MAX_REPORTED_ERRORS = 20
+
+JsonValue = Annotated[Any, AfterValidator(check_json)]
+SweepPath = Annotated[str, Strict(), Field(min_length=1, max_length=200,
+                                           pattern=r"^[a-z][a-z0-9_]*(\.[a-z][a-z0-9_]*)*$")]
+SweepValues = Annotated[list[JsonValue], Field(min_length=1, max_length=MAX_SWEEP_VALUES)]
+VariantDocument = Annotated[
+    dict[str, Any], AfterValidator(check_json),
+    WithJsonSchema({"type": "object", "description":
+                    "a partial study document (any of " + ", ".join(CASE_GROUPS) + ", and name), "
+                    "deep-merged onto the study's own parameters"}),
+]
+_NAME = TypeAdapter(Name)
+
+
+class StudyCase(Model):
+    """One case: every parameter group, the frequencies and the outputs."""
+
+    rail: RailParams = Field(default_factory=RailParams)
+    pad: PadParams = Field(default_factory=PadParams)
+    sleeper: SleeperParams = Field(default_factory=SleeperParams)
+    ballast: BallastParams = Field(default_factory=BallastParams)
+    track: TrackParams = Field(default_factory=TrackParams)
+    absorber: AbsorberParams | None = Field(None, description="null (default): the bare track")
+    excitation: Excitation = Field(default_factory=lambda: DEFAULT_EXCITATION,
+                                   description="{z: m} or {position: sleeper | midspan}")
+    frequencies: FrequencyGrid = Field(
+        description="{values: [Hz]}, {start, stop, count, spacing} or {third_octave: [Hz, Hz]}")
+    outputs: OutputOptions = Field(default_factory=OutputOptions)
+
+
+class StudyRequest(StudyCase):
+    """A study: one case, or a parametric set of them (`sweep` or `variants`)."""
+
+    name: Name = Field("study", description="a label for the study")
+    sweep: dict[SweepPath, SweepValues] | None = Field(
+        None, min_length=1, max_length=MAX_SWEEP_PATHS,
+        description="dotted parameter path -> values; variants are the cartesian product, the "
+                    "last path varying fastest")
+    variants: list[VariantDocument] | None = Field(
+        None, min_length=1, max_length=MAX_VARIANTS,
+        description="explicit variants, each a partial document merged onto this one")
+
+    _variants: list[Variant] = PrivateAttr(default_factory=list)
+
+    @model_validator(mode="after")
+    def _resolve(self, info: ValidationInfo) -> StudyRequest:
+        context = info.context if isinstance(info.context, Mapping) else {}
+        max_work = int(context.get("max_work", DEFAULT_MAX_WORK))
+        if self.sweep is not None and self.variants is not None:
+            raise validation_error("StudyRequest", [(("variants",), "exclusive",
+                                                     "give either sweep or variants, not both",
+                                                     None)])
+        if self.sweep is not None:
+            self._variants = _expand_sweep(self, self.sweep, max_work)
+        elif self.variants is not None:
+            self._variants = _expand_variants(self, self.variants, max_work)
+        else:
+            self._variants = [_variant(self, 0, None, {})]
+            check_work(self, max_work)
+        return self
+
+    def resolve(self) -> list[Variant]:
+        """Every variant of the study, fully resolved, in order (index 0..n-1)."""
+        return list(self._variants)
+
+    @property
+    def work(self) -> int:
+        """Total frequencies to solve, summed over the variants."""
+        return sum(v.frequency_count for v in self._variants)
+
+
+def _work_loc(request: StudyRequest) -> Loc:
+    if request.sweep is not None:
+        return ("sweep",)
+    if request.variants is not None:
+        return ("variants",)
+    return ("frequencies",)
+
+
+def _work_error(request: StudyRequest, work: int, max_work: int, variants: int) -> ValidationError:
+    return validation_error("StudyRequest", [(
+        _work_loc(request), "work_limit",
+        f"the study asks for {work if work <= max_work else f'more than {max_work}'} frequency "
+        f"solutions over {variants} variant(s), more than the limit of {max_work}; use fewer "
+        "frequencies or variants, or split the study", None)])
+
+
+def total_work(variants: list[Variant]) -> int:
+    """Sum over variants of their frequency count."""
+    return sum(v.frequency_count for v in variants)
+
+
+def check_work(request: StudyRequest, max_work: int = DEFAULT_MAX_WORK) -> int:
+    """Total work of `request`; a ValidationError (loc: sweep, variants or frequencies) above
+    `max_work`."""
+    variants = request.resolve()
+    work = total_work(variants)
+    if work > max_work:
+        raise _work_error(request, work, max_work, len(variants))
+    return work
+
+
+def _variant(case: StudyCase, index: int, label: str | None,
+             overrides: dict[str, Any]) -> Variant:
+    """Resolve one validated case; ValidationError locs are the case's own field paths."""
+    try:
+        parameters = ResolvedParameters(
+            rail=case.rail, pad=case.pad, sleeper=case.sleeper, ballast=case.ballast,
+            track=case.track,
+            absorber=None if case.absorber is None else ResolvedAbsorber.from_params(case.absorber),
+            excitation=ResolvedExcitation(z=excitation_z(case.excitation, case.track)))
+        return Variant(index=index, label=label, overrides=overrides, parameters=parameters,
+                       frequencies=case.frequencies, outputs=case.outputs)
+    except ValidationError as exc:
+        raise relocated(exc, "StudyRequest", locate=_case_loc) from None
+    except ValueError as exc:
+        raise validation_error("StudyRequest", [((), "value_error", str(exc), None)]) from None
+
+
+def _case_loc(loc: Loc) -> Loc:
+    return loc[1:] if loc[:1] == ("parameters",) else loc
+
+
+def _label(assignments: Mapping[str, Any]) -> str | None:
+    text = ", ".join(f"{path}={json.dumps(value, separators=(',', ':'))}"
+                     for path, value in assignments.items())
+    if not text:
+        return None
+    return text if len(text) <= MAX_NAME_LENGTH else text[:MAX_NAME_LENGTH - 3] + "..."
+
+
+def _base_document(request: StudyRequest) -> dict[str, Any]:
+    return request.model_dump(include=set(CASE_GROUPS))
+
+
+def _copy_groups(doc: dict[str, Any]) -> dict[str, Any]:
+    # set_path only mutates dicts, so lists (long frequency lists) can be shared.
+    return {k: _copy_groups(v) if isinstance(v, dict) else v for k, v in doc.items()}
+
+
+class _Errors:
+    """Collects relocated errors (deduplicated) and raises them once there are enough."""
+
+    def __init__(self) -> None:
+        self.items: dict[tuple[Loc, str], tuple[Loc, str, str, Any]] = {}
+
+    def add(self, exc: ValidationError) -> None:
+        for err in exc.errors(include_url=False):
+            key = (tuple(err["loc"]), err["type"])
+            self.items.setdefault(key, (key[0], err["type"], err["msg"], err.get("input")))
+        if len(self.items) >= _MAX_REPORTED_ERRORS:
+            self.raise_if_any()
+
+    def raise_if_any(self) -> None:
+        if self.items:
+            raise validation_error("StudyRequest", list(self.items.values()))
+
+
+def _expand_sweep(request: StudyRequest, sweep: dict[str, list[Any]],
+                  max_work: int) -> list[Variant]:
+    errors = _Errors()
+    allowed = frozenset(CASE_GROUPS)
+    for path, values in sweep.items():
+        try:
+            check_path(StudyCase, path, allowed)
+        except PathError as exc:
+            errors.add(validation_error("StudyRequest", [(("sweep", path), "sweep_path",
+                                                          str(exc), path)]))
+        seen: dict[bytes, int] = {}
+        for j, value in enumerate(values):
+            key = canonical_json(value)
+            if key in seen:
+                errors.add(validation_error("StudyRequest", [(
+                    ("sweep", path, j), "sweep_duplicate",
+                    f"value repeats {path}[{seen[key]}]", value)]))
+            seen.setdefault(key, j)
+    errors.raise_if_any()
+    count = math.prod(len(values) for values in sweep.values())
+    if count > MAX_VARIANTS:
+        raise validation_error("StudyRequest", [(("sweep",), "too_many_variants",
+                                                 f"the sweep makes {count} variants, more than "
+                                                 f"the limit of {MAX_VARIANTS}", None)])
+    if not any(p.split(".")[0] == "frequencies" for p in sweep) \
+            and count * request.frequencies.count > max_work:
+        raise _work_error(request, count * request.frequencies.count, max_work, count)
+    base = _base_document(request)
+    paths = list(sweep)
+    variants: list[Variant] = []
+    work = 0
+    for index, combo in enumerate(itertools.product(*(enumerate(sweep[p]) for p in paths))):
+        assignments = {p: value for p, (_, value) in zip(paths, combo, strict=True)}
+        where = [(p, j) for p, (j, _) in zip(paths, combo, strict=True)]
+
+        def locate(loc: Loc, where: list[tuple[str, int]] = where) -> Loc:
+            for path, j in where:
+                parts = tuple(path.split("."))
+                n = min(len(parts), len(loc))
+                if loc[:n] == parts[:n]:
+                    return ("sweep", path, j, *loc[len(parts):])
+            return ("sweep", *where[0]) if len(where) == 1 else ("sweep",)
+
+        note = f"with {_label(assignments)}: "
+        doc = _copy_groups(base)
+        try:
+            for path, value in assignments.items():
+                set_path(doc, StudyCase, path, value)
+            case = StudyCase.model_validate(doc)
+            variant = _variant(case, index, _label(assignments), dict(assignments))
+        except PathError as exc:
+            errors.add(validation_error("StudyRequest", [(
+                ("sweep", paths[0]) if len(paths) == 1 else ("sweep",), "sweep_path", str(exc),
+                None)]))
+            continue
+        except ValidationError as exc:
+            errors.add(relocated(exc, "StudyRequest", locate=locate, note=note))
+            continue
+        variants.append(variant)
+        work += variant.frequency_count
+        if work > max_work:
+            raise _work_error(request, work, max_work, count)
+    errors.raise_if_any()
+    return variants
+
+
+def _expand_variants(request: StudyRequest, documents: list[dict[str, Any]],
+                     max_work: int) -> list[Variant]:
+    errors = _Errors()
+    base = _base_document(request)
+    variants: list[Variant] = []
+    work = 0
+    for index, document in enumerate(documents):
+        overrides = dict(document)
+        name = overrides.pop("name", None)
+        try:
+            label = None if name is None else _NAME.validate_python(name)
+        except ValidationError as exc:
+            errors.add(relocated(exc, "StudyRequest", prefix=("variants", index, "name")))
+            continue
+        try:
+            case = StudyCase.model_validate(merge(base, overrides, StudyCase))
+            flat = flatten(overrides)
+            variant = _variant(case, index, label or _label(flat), flat)
+        except ValidationError as exc:
+            errors.add(relocated(exc, "StudyRequest", prefix=("variants", index)))
+            continue
+        variants.append(variant)
+        work += variant.frequency_count
+        if work > max_work:
+            raise _work_error(request, work, max_work, len(documents))
+    errors.raise_if_any()
+    return variants

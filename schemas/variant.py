@@ -1,0 +1,208 @@
+"""A fully resolved variant of a study: explicit physics, its core mapping and its content hash."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from typing import Any
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from core import params as core
+from schemas.base import Coordinate, Count, Loc, Model, Name, Real, validation_error
+from schemas.frequencies import FrequencyGrid
+from schemas.outputs import OutputOptions
+from schemas.parameters import (
+    AbsorberParams, BallastParams, BarProperties, PadParams, RailParams, SleeperParams,
+    TrackParams,
+)
+
+HASH_VERSION = "railsweep.variant/1"
+_CORE_NAME = re.compile(r"^([a-z][a-z0-9_]*)\.([a-z][a-z0-9_]*)")
+_SUPPORT_NAMES: dict[str, Loc] = {
+    "pad_stiffness": ("pad", "stiffness"), "pad_loss_factor": ("pad", "loss_factor"),
+    "sleeper_mass": ("sleeper", "mass"), "ballast_stiffness": ("ballast", "stiffness"),
+    "ballast_loss_factor": ("ballast", "loss_factor"),
+}
+
+
+class ResolvedAbsorber(AbsorberParams):
+    """An absorber with every default filled in: station count, k3 and bar properties explicit."""
+
+    stations: Count = Field(ge=1, le=500, description="number of attachment stations")
+    k3: Real = Field(gt=0, le=1e12, description="rail-upper bar, N/m")
+    bottom: BarProperties = Field(description="bottom bar")  # type: ignore[assignment]
+    upper: BarProperties = Field(description="upper bar")  # type: ignore[assignment]
+
+    @classmethod
+    def from_params(cls, absorber: AbsorberParams) -> ResolvedAbsorber:
+        bars = {}
+        for name in ("bottom", "upper"):
+            bar = getattr(absorber, name).to_core()
+            bars[name] = BarProperties(bending_stiffness=bar.bending_stiffness,
+                                       mass_per_length=bar.mass_per_length,
+                                       loss_factor=bar.loss_factor)
+        return cls(model=absorber.model, length=absorber.length,
+                   station_spacing=absorber.station_spacing, stations=absorber.n_stations,
+                   k1=absorber.k1, k2=absorber.k2,
+                   k3=absorber.k3 if absorber.k3 is not None else absorber.k2 / 4.0,
+                   loss_factor=absorber.loss_factor, centres=absorber.centres, **bars)
+
+    def to_core(self) -> core.Absorber:
+        return core.Absorber(
+            model=self.model, length=self.length, station_spacing=self.station_spacing,
+            stations=self.stations, k1=self.k1, k2=self.k2, k3=self.k3,
+            loss_factor=self.loss_factor, bottom=self.bottom.to_core(), upper=self.upper.to_core(),
+            centres=None if self.centres is None else tuple(self.centres))
+
+
+class ResolvedExcitation(Model):
+    """Position of the unit force on the rail."""
+
+    z: Coordinate = Field(description="force position, m")
+
+
+class ResolvedParameters(Model):
+    """Every physical parameter of one variant, explicit."""
+
+    rail: RailParams
+    pad: PadParams
+    sleeper: SleeperParams
+    ballast: BallastParams
+    track: TrackParams
+    absorber: ResolvedAbsorber | None = Field(description="null: the bare track")
+    excitation: ResolvedExcitation
+
+    def to_core_track(self) -> core.Track:
+        support = core.Support(
+            pad_stiffness=self.pad.stiffness, pad_loss_factor=self.pad.loss_factor,
+            sleeper_mass=self.sleeper.mass, ballast_stiffness=self.ballast.stiffness,
+            ballast_loss_factor=self.ballast.loss_factor)
+        return core.Track(
+            rail=core.Rail(**self.rail.model_dump()), support=support,
+            sleepers_each_side=self.track.sleepers_each_side,
+            sleeper_spacing=self.track.sleeper_spacing,
+            absorber=None if self.absorber is None else self.absorber.to_core())
+
+
+def _canonical(value: Any) -> Any:
+    if isinstance(value, float):
+        return value + 0.0  # -0.0 and 0.0 are the same physics
+    if isinstance(value, dict):
+        return {str(k): _canonical(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_canonical(v) for v in value]
+    return value
+
+
+def canonical_json(value: Any) -> bytes:
+    """Canonical JSON bytes: sorted keys, no spaces, shortest float repr, no NaN."""
+    return json.dumps(_canonical(value), sort_keys=True, separators=(",", ":"),
+                      ensure_ascii=True, allow_nan=False).encode()
+
+
+def frequency_digest(frequency_hz: np.ndarray) -> str:
+    """sha256 of the float64 little-endian bytes of a frequency array."""
+    return hashlib.sha256(np.ascontiguousarray(frequency_hz, dtype="<f8").tobytes()).hexdigest()
+
+
+def content_hash(parameters: ResolvedParameters, frequency_hz: np.ndarray,
+                 outputs: OutputOptions) -> str:
+    """sha256 of the canonical JSON of the resolved physics, the frequencies and the outputs."""
+    payload = {
+        "version": HASH_VERSION,
+        "parameters": parameters.model_dump(mode="json"),
+        "frequency_hz": {"count": int(frequency_hz.size), "sha256": frequency_digest(frequency_hz)},
+        "outputs": outputs.model_dump(mode="json"),
+    }
+    return hashlib.sha256(canonical_json(payload)).hexdigest()
+
+
+def _core_loc(message: str) -> Loc:
+    """Schema location of a core.params ValueError, from the dotted name it starts with."""
+    match = _CORE_NAME.match(message)
+    if match is None:
+        return ("parameters",)
+    group, name = match.groups()
+    if group == "support" and name in _SUPPORT_NAMES:
+        return ("parameters", *_SUPPORT_NAMES[name])
+    if group in ("rail", "track", "absorber"):
+        return ("parameters", group, name)
+    if group == "bar":
+        return ("parameters", "absorber")
+    return ("parameters",)
+
+
+class Variant(Model):
+    """One fully resolved case of a study, ready for the solver (`to_core`)."""
+
+    index: Count = Field(0, ge=0, description="position of the variant in its study")
+    label: Name | None = Field(None, description="variant name, or the swept values")
+    overrides: dict[str, Any] = Field(
+        default_factory=dict, description="dotted parameter paths this variant sets, and values")
+    parameters: ResolvedParameters
+    frequencies: FrequencyGrid
+    outputs: OutputOptions
+    content_hash: str = Field("", pattern=r"^([0-9a-f]{64})?$",
+                              description="sha256 of the canonical resolved physics, frequencies "
+                                          "and outputs; computed when empty, checked otherwise")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Variant:
+        self._check_geometry()
+        try:
+            self.to_core()
+        except ValueError as exc:
+            raise validation_error("Variant", [(_core_loc(str(exc)), "core", str(exc), None)]) \
+                from None
+        digest = content_hash(self.parameters, self.frequency_hz, self.outputs)
+        if not self.content_hash:
+            object.__setattr__(self, "content_hash", digest)
+        elif self.content_hash != digest:
+            raise validation_error("Variant", [(("content_hash",), "content_hash",
+                                                "does not match the variant's content "
+                                                f"(expected {digest})", self.content_hash)])
+        return self
+
+    def _check_geometry(self) -> None:
+        p = self.parameters
+        half = p.track.supported_half_length
+        errors = []
+        where = (f"inside the supported track |z| <= {half:.6g} m "
+                 f"(sleepers_each_side * sleeper_spacing)")
+        if abs(p.excitation.z) > half:
+            errors.append((("parameters", "excitation", "z"), "geometry",
+                           f"the force at z = {p.excitation.z} m must be {where}",
+                           p.excitation.z))
+        for i, z in enumerate(self.outputs.transfer_z):
+            if abs(z) > half:
+                errors.append((("outputs", "transfer_z", i), "geometry",
+                               f"the transfer point z = {z} m must be {where}", z))
+        a = p.absorber
+        if a is not None:
+            if a.length > 2 * half:
+                errors.append((("parameters", "absorber", "length"), "geometry",
+                               f"an absorber of {a.length} m does not fit on the supported track "
+                               f"of {2 * half:.6g} m", a.length))
+            for i, c in enumerate(a.centres or ()):
+                if abs(c) + a.length / 2 > half:
+                    errors.append((("parameters", "absorber", "centres", i), "geometry",
+                                   f"the absorber centred at {c} m must lie {where}", c))
+        if errors:
+            raise validation_error("Variant", errors)
+
+    @property
+    def frequency_hz(self) -> np.ndarray:
+        """The variant's frequencies, Hz, float64, strictly increasing."""
+        return self.frequencies.values_hz()
+
+    @property
+    def frequency_count(self) -> int:
+        return self.frequencies.count
+
+    def to_core(self) -> tuple[core.Track, float, tuple[float, ...]]:
+        """(core Track, force position z_force in m, transfer positions in m) for core.solver."""
+        return (self.parameters.to_core_track(), self.parameters.excitation.z,
+                tuple(self.outputs.transfer_z))
