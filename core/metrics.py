@@ -7,6 +7,9 @@ import numpy as np
 from core.params import Track
 
 DR5_SPANS = 5  # the paper's decay rate: attenuation over five sleeper spans
+# A point receptance "dip": a measured point moves 6 dB more than the load point. With the paper's
+# track this flags exactly pinned-pinned above a sleeper (1030-1170 Hz) and 2.79-2.83 kHz.
+DIP_FACTOR = 2.0
 
 # EN 15461 measurement positions, in sleeper bays from the load.
 EN15461_POSITIONS_BAYS = np.array(
@@ -61,12 +64,12 @@ def decay_rate_unreliable(u: np.ndarray, x: np.ndarray, dr_en: np.ndarray,
                           dr5: np.ndarray) -> np.ndarray:
     """Flag frequencies where decay rates lose meaning.
 
-    True where the response at the load is not the largest of the measured points (a point
-    receptance dip: above a sleeper at pinned-pinned, near 2.8 kHz), where DR5 <= 0, or where the
+    True where the point receptance dips (some measured point moves more than DIP_FACTOR times the
+    load point: above a sleeper at pinned-pinned, and near 2.8 kHz), where DR5 <= 0, or where the
     EN 15461 rate is below the reliability limit of the measured length.
     """
     mag = np.abs(u)
-    dip = np.any(mag[:, 1:] > mag[:, :1], axis=1)
+    dip = np.any(mag[:, 1:] > DIP_FACTOR * mag[:, :1], axis=1)
     return dip | (dr5 <= 0) | (dr_en < en15461_reliability_limit(x))
 
 
