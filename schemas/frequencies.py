@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import BeforeValidator, Field, field_validator, model_validator
 
+from core import metrics
 from schemas.base import MAX_FREQUENCIES, Count, Model, Real, dispatch_form
 
 MIN_FREQUENCY_HZ = 0.1
 MAX_FREQUENCY_HZ = 20_000.0
-# Nominal one-third-octave centres (31.5, 12.5, 80 Hz ...) lie within 1 % of the exact base-10 ones.
-_BAND_TOLERANCE = 0.03
+_BAND_TOLERANCE = 0.01  # a band is named by its nominal centre, within 1 %
 
 Frequency = Annotated[Real, Field(ge=MIN_FREQUENCY_HZ, le=MAX_FREQUENCY_HZ)]
 
@@ -61,45 +60,41 @@ class FrequencyRange(Model):
         return np.linspace(self.start, self.stop, self.count, dtype=np.float64)
 
 
-def third_octave_index(frequency_hz: float) -> int:
-    """Band number n of the one-third-octave band centred at 1000 * 10^(n/10) Hz nearest to f."""
-    return round(10.0 * math.log10(frequency_hz / 1000.0))
-
-
-def third_octave_centre(index: int) -> float:
-    """Exact (base-10) centre frequency, Hz, of one-third-octave band `index` (0 is 1 kHz)."""
-    return 1000.0 * 10.0 ** (index / 10.0)
+_NOMINAL = tuple(float(f) for f in metrics.NOMINAL_THIRD_OCTAVES)
 
 
 class ThirdOctaveBands(Model):
-    """The exact centres 1000 * 10^(n/10) Hz of the one-third-octave bands from lowest to highest.
+    """The exact (base-10) centres of the one-third-octave bands from lowest to highest.
 
-    Give the bands by their nominal centres (e.g. [50, 5000]); each must be within 3 % of a centre.
+    Give the bands by their nominal centres (e.g. [50, 5000]; core.metrics.NOMINAL_THIRD_OCTAVES).
     """
 
-    third_octave: list[Frequency] = Field(
-        min_length=2, max_length=2, description="[lowest, highest] band centre, Hz (nominal)")
+    third_octave: list[Real] = Field(
+        min_length=2, max_length=2, description="[lowest, highest] nominal band centre, Hz")
 
     @field_validator("third_octave")
     @classmethod
     def _bands(cls, bands: list[float]) -> list[float]:
         for f in bands:
-            exact = third_octave_centre(third_octave_index(f))
-            if abs(f / exact - 1.0) > _BAND_TOLERANCE:
-                raise ValueError(f"{f} Hz is not a one-third-octave band centre (nearest: "
-                                 f"{exact:.4g} Hz)")
-        if third_octave_index(bands[1]) < third_octave_index(bands[0]):
-            raise ValueError(f"the highest band ({bands[1]} Hz) is below the lowest ({bands[0]} Hz)")
+            if not any(abs(f / nominal - 1.0) <= _BAND_TOLERANCE for nominal in _NOMINAL):
+                raise ValueError(f"{f} Hz is not a nominal one-third-octave band centre "
+                                 f"({_NOMINAL[0]:g} to {_NOMINAL[-1]:g} Hz)")
+        if bands[1] < bands[0]:
+            raise ValueError(f"the highest band ({bands[1]} Hz) is below the lowest "
+                             f"({bands[0]} Hz)")
         return bands
 
     @property
+    def nominal_hz(self) -> np.ndarray:
+        """Nominal centres (Hz) of the bands."""
+        return metrics.third_octave_centres(*self.third_octave)
+
+    @property
     def count(self) -> int:
-        lo, hi = (third_octave_index(f) for f in self.third_octave)
-        return hi - lo + 1
+        return int(self.nominal_hz.size)
 
     def values_hz(self) -> np.ndarray:
-        lo, hi = (third_octave_index(f) for f in self.third_octave)
-        return 1000.0 * 10.0 ** (np.arange(lo, hi + 1, dtype=np.float64) / 10.0)
+        return np.asarray(metrics.exact_third_octave(self.nominal_hz), dtype=np.float64)
 
 
 FREQUENCY_FORMS: tuple[type[Model], ...] = (FrequencyList, FrequencyRange, ThirdOctaveBands)

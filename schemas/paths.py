@@ -75,8 +75,8 @@ def set_path(doc: dict[str, Any], root: type[BaseModel], path: str, value: Any) 
         if child is None:
             here = ".".join(parts[:depth + 1])
             raise PathError(f"cannot set {path!r}: {here} is null"
-                            + (" (the bare track); give an absorber object, e.g. {}, to sweep "
-                               "its fields" if here == "absorber" else ""))
+                            + (" (the bare track); give an absorber object (an empty one for "
+                               "the defaults) to sweep its fields" if here == "absorber" else ""))
         if not isinstance(child, dict):
             raise PathError(f"cannot set {path!r}: {'.'.join(parts[:depth + 1])} is not a group")
         forms = _models(_field_annotation(forms, key))

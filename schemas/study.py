@@ -14,26 +14,58 @@ from collections.abc import Mapping
 from typing import Annotated, Any
 
 from pydantic import (
-    AfterValidator, Field, PrivateAttr, Strict, TypeAdapter, ValidationError, ValidationInfo,
-    WithJsonSchema, model_validator,
+    AfterValidator,
+    Field,
+    PrivateAttr,
+    Strict,
+    TypeAdapter,
+    ValidationError,
+    ValidationInfo,
+    WithJsonSchema,
+    model_validator,
 )
 
 from schemas.base import (
-    DEFAULT_MAX_WORK, MAX_NAME_LENGTH, MAX_SWEEP_PATHS, MAX_SWEEP_VALUES, MAX_VARIANTS, Loc, Model,
-    Name, relocated, validation_error,
+    DEFAULT_MAX_WORK,
+    MAX_NAME_LENGTH,
+    MAX_SWEEP_PATHS,
+    MAX_SWEEP_VALUES,
+    MAX_VARIANTS,
+    Loc,
+    Model,
+    Name,
+    relocated,
+    validation_error,
 )
 from schemas.frequencies import (
-    FrequencyGrid, FrequencyList, FrequencyRange, ThirdOctaveBands,
+    FrequencyGrid,
+    FrequencyList,
+    FrequencyRange,
+    ThirdOctaveBands,
 )
 from schemas.outputs import OutputOptions
 from schemas.parameters import (
-    DEFAULT_EXCITATION, AbsorberParams, BallastParams, BarProperties, BarSection, Excitation,
-    ExcitationPosition, ExcitationZ, PadParams, RailParams, SleeperParams, TrackParams,
+    DEFAULT_EXCITATION,
+    AbsorberParams,
+    BallastParams,
+    BarProperties,
+    BarSection,
+    Excitation,
+    ExcitationPosition,
+    ExcitationZ,
+    PadParams,
+    RailParams,
+    SleeperParams,
+    TrackParams,
     excitation_z,
 )
 from schemas.paths import PathError, check_json, check_path, flatten, merge, set_path
 from schemas.variant import (
-    ResolvedAbsorber, ResolvedExcitation, ResolvedParameters, Variant, canonical_json,
+    ResolvedAbsorber,
+    ResolvedExcitation,
+    ResolvedParameters,
+    Variant,
+    canonical_json,
 )
 
 __all__ = [
@@ -126,12 +158,13 @@ def _work_loc(request: StudyRequest) -> Loc:
     return ("frequencies",)
 
 
-def _work_error(request: StudyRequest, work: int, max_work: int, variants: int) -> ValidationError:
+def _work_error(request: StudyRequest, work: int, max_work: int, variants: int,
+                exact: bool = True) -> ValidationError:
+    amount = f"{work}" if exact else f"more than {max_work}"
     return validation_error("StudyRequest", [(
         _work_loc(request), "work_limit",
-        f"the study asks for {work if work <= max_work else f'more than {max_work}'} frequency "
-        f"solutions over {variants} variant(s), more than the limit of {max_work}; use fewer "
-        "frequencies or variants, or split the study", None)])
+        f"the study asks for {amount} frequency solutions over {variants} variant(s), more than "
+        f"the limit of {max_work}; use fewer frequencies or variants, or split the study", None)])
 
 
 def total_work(variants: list[Variant]) -> int:
@@ -241,12 +274,18 @@ def _expand_sweep(request: StudyRequest, sweep: dict[str, list[Any]],
         where = [(p, j) for p, (j, _) in zip(paths, combo, strict=True)]
 
         def locate(loc: Loc, where: list[tuple[str, int]] = where) -> Loc:
+            # The swept path sharing the longest prefix with the error names it.
+            best, shared = None, 0
             for path, j in where:
                 parts = tuple(path.split("."))
-                n = min(len(parts), len(loc))
-                if loc[:n] == parts[:n]:
-                    return ("sweep", path, j, *loc[len(parts):])
-            return ("sweep", *where[0]) if len(where) == 1 else ("sweep",)
+                n = next((i for i, (a, b) in enumerate(zip(parts, loc, strict=False)) if a != b),
+                         min(len(parts), len(loc)))
+                if n > shared:
+                    best, shared = (path, j, parts), n
+            if best is None:
+                return ("sweep", *where[0]) if len(where) == 1 else ("sweep",)
+            path, j, parts = best
+            return ("sweep", path, j, *(loc[len(parts):] if loc[:len(parts)] == parts else ()))
 
         note = f"with {_label(assignments)}: "
         doc = _copy_groups(base)
@@ -261,13 +300,24 @@ def _expand_sweep(request: StudyRequest, sweep: dict[str, list[Any]],
                 None)]))
             continue
         except ValidationError as exc:
-            errors.add(relocated(exc, "StudyRequest", locate=locate, note=note))
+            for err in exc.errors(include_url=False):
+                field = ".".join(str(part) for part in err["loc"])
+                errors.add(validation_error("StudyRequest", [(
+                    locate(tuple(err["loc"])), err["type"],
+                    f"{note}{field + ': ' if field else ''}{err['msg']}", err.get("input"))]))
             continue
         variants.append(variant)
         work += variant.frequency_count
         if work > max_work:
-            raise _work_error(request, work, max_work, count)
+            raise _work_error(request, work, max_work, count, exact=False)
     errors.raise_if_any()
+    first: dict[str, Variant] = {}
+    for variant in variants:
+        twin = first.setdefault(variant.content_hash, variant)
+        if twin is not variant:
+            raise validation_error("StudyRequest", [(("sweep",), "sweep_duplicate", (
+                f"variants {twin.index} ({twin.label}) and {variant.index} ({variant.label}) "
+                "resolve to the same physics"), None)])
     return variants
 
 
@@ -295,6 +345,6 @@ def _expand_variants(request: StudyRequest, documents: list[dict[str, Any]],
         variants.append(variant)
         work += variant.frequency_count
         if work > max_work:
-            raise _work_error(request, work, max_work, len(documents))
+            raise _work_error(request, work, max_work, len(documents), exact=False)
     errors.raise_if_any()
     return variants
