@@ -56,6 +56,7 @@ from services.study_state import (
     plan_chunks,
     results_document,
     study_from_archive,
+    variant_arrays,
 )
 
 log = logging.getLogger(__name__)
@@ -124,6 +125,7 @@ class Coordinator:
         self._session: zenoh.Session | None = None
         self._handlers: list[Any] = []
         self._running = False
+        self._draining = False
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -162,6 +164,17 @@ class Coordinator:
         log.info("coordinator on %s (%s), %d studies known", self.keys.prefix,
                  "router " + ",".join(s.listen) if s.embedded else "client of " + ",".join(s.connect),
                  len(self._studies))
+
+    def drain(self) -> None:
+        """Answer every held and future work query at once with IdleReply("stopping").
+
+        Called before stopping workers, so none of them waits out a held query.
+        """
+        with self._lock:
+            self._draining = True
+            for held in self._held:
+                self._reply_idle(held, "stopping")
+            self._held.clear()
 
     def stop(self) -> None:
         """Stop threads, release held queries, close archives (resumable) and the session."""
@@ -324,6 +337,14 @@ class Coordinator:
                 self._changed.wait(remaining)
             return True
 
+    def variant_arrays(self, study_id: str, index: int) -> dict[str, np.ndarray] | None:
+        """Variant `index`'s output arrays over the chunks accepted so far (frequency order)."""
+        with self._lock:
+            study = self._study(study_id)
+            if not 0 <= index < len(study.variants):
+                raise IndexError(f"study {study_id} has no variant {index}")
+            return variant_arrays(study, index)
+
     def chunk_log(self, study_id: str) -> list[ChunkResult]:
         """Accepted results of a study in arrival order (for tests and replay checks)."""
         with self._lock:
@@ -395,6 +416,9 @@ class Coordinator:
         now = time.monotonic()
         keep: list[_HeldQuery] = []
         for held in self._held:
+            if self._draining:
+                self._reply_idle(held, "stopping")
+                continue
             req = held.request
             capacity = min(req.capacity, MAX_CAPACITY)
             lease = None

@@ -85,14 +85,16 @@ class Worker:
         self.worker_id = worker_id or new_worker_id()
         self.burst = burst
         self.stop_event = threading.Event()
+        self._cancel_get = zenoh.CancellationToken()
         self.chunks_done = 0
         self._compute = compute_fn
         self._cancelled: set[str] = set()
         self._cancel_lock = threading.Lock()
 
     def stop(self) -> None:
-        """Ask the loop to end after the current request or chunk."""
+        """Ask the loop to end after the current chunk; a pending work request is interrupted."""
         self.stop_event.set()
+        self._cancel_get.cancel()
 
     def run(self) -> int:
         """Pull and solve chunks until stopped (or, in burst mode, until no work is left).
@@ -176,7 +178,8 @@ class Worker:
              request: bytes) -> tuple[ChunkTask | None, IdleReply | None]:
         task: ChunkTask | None = None
         idle: IdleReply | None = None
-        for reply in session.get(self.keys.work, payload=request, timeout=QUERY_TIMEOUT_S):
+        for reply in session.get(self.keys.work, payload=request, timeout=QUERY_TIMEOUT_S,
+                                 cancellation_token=self._cancel_get):
             if reply.ok is None:
                 log.warning("worker %s: coordinator replied with an error: %s", self.worker_id,
                             reply.err.payload.to_bytes()[:200] if reply.err else None)
