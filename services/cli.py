@@ -302,10 +302,17 @@ def cmd_worker(args: argparse.Namespace) -> int:
     return int(result) if isinstance(result, int) else EXIT_OK
 
 
+DEFAULT_API_URL = "http://127.0.0.1:8000"
+
+
 def _client(args: argparse.Namespace) -> Any:
+    import os
+
     from services.client import Client
 
-    return Client(args.api, token=args.token)
+    url = args.api or os.environ.get("RAILSWEEP_API_URL") or DEFAULT_API_URL
+    token = args.token or os.environ.get("RAILSWEEP_API_TOKEN") or None
+    return Client(url, token=token)
 
 
 def cmd_submit(args: argparse.Namespace) -> int:
@@ -495,6 +502,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _run_command(args: argparse.Namespace) -> int:
+    """Run the subcommand, mapping the HTTP client's errors onto UsageError / CommandFailed."""
+    import httpx
+
+    from services.client import ApiError, InvalidRequest
+
+    try:
+        return int(args.func(args))
+    except InvalidRequest as exc:
+        fields = "; ".join(f"{e.get('field', '?')}: {e.get('message', '')}" for e in exc.errors)
+        raise UsageError(f"the service refused the study: {fields or exc}") from exc
+    except ApiError as exc:
+        raise CommandFailed(f"the service answered {exc}") from exc
+    except httpx.TransportError as exc:
+        raise CommandFailed(f"cannot reach the service: {exc}") from exc
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `railsweep` console script; returns the exit code."""
     parser = build_parser()
@@ -503,7 +527,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=level, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
-        return int(args.func(args))
+        return _run_command(args)
     except UsageError as exc:
         sys.stderr.write(f"railsweep {args.command}: {exc}\n")
         return EXIT_USAGE

@@ -1,7 +1,8 @@
 """`railsweep paper`: the paper's Figs. 3, 4, 6-10 and Tables 1-2 recomputed, with a findings report.
 
 Every figure's data comes from studies run through the same embedded path as `railsweep run`
-(coordinator, zenoh router, local workers, archive); Table 1 from `core.modes.absorber_modes`. The
+(coordinator, zenoh router, local workers, archive), Table 1 from the absorber modes in the
+results document of Fig. 3 (`core.modes.absorber_modes`, rail fixed). The
 report checks each finding of physics.md section 5 against the numbers computed here.
 """
 
@@ -24,8 +25,8 @@ from scipy.optimize import linear_sum_assignment
 from scipy.signal import find_peaks
 
 from core.metrics import ENERGY_REFERENCE, band_average, third_octave_centres
-from core.modes import PAPER_TABLE1_HZ, AbsorberModes, absorber_modes
-from core.params import Absorber, Bar
+from core.modes import PAPER_TABLE1_HZ
+from core.params import Bar
 from services.plots import VariantSeries, energy_level_db, noise_reductions, read_variants
 
 log = logging.getLogger(__name__)
@@ -66,34 +67,34 @@ def paper_studies(count: int = 800) -> list[PaperStudy]:
     """The studies of Figs. 3, 4 and 7-10 on `count` log-spaced frequencies from 50 to 3000 Hz."""
     freq = {"start": 50, "stop": 3000, "count": int(count), "spacing": "log"}
     beam = {"model": "beam", "length": 1.2}
-    lengths = [{"absorber": {"model": "rigid", "length": 1.2}}] + [
-        {"absorber": {"model": "beam", "length": length}} for length in (0.6, 1.2, 2.4)]
-    length_labels = ("mass-spring model (1.2 m)", "0.6 m", "1.2 m", "2.4 m")
 
-    def doc(name: str, position: str, variants: list[dict[str, Any]]) -> dict[str, Any]:
-        return {"name": name, "absorber": beam, "excitation": {"position": position},
-                "frequencies": freq, "variants": variants}
+    def study(key: str, caption: str, position: str,
+              variants: Sequence[tuple[str, dict[str, Any]]]) -> PaperStudy:
+        doc = {"name": f"paper-{key}", "absorber": beam, "excitation": {"position": position},
+               "frequencies": freq,
+               "variants": [{"name": label, **partial} for label, partial in variants]}
+        return PaperStudy(key, caption, tuple(label for label, _ in variants), doc)
 
-    with_without = [{"absorber": None}, {"absorber": dict(beam)}]
-    bottom_cases = [{"absorber": {**beam, "bottom": _section(b), "upper": _section(u)}}
-                    for case, b, _, u, _ in TABLE2 if case <= 3]
-    upper_cases = [{"absorber": {**beam, "bottom": _section(b), "upper": _section(u)}}
-                   for case, b, _, u, _ in TABLE2 if case >= 4]
+    with_without = [("without absorber", {"absorber": None}),
+                    ("with 1.2 m absorber", {"absorber": dict(beam)})]
+    lengths = [("mass-spring model (1.2 m)", {"absorber": {"model": "rigid", "length": 1.2}})] + [
+        (f"{length} m", {"absorber": {"model": "beam", "length": length}})
+        for length in (0.6, 1.2, 2.4)]
+
+    def sections(cases: Sequence[int]) -> list[tuple[str, dict[str, Any]]]:
+        return [(f"case {case}", {"absorber": {**beam, "bottom": _section(b),
+                                               "upper": _section(u)}})
+                for case, b, _, u, _ in TABLE2 if case in cases]
+
     return [
-        PaperStudy("fig3", "unit force at mid-span (quarter of absorber)",
-                   ("without absorber", "with 1.2 m absorber"),
-                   doc("paper-fig3", "midspan", with_without)),
-        PaperStudy("fig4", "unit force above a sleeper (middle of absorber)",
-                   ("without absorber", "with 1.2 m absorber"),
-                   doc("paper-fig4", "sleeper", with_without)),
-        PaperStudy("fig7", "absorber length, force at mid-span", length_labels,
-                   doc("paper-fig7", "midspan", lengths)),
-        PaperStudy("fig8", "absorber length, force above a sleeper", length_labels,
-                   doc("paper-fig8", "sleeper", lengths)),
-        PaperStudy("fig9", "bottom-bar cross-section (Table 2 cases 1-3), force at mid-span",
-                   ("case 1", "case 2", "case 3"), doc("paper-fig9", "midspan", bottom_cases)),
-        PaperStudy("fig10", "upper-bar cross-section (Table 2 cases 4-6), force at mid-span",
-                   ("case 4", "case 5", "case 6"), doc("paper-fig10", "midspan", upper_cases)),
+        study("fig3", "unit force at mid-span (quarter of absorber)", "midspan", with_without),
+        study("fig4", "unit force above a sleeper (middle of absorber)", "sleeper", with_without),
+        study("fig7", "absorber length, force at mid-span", "midspan", lengths),
+        study("fig8", "absorber length, force above a sleeper", "sleeper", lengths),
+        study("fig9", "bottom-bar cross-section (Table 2 cases 1-3), force at mid-span",
+              "midspan", sections((1, 2, 3))),
+        study("fig10", "upper-bar cross-section (Table 2 cases 4-6), force at mid-span",
+              "midspan", sections((4, 5, 6))),
     ]
 
 
@@ -497,17 +498,17 @@ def noise_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
 # --------------------------------------------------------------------------- tables
 
 
-def table1(absorber: Absorber | None = None) -> tuple[AbsorberModes, list[list[Any]],
-                                                       list[list[Any]]]:
+def table1(modes: Mapping[str, Sequence[Any]]) -> tuple[list[list[Any]], list[list[Any]]]:
     """Rail-fixed modes of the 1.2 m absorber matched to the paper's Table 1.
 
-    Returns the modes; one row per paper value (mode, paper Hz, nearest computed Hz and its
+    `modes` is a variant's `absorber_modes` of the results document (frequency_hz, bar, kind,
+    rigid). Returns one row per paper value (mode, paper Hz, nearest computed Hz and its
     difference %, then the one-to-one match: computed Hz, difference %, bar, kind), where the
     one-to-one match gives each listed value a distinct computed mode with the least total relative
     difference; and one row per computed mode up to 2200 Hz (index, Hz, bar, kind, rigid).
     """
-    modes = absorber_modes(absorber or Absorber(), max_hz=2500.0)
-    f = modes.frequency_hz
+    f = np.asarray(modes["frequency_hz"], dtype=float)
+    bar, kind, rigid = list(modes["bar"]), list(modes["kind"]), list(modes["rigid"])
     paper = PAPER_TABLE1_HZ
     cost = np.abs(f[None, :] - paper[:, None]) / paper[:, None]
     rows_i, cols_j = linear_sum_assignment(cost)
@@ -518,10 +519,10 @@ def table1(absorber: Absorber | None = None) -> tuple[AbsorberModes, list[list[A
         j = assigned[i]
         matched.append([i + 1, hz, round(float(f[near]), 1),
                         round(100 * (f[near] - hz) / hz, 2), round(float(f[j]), 1),
-                        round(100 * (f[j] - hz) / hz, 2), modes.bar[j], modes.kind[j]])
-    computed = [[j + 1, round(float(f[j]), 1), modes.bar[j], modes.kind[j], bool(modes.rigid[j])]
+                        round(100 * (f[j] - hz) / hz, 2), bar[j], kind[j]])
+    computed = [[j + 1, round(float(f[j]), 1), bar[j], kind[j], bool(rigid[j])]
                 for j in range(f.size) if f[j] <= 2200]
-    return modes, matched, computed
+    return matched, computed
 
 
 TABLE1_HEADER = ["mode", "paper_hz", "nearest_hz", "nearest_diff_percent", "one_to_one_hz",
@@ -547,13 +548,14 @@ TABLE2_HEADER = ["case", "bottom w x h (m)", "I1 paper (1e-8 m^4)", "I1 computed
                  "rhoA2 both sides (kg/m)"]
 
 
-def table1_findings(matched: Sequence[Sequence[Any]], modes: AbsorberModes) -> list[Finding]:
+def table1_findings(matched: Sequence[Sequence[Any]],
+                    computed: Sequence[Sequence[Any]]) -> list[Finding]:
     """How close the computed rail-fixed modes come to Table 1."""
     near = np.array([abs(row[3]) for row in matched])
     one = np.array([abs(row[5]) for row in matched])
     rigid = [row for row in matched if row[0] in (1, 5)]
     rigid_ok = all(row[7] in ("translation", "rotation") for row in rigid)
-    n_below = int(np.sum(modes.frequency_hz <= 2200))
+    n_below = len(computed)
     return [Finding(
         "Table 1: 14 natural frequencies 247-2106 Hz of the 1.2 m absorber (rail fixed); modes 1 "
         "and 5 (247, 697 Hz) rigid-body",
@@ -591,7 +593,8 @@ def write_report(path: Path, findings: Sequence[Finding], *, count: int,
         f"Hz, track with {sleepers_each_side} sleepers each side of the load, the paper's "
         f"parameter values (physics.md section 1). Energy levels are dB re "
         f"{ENERGY_REFERENCE:g} m^3 s^-2 N^-2 (velocity reference 1e-9 m/s). Table 1 from the "
-        "rail-fixed eigenproblem (`core.modes.absorber_modes`).",
+        "rail-fixed eigenproblem in the same results (`absorber_modes` of the Fig. 3 absorber "
+        "variant).",
         "",
         f"## Findings (physics.md section 5): {held} of {len(findings)} hold",
         "",
@@ -669,7 +672,10 @@ def analyse(results: Mapping[str, Mapping[str, Any]], out_dir: Path, *, count: i
         path.write_bytes(plot_quantity(results[key], "noise_reduction"))
         files.append(path)
 
-    modes, matched, computed = table1()
+    treated = results["fig3"]["variants"][1]
+    if not treated.get("absorber_modes"):
+        raise ValueError("fig3: the results document has no absorber_modes for the absorber")
+    matched, computed = table1(treated["absorber_modes"])
     files.append(write_csv(out_dir / "table1.csv", TABLE1_HEADER, matched))
     files.append(write_csv(out_dir / "table1_all_modes.csv",
                            ["index", "frequency_hz", "bar", "kind", "rigid"], computed))
@@ -687,12 +693,12 @@ def analyse(results: Mapping[str, Mapping[str, Any]], out_dir: Path, *, count: i
                 *spread_findings(studies["fig9"], v["fig9"], "Bottom-bar cross-section"),
                 *spread_findings(studies["fig10"], v["fig10"], "Upper-bar cross-section"),
                 *bending_peak_findings(v["fig7"], v["fig8"]),
-                *table1_findings(matched, modes)]
+                *table1_findings(matched, computed)]
     noise, noise_rows = noise_findings(v["fig3"], v["fig4"])
     findings += noise
     files.append(write_csv(out_dir / "noise_reduction.csv",
                            ["band_hz", "midspan_db", "sleeper_db"], noise_rows))
-    track = (results["fig3"].get("study") or {}).get("track") or {}
+    track = ((results["fig3"]["variants"][0].get("parameters") or {}).get("track") or {})
     report = out_dir / "report.md"
     write_report(report, findings, count=count,
                  sleepers_each_side=track.get("sleepers_each_side", "the default number of"),

@@ -111,12 +111,49 @@ def _variant_parameters(variant: Mapping[str, Any]) -> Mapping[str, Any]:
     return {}
 
 
+def _override_labels(variants: Sequence[Mapping[str, Any]]) -> list[list[str]] | None:
+    """Per variant, the overridden parameters whose values differ between variants."""
+    flats = []
+    for v in variants:
+        ov = v.get("overrides")
+        if not isinstance(ov, Mapping):
+            return None
+        flat: dict[str, Any] = {}
+        for path, value in ov.items():
+            if isinstance(value, Mapping):
+                flat.update(_flatten(value, f"{path}."))
+            else:
+                flat[str(path)] = value
+        flats.append(flat)
+    keys = sorted(set().union(*flats)) if flats else []
+    out = []
+    for flat in flats:
+        parts = []
+        if "absorber" in flat and flat["absorber"] is None:
+            parts.append(BARE_LABEL)
+        for key in keys:
+            if key == "absorber" or key not in flat:
+                continue
+            # a bare variant has no absorber.* values to differ from
+            others = [f for f in flats if not (key.startswith("absorber.") and
+                                               "absorber" in f and f["absorber"] is None)]
+            if len(flats) == 1 or any(f.get(key, _MISSING) != flat[key] for f in others):
+                parts.append(f"{key}={_fmt(flat[key])}")
+        out.append(parts)
+    return out if all(out) else None
+
+
+_MISSING = object()
+
+
 def variant_labels(variants: Sequence[Mapping[str, Any]]) -> list[str]:
-    """A legend label per variant: its own label if it has one, else the parameters that differ.
+    """A legend label per variant: its own label, else its overrides that differ, else the
+    resolved parameters that differ between variants.
 
     A variant without absorber is called "no absorber"; parameters under ``absorber.`` are then
     not compared against it.
     """
+    from_overrides = _override_labels(variants)
     params = [_variant_parameters(v) for v in variants]
     bare = ["absorber" in p and p.get("absorber") is None for p in params]
     flats = [_flatten({k: v for k, v in p.items() if k not in ("name", "label")}) for p in params]
@@ -126,6 +163,9 @@ def variant_labels(variants: Sequence[Mapping[str, Any]]) -> list[str]:
         own = variant.get("label")
         if isinstance(own, str) and own:
             labels.append(own)
+            continue
+        if from_overrides is not None:
+            labels.append(", ".join(from_overrides[i]))
             continue
         differing = []
         for key in keys:

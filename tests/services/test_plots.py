@@ -1,0 +1,134 @@
+"""Standard plots from a results document: every quantity renders, sizes, labels, noise numbers."""
+
+from __future__ import annotations
+
+import copy
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from core.solver import solve
+from schemas.results import ResultsDocument, build_results_document
+from schemas.study import StudyRequest
+from services import plots
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+def results_for(document: dict[str, Any]) -> dict[str, Any]:
+    """The results document of a study, each variant solved in process by core.solver."""
+    request = StudyRequest.model_validate(document)
+    arrays = {}
+    for variant in request.resolve():
+        track, z_force, transfer_z = variant.to_core()
+        arrays[variant.index] = solve(track, variant.frequency_hz, z_force=z_force,
+                                      transfer_z=transfer_z).arrays()
+    return build_results_document(request, arrays)
+
+
+@pytest.fixture(scope="module")
+def small_results() -> dict[str, Any]:
+    return results_for(json.loads((EXAMPLES / "small.json").read_text()))
+
+
+def png_shape(data: bytes) -> tuple[int, int]:
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    height, width = imread(io.BytesIO(data), format="png").shape[:2]
+    return width, height
+
+
+def test_fixture_is_a_valid_results_document(small_results: dict[str, Any]) -> None:
+    ResultsDocument.model_validate(small_results)
+
+
+@pytest.mark.parametrize("quantity", list(plots.QUANTITIES))
+def test_every_quantity_renders_a_png_of_the_stated_size(small_results: dict[str, Any],
+                                                          quantity: str) -> None:
+    data = plots.plot_quantity(small_results, quantity)
+    assert png_shape(data) == plots.PNG_SIZE
+    assert len(data) > 10_000  # axes, lines and text, not a blank canvas
+
+
+def test_unknown_quantity_is_a_key_error_naming_the_choices(small_results: dict[str, Any]
+                                                            ) -> None:
+    with pytest.raises(KeyError, match="receptance"):
+        plots.plot_quantity(small_results, "nonsense")
+
+
+def test_legend_names_come_from_the_variant_names(small_results: dict[str, Any]) -> None:
+    labels = [v.label for v in plots.read_variants(small_results)]
+    assert labels == ["without absorber", "with 1.2 m absorber"]
+
+
+def test_unnamed_variants_are_labelled_by_what_differs() -> None:
+    variants = [{"overrides": {"absorber": None}},
+                {"overrides": {"absorber.length": 0.6, "absorber.model": "beam"}},
+                {"overrides": {"absorber.length": 2.4, "absorber.model": "beam"}}]
+    assert plots.variant_labels(variants) == [
+        "no absorber", "absorber.length=0.6", "absorber.length=2.4"]
+
+
+def test_noise_reduction_needs_a_bare_variant(small_results: dict[str, Any]) -> None:
+    treated_only = copy.deepcopy(small_results)
+    treated_only["variants"] = treated_only["variants"][1:]
+    assert "noise_reduction" not in plots.available_quantities(treated_only)
+    with pytest.raises(plots.QuantityUnavailable, match="without absorber"):
+        plots.plot_quantity(treated_only, "noise_reduction")
+
+
+def test_noise_reduction_is_the_rail_energy_ratio_in_db(small_results: dict[str, Any]) -> None:
+    doc = copy.deepcopy(small_results)
+    bare, treated = doc["variants"]
+    treated["energy"]["rail"] = [e / 10.0 for e in bare["energy"]["rail"]]
+    (r,) = plots.noise_reductions(plots.read_variants(doc))
+    finite = np.isfinite(r.per_band_db)
+    assert finite.sum() >= 5
+    np.testing.assert_allclose(r.per_band_db[finite], 10.0, rtol=1e-12)
+    assert r.overall_db == pytest.approx(10.0, rel=1e-12)
+
+
+def test_absorber_lowers_rail_noise_in_the_pinned_pinned_bands(small_results: dict[str, Any]
+                                                               ) -> None:
+    (r,) = plots.noise_reductions(plots.read_variants(small_results))
+    bands = dict(zip(r.band_centres_hz.tolist(), r.per_band_db.tolist(), strict=True))
+    assert bands[800] > 3.0 and bands[1000] > 3.0
+
+
+def test_unknown_values_do_not_break_a_plot(small_results: dict[str, Any]) -> None:
+    partial = copy.deepcopy(small_results)
+    for v in partial["variants"]:
+        for i in range(5, 10):
+            v["point_receptance"]["re"][i] = None
+            v["point_receptance"]["im"][i] = None
+            v["decay_rate_5span_db_per_m"][i] = None
+    for quantity in ("receptance", "decay_rate"):
+        assert png_shape(plots.plot_quantity(partial, quantity)) == plots.PNG_SIZE
+
+
+def test_bare_track_study_has_no_bar_plots() -> None:
+    doc = results_for({"name": "bare", "absorber": None, "track": {"sleepers_each_side": 20},
+                       "frequencies": {"third_octave": [200, 1000]}})
+    names = plots.available_quantities(doc)
+    assert "rigid_bending" not in names and "noise_reduction" not in names
+    assert {"receptance", "decay_rate", "decay_rate_bands", "energy"} <= set(names)
+
+
+def test_write_standard_plots_writes_each_available_plot(small_results: dict[str, Any],
+                                                         tmp_path: Path) -> None:
+    paths = plots.write_standard_plots(small_results, tmp_path, prefix="small-")
+    assert [p.name for p in paths] == [f"small-{q}.png"
+                                       for q in plots.available_quantities(small_results)]
+    assert len(paths) == len(plots.QUANTITIES)
+    for p in paths:
+        assert png_shape(p.read_bytes()) == plots.PNG_SIZE
+
+
+def test_iso3095_curve_is_the_reference_track_minimum() -> None:
+    f, dr = plots.iso3095_curve()
+    assert dict(zip(f.tolist(), dr.tolist(), strict=True))[800] == 2.19
+    assert f[0] == 250 and f[-1] == 5000
