@@ -57,6 +57,7 @@ from services.archive_records import (
     TOPIC_SUMMARY,
     ChunkRecord,
     StudyRecord,
+    StudyRecordSchema,
     check_study_id,
     decode_array,
     encode_array,
@@ -72,7 +73,7 @@ MAGIC = b"\x89MCAP0\r\n"
 
 #: topic -> the pydantic model whose JSON schema describes it
 CHANNEL_MODELS: dict[str, type[BaseModel]] = {
-    TOPIC_STUDY: StudyRecord,
+    TOPIC_STUDY: StudyRecordSchema,
     TOPIC_CHUNK: ChunkRecord,
     TOPIC_PROGRESS: ProgressEvent,
     TOPIC_SUMMARY: StudySummary,
@@ -325,8 +326,13 @@ def missing_chunks(study: ArchivedStudy, all_chunk_ids: Iterable[str] | None = N
 # --------------------------------------------------------------------------- writing
 
 
+def _schema_name(model: type[BaseModel]) -> str:
+    return str(model.model_config.get("title") or model.__name__)
+
+
 def _json_schema(model: type[BaseModel]) -> bytes:
-    return json.dumps(model.model_json_schema(), separators=(",", ":")).encode()
+    return json.dumps(model.model_json_schema(mode="serialization"),
+                      separators=(",", ":")).encode()
 
 
 def _dump(payload: Mapping[str, Any]) -> bytes:
@@ -367,8 +373,12 @@ class ArchiveWriter:
     def create(cls, archive_dir: str | os.PathLike[str], study_id: str,
                request: BaseModel | Mapping[str, Any],
                variants: Iterable[BaseModel | Mapping[str, Any]],
-               chunk_ids: Iterable[str] | None = None, *, fsync: bool = False) -> ArchiveWriter:
+               chunk_ids: Iterable[str] | None = None, *, meta: Mapping[str, Any] | None = None,
+               fsync: bool = False) -> ArchiveWriter:
         """Start the archive of a new study and write its /study record.
+
+        `request` and `variants` are the StudyRequest and its resolved Variants (models or their
+        JSON); `chunk_ids` the planned chunks (for `missing_chunks`); `meta` free JSON.
 
         FileExistsError if the study already has an archive (use `resume`).
         """
@@ -378,7 +388,8 @@ class ArchiveWriter:
             study_id=study_id,
             request=_as_json(request),
             variants=[_as_json(v) for v in variants],
-            chunk_ids=list(chunk_ids) if chunk_ids is not None else None)
+            chunk_ids=list(chunk_ids) if chunk_ids is not None else None,
+            meta=_as_json(meta or {}))
         self = cls(path, study_id, fsync=fsync)
         self._open(open(path, "xb"))
         now = self._now()
@@ -517,7 +528,7 @@ class ArchiveWriter:
         writer = Writer(f, compression=CompressionType.ZSTD, chunk_size=8 * 1024 * 1024)
         writer.start(profile=PROFILE, library=LIBRARY)
         for topic, model in CHANNEL_MODELS.items():
-            schema_id = writer.register_schema(name=model.__name__, encoding="jsonschema",
+            schema_id = writer.register_schema(name=_schema_name(model), encoding="jsonschema",
                                                data=_json_schema(model))
             self._channels[topic] = writer.register_channel(
                 topic=topic, message_encoding="json", schema_id=schema_id,

@@ -18,6 +18,9 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from schemas.study import StudyRequest
+from schemas.variant import Variant
+
 SCHEMA_VERSION = 1
 
 TOPIC_STUDY = "/study"
@@ -145,12 +148,27 @@ class ChunkRecord(_Record):
 
 
 class StudyRecord(_Record):
-    """The first message on /study: the request as submitted and its resolved variants."""
+    """The first message on /study: the request as submitted and its resolved variants.
+
+    Read leniently (request and variants as plain JSON) so that an archive written by another
+    version still opens; the channel's schema is `StudyRecordSchema`, the typed form.
+    """
 
     schema_version: int = SCHEMA_VERSION
     study_id: str
-    request: dict[str, Any]
-    variants: list[dict[str, Any]]
+    request: dict[str, Any] = Field(description="the study request (schemas.study.StudyRequest)")
+    variants: list[dict[str, Any]] = Field(
+        description="its resolved variants in order (schemas.variant.Variant)")
     chunk_ids: list[str] | None = Field(
         None, description="every planned chunk id, if the coordinator recorded its plan")
-    meta: dict[str, Any] = Field(default_factory=dict)
+    meta: dict[str, Any] = Field(default_factory=dict,
+                                 description="coordinator bookkeeping (name, tags, chunk size)")
+
+
+class StudyRecordSchema(StudyRecord):
+    """StudyRecord with the request and variants typed: the JSON schema of the /study channel."""
+
+    model_config = ConfigDict(title="StudyRecord")
+
+    request: StudyRequest  # type: ignore[assignment]
+    variants: list[Variant]  # type: ignore[assignment]

@@ -19,6 +19,7 @@ import pytest
 from mcap.reader import make_reader
 
 from schemas.messages import ChunkResult, ProgressEvent, StudySummary
+from schemas.study import StudyRequest
 from services.archive import (
     CHANNEL_MODELS,
     ArchiveError,
@@ -32,8 +33,9 @@ from services.archive import (
 from services.archive_records import InvalidStudyId, check_study_id
 
 REPO = Path(__file__).resolve().parents[2]
-REQUEST = {"name": "archive test", "frequency": {"start_hz": 50.0, "stop_hz": 5000.0}}
-VARIANTS = [{"id": "v0", "absorber": None}, {"id": "v1", "absorber": {"length": 0.6}}]
+REQUEST = StudyRequest.model_validate(
+    {**json.loads((REPO / "examples" / "small.json").read_text()), "name": "archive test"})
+VARIANTS = REQUEST.resolve()
 
 
 def new_id() -> str:
@@ -106,7 +108,9 @@ def test_arrays_read_back_bitwise(tmp_path: Path) -> None:
     write_study(tmp_path, sid, 3, finish=True)
     study = read_archive(archive_path(tmp_path, sid))
     assert study.complete and study.study_id == sid
-    assert study.request == REQUEST and study.variants == VARIANTS
+    assert study.request == REQUEST.model_dump(mode="json")
+    assert [StudyRequest.model_validate(study.request).resolve()[i] for i in range(2)] == VARIANTS
+    assert study.variants == [v.model_dump(mode="json") for v in VARIANTS]
     assert sorted(study.chunks) == ["c0", "c1", "c2"]
     for i in range(3):
         chunk = study.chunks[f"c{i}"]
@@ -149,8 +153,9 @@ def test_mcap_reader_sees_schemas_channels_counts_and_summary(tmp_path: Path) ->
             schema = schemas[channel.schema_id]
             assert channel.message_encoding == "json"
             assert schema.encoding == "jsonschema"
-            assert schema.name == CHANNEL_MODELS[topic].__name__
-            assert json.loads(schema.data) == CHANNEL_MODELS[topic].model_json_schema()
+            model = CHANNEL_MODELS[topic]
+            assert schema.name == model.__name__.removesuffix("Schema")
+            assert json.loads(schema.data) == model.model_json_schema(mode="serialization")
             assert json.loads(schema.data)["type"] == "object"
         counts = {summary.channels[cid].topic: n
                   for cid, n in summary.statistics.channel_message_counts.items()}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import queue
 import socket
 import time
@@ -11,15 +12,26 @@ import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 import zenoh
 
 from schemas.keys import Keys
-from schemas.messages import ChunkResult, StudySummary
+from schemas.messages import ChunkResult, ChunkTask, StudySummary
+from schemas.results import ResultsDocument, build_results_document
 from services.archive import ArchivedStudy, ArchiveWriter, archive_path, read_archive
 from services.bus import open_session
-from services.replay import describe, main, publish, schedule
-from tests.services.test_archive import REQUEST, VARIANTS, assert_bitwise, chunk_arrays, result
+from services.replay import describe, main, publish, results_document, schedule
+from services.study_state import plan_chunks
+from services.worker import compute
+from tests.services.test_archive import (
+    REQUEST,
+    VARIANTS,
+    assert_bitwise,
+    chunk_arrays,
+    chunk_record_ends,
+    result,
+)
 
 
 def free_port() -> int:
@@ -135,3 +147,78 @@ def test_replay_main_reports_missing_and_bad_files(tmp_path: Path,
     err = capsys.readouterr().err
     assert "no such archive" in err and "not an MCAP file" in err
 
+
+
+@dataclasses.dataclass
+class SolvedStudy:
+    archive: Path
+    live: dict  # the results document as the coordinator builds it from the same chunks
+
+
+@pytest.fixture(scope="module")
+def solved(tmp_path_factory: pytest.TempPathFactory) -> SolvedStudy:
+    """A finished archive of real solver chunks, and the document built live from them."""
+    archive_dir = tmp_path_factory.mktemp("solved")
+    sid = uuid.uuid4().hex
+    plan = plan_chunks([v.content_hash for v in VARIANTS], [v.frequency_hz for v in VARIANTS], 10)
+    by_variant: dict[int | str, list[dict[str, np.ndarray]]] = {}
+    with ArchiveWriter.create(archive_dir, sid, REQUEST, VARIANTS,
+                              [c.chunk_id for c in plan]) as writer:
+        for chunk in reversed(plan):  # arrival order need not be plan order
+            variant = VARIANTS[chunk.variants[0]]
+            freq = variant.frequency_hz[chunk.start:chunk.stop]
+            arrays = compute(ChunkTask(study_id=sid, chunk_id=chunk.chunk_id, lease_seconds=60,
+                                       variant=variant.model_dump(mode="json"),
+                                       frequency_hz=freq))
+            writer.write_chunk(ChunkResult(study_id=sid, chunk_id=chunk.chunk_id,
+                                           worker_id="w1", arrays=arrays), chunk.variant_id)
+            by_variant.setdefault(chunk.variant_id, []).append(arrays)
+        writer.finish(StudySummary(study_id=sid, status="done", chunks_done=len(plan),
+                                   chunks_total=len(plan)))
+    live = build_results_document(REQUEST, by_variant, study_id=sid, status="done",
+                                  variants=VARIANTS)
+    return SolvedStudy(archive_path(archive_dir, sid), live)
+
+
+def canonical(doc: dict) -> str:
+    """JSON text with floats in shortest repr: equal text means bitwise-equal numbers."""
+    return json.dumps(doc, sort_keys=True, allow_nan=False)
+
+
+def test_results_document_equals_the_live_one(solved: SolvedStudy) -> None:
+    doc = results_document(solved.archive)
+    ResultsDocument.model_validate(doc)
+    assert doc["study"]["complete"] and doc["study"]["status"] == "done"
+    assert canonical(doc) == canonical(solved.live)
+
+
+def test_results_document_of_truncated_archive_is_partial(solved: SolvedStudy,
+                                                           tmp_path: Path) -> None:
+    data = solved.archive.read_bytes()
+    cut = tmp_path / solved.archive.name
+    ends = chunk_record_ends(data)  # study record, then one MCAP chunk per chunk result
+    cut.write_bytes(data[: ends[len(ends) // 2] + 5])
+    doc = results_document(cut)
+    assert doc["study"]["status"] is None and not doc["study"]["complete"]
+    assert any(v["missing"] for v in doc["variants"])
+    ResultsDocument.model_validate(doc)
+
+
+def test_replay_main_json_prints_only_the_document(solved: SolvedStudy,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    args = argparse.Namespace(archive_file=solved.archive, plot=None, json=True, publish=False,
+                              speed=None)
+    assert main(args) == 0
+    out, err = capsys.readouterr()
+    assert canonical(json.loads(out)) == canonical(solved.live)
+    assert "summary: done" in err
+
+
+def test_replay_main_plot_writes_the_standard_plots(solved: SolvedStudy, tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    args = argparse.Namespace(archive_file=solved.archive, plot=tmp_path / "plots", json=False,
+                              publish=False, speed=None)
+    assert main(args) == 0
+    pngs = sorted((tmp_path / "plots").glob("*.png"))
+    assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    assert "plots:" in capsys.readouterr().out
