@@ -1,0 +1,153 @@
+"""`railsweep` as a user runs it: real subprocesses, real router and workers, real files."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from matplotlib.image import imread
+from mcap.reader import make_reader
+
+from schemas.results import ResultsDocument
+from services import cli, plots
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLES = ROOT / "examples"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def railsweep(*args: str, env: dict[str, str] | None = None, timeout: float = 180,
+              cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    """Run the `railsweep` entry point (services.cli:main) as a subprocess."""
+    full_env = {**os.environ, "PYTHONPATH": str(ROOT), **(env or {})}
+    return subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True,
+                          text=True, timeout=timeout, env=full_env, cwd=cwd or ROOT,
+                          check=False)
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    """`railsweep run examples/small.json` with one local worker, once for this module."""
+    base = tmp_path_factory.mktemp("run")
+    out = base / "out"
+    proc = railsweep("run", str(EXAMPLES / "small.json"), "--out", str(out), "--workers", "1",
+                     "--listen", f"tcp/127.0.0.1:{free_port()}",
+                     env={"RAILSWEEP_ARCHIVE": str(base / "archive")})
+    return out, proc
+
+
+def test_run_succeeds_and_says_where_outputs_went(small_run: tuple[Path, Any]) -> None:
+    out, proc = small_run
+    assert proc.returncode == 0, proc.stderr
+    assert f"results: {out / 'small.json'}" in proc.stdout
+    assert f"archive: {out / 'small.mcap'}" in proc.stdout
+    assert "plots:" in proc.stdout
+
+
+def test_run_shows_a_progress_bar_with_eta_on_stderr(small_run: tuple[Path, Any]) -> None:
+    _, proc = small_run
+    assert "chunks" in proc.stderr and "ETA" in proc.stderr
+    assert "100.0%" in proc.stderr
+
+
+def test_run_writes_a_results_document_that_validates(small_run: tuple[Path, Any]) -> None:
+    out, proc = small_run
+    assert proc.returncode == 0, proc.stderr
+    doc = ResultsDocument.model_validate(json.loads((out / "small.json").read_text()))
+    assert doc.study.complete and doc.study.status == "done"
+    assert [v.label for v in doc.variants] == ["without absorber", "with 1.2 m absorber"]
+    assert all(len(v.frequency_hz) == 24 and v.complete for v in doc.variants)
+    assert all(x is not None for x in doc.variants[1].point_receptance.re)
+
+
+def test_run_copies_a_finished_readable_archive(small_run: tuple[Path, Any]) -> None:
+    out, proc = small_run
+    assert proc.returncode == 0, proc.stderr
+    with (out / "small.mcap").open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        topics = {ch.topic for ch in summary.channels.values()}
+        assert {"/study", "/chunk", "/summary"} <= topics
+        chunks = list(reader.iter_messages(topics=["/chunk"]))
+    assert len(chunks) >= 2  # at least one chunk per variant
+
+
+def test_run_writes_every_standard_plot_at_the_stated_size(small_run: tuple[Path, Any]) -> None:
+    out, proc = small_run
+    assert proc.returncode == 0, proc.stderr
+    pngs = sorted(out.glob("small-*.png"))
+    assert {p.name for p in pngs} == {f"small-{q}.png" for q in plots.QUANTITIES}
+    for p in pngs:
+        data = p.read_bytes()
+        assert len(data) > 10_000
+        h, w = imread(io.BytesIO(data), format="png").shape[:2]
+        assert (w, h) == plots.PNG_SIZE
+
+
+def test_plot_command_redraws_from_the_results_and_from_the_archive(
+        small_run: tuple[Path, Any], tmp_path: Path) -> None:
+    out, proc = small_run
+    assert proc.returncode == 0, proc.stderr
+    from_json = railsweep("plot", str(out / "small.json"), "--out", str(tmp_path / "a"),
+                          "--quantity", "energy")
+    assert from_json.returncode == 0, from_json.stderr
+    assert (tmp_path / "a" / "small-energy.png").stat().st_size > 10_000
+    from_mcap = railsweep("plot", str(out / "small.mcap"), "--out", str(tmp_path / "b"))
+    assert from_mcap.returncode == 0, from_mcap.stderr
+    assert len(list((tmp_path / "b").glob("*.png"))) == len(plots.QUANTITIES)
+
+
+@pytest.mark.parametrize(("document", "field"), [
+    ({"name": "bad", "absorber": {"length": -1.0}}, "absorber.length"),
+    ({"name": "bad", "frequencies": {"start": 100, "stop": 50, "count": 3}}, "frequencies"),
+    ({"name": "bad", "rail": {"densty": 7850}}, "rail.densty"),
+], ids=["negative-length", "stop-below-start", "misspelt-field"])
+def test_invalid_study_exits_2_naming_the_field(tmp_path: Path, document: dict[str, Any],
+                                                field: str) -> None:
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(document))
+    proc = railsweep("run", str(path), "--out", str(tmp_path / "out"), "--workers", "0")
+    assert proc.returncode == 2
+    assert "invalid study" in proc.stderr and field in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_unreadable_or_malformed_file_exits_2(tmp_path: Path) -> None:
+    missing = railsweep("run", str(tmp_path / "nope.json"))
+    assert missing.returncode == 2 and "cannot read" in missing.stderr
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"name": ')
+    proc = railsweep("run", str(broken))
+    assert proc.returncode == 2 and "not valid JSON" in proc.stderr
+
+
+def test_idempotency_key_is_the_content_not_the_formatting() -> None:
+    a = {"name": "x", "absorber": {"length": 1.2, "model": "beam"}}
+    b = json.loads('{"absorber": {"model": "beam", "length": 1.2}, "name": "x"}')
+    assert cli.idempotency_key(a) == cli.idempotency_key(b)
+    assert cli.idempotency_key(a) != cli.idempotency_key({**a, "name": "y"})
+    assert len(cli.idempotency_key(a)) == 64
+
+
+def test_json_lines_files_hold_one_study_per_line(tmp_path: Path) -> None:
+    path = tmp_path / "batch.jsonl"
+    path.write_text('{"name": "a"}\n\n{"name": "b"}\n')
+    docs = cli.read_study_documents(path)
+    assert [(src, d["name"]) for src, d in docs] == [(f"{path}:1", "a"), (f"{path}:3", "b")]
+    path.write_text('{"name": "a"}\n[1]\n')
+    with pytest.raises(cli.UsageError, match=r"batch.jsonl:2: a study document must be"):
+        cli.read_study_documents(path)
