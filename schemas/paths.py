@@ -15,7 +15,7 @@ from typing import Any, Union
 
 from pydantic import BaseModel
 
-from schemas.base import MAX_JSON_DEPTH, MAX_JSON_ITEMS
+from schemas.base import MAX_JSON_DEPTH, MAX_JSON_ITEMS, custom_error
 
 
 class PathError(ValueError):
@@ -115,26 +115,27 @@ def flatten(doc: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def check_json(value: Any, max_depth: int = MAX_JSON_DEPTH,
                max_items: int = MAX_JSON_ITEMS) -> Any:
-    """Return `value` if it is plain JSON data (finite numbers, str keys) nested <= max_depth."""
+    """`value` if it is plain JSON data (finite numbers, str keys) nested <= max_depth; else a
+    pydantic error of type json_value."""
     stack: list[tuple[Any, int]] = [(value, 0)]
     seen = 0
     while stack:
         item, depth = stack.pop()
         seen += 1
         if seen > max_items:
-            raise ValueError(f"holds more than {max_items} values")
+            raise custom_error("json_value", f"holds more than {max_items} values")
         if depth > max_depth:
-            raise ValueError(f"nested deeper than {max_depth} levels")
+            raise custom_error("json_value", f"nested deeper than {max_depth} levels")
         if isinstance(item, dict):
             for k, v in item.items():
                 if not isinstance(k, str):
-                    raise ValueError(f"object keys must be strings, got {k!r:.40}")
+                    raise custom_error("json_value", f"object keys must be strings, got {k!r:.40}")
                 stack.append((v, depth + 1))
         elif isinstance(item, list | tuple):
             stack.extend((v, depth + 1) for v in item)
         elif isinstance(item, float):
             if not math.isfinite(item):
-                raise ValueError(f"numbers must be finite, got {item}")
+                raise custom_error("json_value", f"numbers must be finite, got {item}")
         elif not (item is None or isinstance(item, str | int | bool)):
-            raise ValueError(f"must be JSON data, got a {type(item).__name__}")
+            raise custom_error("json_value", f"must be JSON data, got a {type(item).__name__}")
     return value
