@@ -1,0 +1,163 @@
+"""A standalone zenoh router for multi-machine deployments: ``python -m services.router``.
+
+The API (``railsweep serve --connect ...``) and every worker (``railsweep worker --connect ...``)
+are clients of this router. It runs in router mode with multicast scouting off (the config comes
+from `services.bus.zenoh_config`), listens on explicit endpoints, and stops cleanly on SIGTERM or
+SIGINT. A listen port of 0 takes an ephemeral port: the endpoints actually bound are read back
+from the router's admin space and announced on stdout as one line::
+
+    railsweep router <zid> listening on tcp/127.0.0.1:41234
+
+Without Python on the router host the official ``eclipse/zenoh`` image (same version as the
+eclipse-zenoh package) does the same job: ``-l tcp/0.0.0.0:7447 --no-multicast-scouting``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from types import FrameType
+from typing import Any
+
+import zenoh
+
+from services.bus import _init_zenoh_log, zenoh_config
+
+log = logging.getLogger("services.router")  # also under `python -m`
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+ADMIN_QUERY_TIMEOUT_S = 5.0
+
+
+class RouterStartError(RuntimeError):
+    """The router could not open its listeners (address in use, bad interface, ...)."""
+
+
+@contextmanager
+def open_router(listen: Sequence[str], connect: Sequence[str] = ()) -> Iterator[zenoh.Session]:
+    """A zenoh router session listening on `listen` (and linked to other routers in `connect`).
+
+    The admin space is enabled read-only so that bound locators can be read back (`locators`).
+    Raises RouterStartError when zenoh cannot open the session.
+    """
+    _init_zenoh_log()
+    conf = zenoh_config("router", listen=listen, connect=connect)
+    conf.insert_json5("adminspace/enabled", "true")
+    conf.insert_json5("adminspace/permissions", json.dumps({"read": True, "write": False}))
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as exc:
+        raise RouterStartError(f"cannot open a zenoh router on {list(listen)}: {exc} "
+                               "(is the port in use? try another --listen)") from exc
+    with session:
+        yield session
+
+
+def locators(session: zenoh.Session) -> list[str]:
+    """The endpoints the router actually listens on (ephemeral ports resolved)."""
+    key = f"@/{session.zid()}/router"
+    for reply in session.get(key, timeout=ADMIN_QUERY_TIMEOUT_S):
+        if reply.ok is not None:
+            info: dict[str, Any] = json.loads(reply.ok.payload.to_string())
+            return [str(loc) for loc in info.get("locators", [])]
+    raise RouterStartError(f"the router's admin space did not answer {key}")
+
+
+def run(listen: Sequence[str], connect: Sequence[str] = (), *,
+        stop: threading.Event | None = None,
+        on_ready: Callable[[str, list[str]], None] | None = None) -> None:
+    """Run a router until `stop` is set; `on_ready(zid, locators)` once it listens."""
+    stop = stop or threading.Event()
+    with open_router(listen, connect) as session:
+        zid, bound = str(session.zid()), locators(session)
+        log.info("zenoh router %s listening on %s (connect=%s)", zid, bound, list(connect))
+        if on_ready is not None:
+            on_ready(zid, bound)
+        stop.wait()
+        log.info("zenoh router %s stopping", zid)
+    log.info("zenoh router %s stopped", zid)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The router's flags (shared by `python -m services.router` and `railsweep router`)."""
+    parser.add_argument("--listen", action="append",
+                        help="endpoint(s) to listen on, comma separated or repeated, e.g. "
+                             "tcp/0.0.0.0:7447; port 0 for an ephemeral port "
+                             "(default tcp/127.0.0.1:7447; env RAILSWEEP_LISTEN)")
+    parser.add_argument("--connect", action="append",
+                        help="other zenoh routers to link to, comma separated or repeated "
+                             "(env RAILSWEEP_CONNECT)")
+
+
+def _endpoints(values: list[str] | None) -> list[str] | None:
+    if values is None:
+        return None
+    return [part.strip() for value in values for part in value.split(",") if part.strip()]
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    """Run the router from parsed flags until SIGTERM/SIGINT; an exit code."""
+    from pydantic import ValidationError
+
+    from services.settings import Settings
+
+    overrides = {k: v for k, v in (("listen", _endpoints(args.listen)),
+                                   ("connect", _endpoints(args.connect))) if v is not None}
+    try:
+        settings = Settings(**overrides)
+    except ValidationError as exc:
+        msgs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
+                         for e in exc.errors(include_url=False))
+        sys.stderr.write(f"railsweep router: invalid settings: {msgs}\n")
+        return EXIT_USAGE
+    if not settings.listen:
+        sys.stderr.write("railsweep router: give at least one --listen endpoint\n")
+        return EXIT_USAGE
+
+    stop = threading.Event()
+
+    def _stop(signum: int, _frame: FrameType | None) -> None:
+        log.info("signal %d: stopping the router", signum)
+        stop.set()
+
+    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+
+    def _announce(zid: str, bound: list[str]) -> None:
+        # the one line of user output: scripts and tests read the bound endpoints from it
+        sys.stdout.write(f"railsweep router {zid} listening on {','.join(bound)}\n")
+        sys.stdout.flush()
+
+    try:
+        run(settings.listen, settings.connect, stop=stop, on_ready=_announce)
+    except RouterStartError as exc:
+        sys.stderr.write(f"railsweep router: {exc}\n")
+        return EXIT_FAILED
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of `python -m services.router` (and `railsweep router`); an exit code."""
+    parser = argparse.ArgumentParser(prog="railsweep router",
+                                     description="A standalone zenoh router for railsweep "
+                                                 "(router mode, multicast scouting off).")
+    add_arguments(parser)
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="more log output on stderr (-vv for debug)")
+    args = parser.parse_args(argv)
+    level = {0: logging.WARNING, 1: logging.INFO}.get(args.verbose, logging.DEBUG)
+    logging.basicConfig(level=level, stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    return run_from_args(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
