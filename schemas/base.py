@@ -45,7 +45,7 @@ def custom_error(kind: str, message: str) -> PydanticCustomError:
 
 
 def validation_error(title: str, errors: Iterable[tuple[Loc, str, str, Any]]) -> ValidationError:
-    """A ValidationError from (loc, kind, message, input) tuples: the shape FastAPI turns into 422."""
+    """A ValidationError from (loc, kind, message, input) tuples (FastAPI turns it into 422)."""
     return ValidationError.from_exception_data(
         title, [{"type": custom_error(kind, msg), "loc": loc, "input": value}
                 for loc, kind, msg, value in errors])

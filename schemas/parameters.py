@@ -13,7 +13,13 @@ from pydantic import BeforeValidator, Field, model_validator
 
 from core import params as core
 from schemas.base import (
-    MAX_CENTRES, Coordinate, Count, Model, Real, dispatch_form, validation_error,
+    MAX_CENTRES,
+    Coordinate,
+    Count,
+    Model,
+    Real,
+    dispatch_form,
+    validation_error,
 )
 
 _ABSORBER = core.Absorber()
@@ -130,7 +136,8 @@ class AbsorberParams(Model):
     (rail-upper) at stations spaced `station_spacing`, symmetric about the bar centre."""
 
     model: Literal["beam", "rigid"] = Field(
-        _ABSORBER.model, description="beam: flexible Euler-Bernoulli bars; rigid: mass-spring model")
+        _ABSORBER.model,
+        description="beam: flexible Euler-Bernoulli bars; rigid: the mass-spring model")
     length: Real = Field(_ABSORBER.length, gt=0, le=50.0, description="bar length L_a, m")
     station_spacing: Real = Field(_ABSORBER.station_spacing, gt=0, le=10.0,
                                   description="distance d between attachment stations, m")

@@ -15,7 +15,12 @@ from schemas.base import Coordinate, Count, Loc, Model, Name, Real, validation_e
 from schemas.frequencies import FrequencyGrid
 from schemas.outputs import OutputOptions
 from schemas.parameters import (
-    AbsorberParams, BallastParams, BarProperties, PadParams, RailParams, SleeperParams,
+    AbsorberParams,
+    BallastParams,
+    BarProperties,
+    PadParams,
+    RailParams,
+    SleeperParams,
     TrackParams,
 )
 
