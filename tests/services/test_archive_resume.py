@@ -24,14 +24,17 @@ from schemas.messages import ChunkTask
 from schemas.results import build_results_document
 from schemas.study import StudyRequest
 from services.archive import archive_path, read_archive
-from services.study_state import plan_chunks
+from services.study_state import aligned_chunk_size, plan_chunks
 from services.worker import compute
 from tests.services.conftest import free_port
 
 REPO = Path(__file__).resolve().parents[2]
-CHUNK_SIZE = 4
+# the smallest chunk the coordinator plans (a whole number of solver blocks); 2 variants x 6
+# chunks each: about 3 s of solving for one worker
+CHUNK_SIZE = aligned_chunk_size(1)
+TOTAL_CHUNKS = 12
 STUDY = {**json.loads((REPO / "examples" / "small.json").read_text()), "name": "resume test"}
-STUDY["frequencies"] = {**STUDY["frequencies"], "count": 120}  # 60 chunks of 4: about 2 s
+STUDY["frequencies"] = {**STUDY["frequencies"], "count": 6 * CHUNK_SIZE}
 
 pytestmark = pytest.mark.slow
 
@@ -152,15 +155,15 @@ def test_sigkilled_server_resumes_the_study_from_its_archive(tmp_path: Path) -> 
             assert response.status_code == 202, response.text
             study_id = response.json()["id"]
             total = response.json()["chunks_total"]
-            assert total == 60
-            _wait_status(http, study_id, done_at_least=5)
+            assert total == TOTAL_CHUNKS
+            _wait_status(http, study_id, done_at_least=3)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
 
     assert "resumed" not in log_path.read_text()
     crashed = read_archive(archive_path(archive, study_id))
     assert not crashed.complete and crashed.summary is None
-    assert 5 <= len(crashed.chunks) < total, "the kill did not land mid-study"
+    assert 3 <= len(crashed.chunks) < total, "the kill did not land mid-study"
 
     with serving(archive, namespace, log_path) as (_proc, base):
         with httpx.Client(base_url=base, timeout=30.0) as http:
