@@ -102,17 +102,7 @@ def test_publish_sends_every_chunk_bitwise_at_pace(archived: ArchivedStudy,
             keys.results(study.study_id),
             lambda s: got.put((time.monotonic(), str(s.key_expr), s.payload.to_bytes()))):
         with open_session("client", connect=[endpoint]) as client:
-            # wait until the router knows the subscriber (a put before that would be missed)
-            probe = keys.result(study.study_id, "probe")
-            deadline = time.monotonic() + 10
-            while True:
-                client.put(probe, b"")
-                try:
-                    item = got.get(timeout=0.2)
-                    if item[1] == probe:
-                        break
-                except queue.Empty:
-                    assert time.monotonic() < deadline, "subscriber never matched"
+            _await_probe(client, keys, study.study_id, got)
             start = time.monotonic()
             assert publish(study, client, keys, speed=10.0) == 3
         received = [got.get(timeout=10) for _ in range(3)]
@@ -126,6 +116,42 @@ def test_publish_sends_every_chunk_bitwise_at_pace(archived: ArchivedStudy,
         assert (msg.study_id, msg.chunk_id, msg.worker_id) == (study.study_id, f"c{i}", "w1")
         for name, arr in chunk_arrays(i).items():
             assert_bitwise(msg.arrays[name], arr)
+
+
+def _await_probe(client: zenoh.Session, keys: Keys, study_id: str,
+                 got: queue.Queue[tuple[float, str, bytes]]) -> None:
+    """Put probes until the subscriber sees one (a put before the route exists would be lost)."""
+    probe = keys.result(study_id, "probe")
+    deadline = time.monotonic() + 10
+    while True:
+        client.put(probe, b"")
+        try:
+            if got.get(timeout=0.2)[1] == probe:
+                return
+        except queue.Empty:
+            assert time.monotonic() < deadline, "subscriber never matched"
+
+
+def test_replay_main_publish_connects_to_the_given_router(
+        archived: ArchivedStudy, router: tuple[zenoh.Session, str],
+        capsys: pytest.CaptureFixture[str]) -> None:
+    session, endpoint = router
+    namespace = f"t{uuid.uuid4().hex[:8]}"
+    keys = Keys(namespace)
+    got: queue.Queue[tuple[float, str, bytes]] = queue.Queue()
+    with session.declare_subscriber(
+            keys.results(archived.study_id),
+            lambda s: got.put((time.monotonic(), str(s.key_expr), s.payload.to_bytes()))):
+        with open_session("client", connect=[endpoint]) as probe_client:
+            _await_probe(probe_client, keys, archived.study_id, got)
+        args = argparse.Namespace(archive_file=archived.path, plot=None, json=False,
+                                  publish=True, speed=None, listen=None, connect=endpoint,
+                                  namespace=namespace)
+        assert main(args) == 0
+        received = [got.get(timeout=10) for _ in range(3)]
+    assert sorted(key for _, key, _ in received) == \
+        sorted(keys.result(archived.study_id, f"c{i}") for i in range(3))
+    assert "published 3 chunk results" in capsys.readouterr().out
 
 
 def test_replay_main_prints_description(archived: ArchivedStudy,
