@@ -396,7 +396,10 @@ def cmd_paper(args: argparse.Namespace) -> int:
     """Recompute the paper's figures and tables and write DIR/report.md."""
     from services.paper import reproduce_paper
 
-    report = reproduce_paper(build_settings(args), Path(args.out), progress=not args.quiet)
+    if args.count < 20:
+        raise UsageError(f"--count must be at least 20 frequencies, got {args.count}")
+    report = reproduce_paper(build_settings(args), Path(args.out), progress=not args.quiet,
+                             count=args.count)
     _say(f"report: {report}")
     return EXIT_OK
 
@@ -495,6 +498,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("paper", help="reproduce the paper's figures and tables with a report")
     p.add_argument("--out", default="paper", help="output directory (default ./paper)")
+    p.add_argument("--count", type=int, default=800,
+                   help="log-spaced frequencies from 50 to 3000 Hz per variant (default 800)")
     p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_bus_flags(p)
@@ -540,4 +545,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run the importable module's main, so `python -m services.cli` and modules that import
+    # services.cli share one set of classes (CommandFailed, UsageError)
+    from services.cli import main as _main
+
+    sys.exit(_main())

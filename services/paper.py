@@ -71,7 +71,7 @@ def paper_studies(count: int = 800) -> list[PaperStudy]:
     def study(key: str, caption: str, position: str,
               variants: Sequence[tuple[str, dict[str, Any]]]) -> PaperStudy:
         doc = {"name": f"paper-{key}", "absorber": beam, "excitation": {"position": position},
-               "frequencies": freq,
+               "frequencies": freq, "outputs": {"absorber_modes": True},
                "variants": [{"name": label, **partial} for label, partial in variants]}
         return PaperStudy(key, caption, tuple(label for label, _ in variants), doc)
 
@@ -265,6 +265,7 @@ class Finding:
     claim: str
     computed: str
     holds: bool
+    criterion: str = ""
 
 
 def _near(f: np.ndarray, hz: float) -> int:
@@ -304,14 +305,16 @@ def receptance_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSer
     ok = all(v is not None and abs(v - hz) / hz <= 0.25 for hz, v in found.items())
     out = [Finding("Receptance resonances near 80 Hz (track on ballast), 500 Hz (rail on pads), "
                    "1100 Hz (pinned-pinned) [bare track, mid-span force]",
-                   ", ".join(f"{_fmt_hz(v)} (paper {hz} Hz)" for hz, v in found.items()), ok)]
+                   ", ".join(f"{_fmt_hz(v)} (paper {hz} Hz)" for hz, v in found.items()), ok,
+                   "a local maximum of |receptance| within 25 % of each")]
     pp_peak = found[1100]
     sl_mag = np.abs(bare_sl.point_receptance)
     pp_dip = _dip_in(bare_sl.frequency_hz, sl_mag, 900, 1300)
     out.append(Finding(
         "Pinned-pinned: a peak for mid-span forcing, a dip above a sleeper [bare track]",
         f"mid-span peak at {_fmt_hz(pp_peak)}; above-sleeper dip at {_fmt_hz(pp_dip)}",
-        pp_peak is not None and pp_dip is not None))
+        pp_peak is not None and pp_dip is not None,
+        "a local maximum (mid-span) and a local minimum (sleeper) of |receptance| in 900-1300 Hz"))
     if pp_peak is not None:
         i = _near(f, pp_peak)
         drop = 20 * math.log10(mag[i] / abs(abs_mid.point_receptance[i]))
@@ -322,7 +325,8 @@ def receptance_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSer
             f"at {pp_peak:.0f} Hz the receptance with absorber is {drop:.1f} dB below the bare "
             f"track's (bare peak {height:.1f} dB above its 800-1300 Hz median); with absorber "
             f"{'a local peak remains at ' + _fmt_hz(abs_peak) if abs_peak else 'no local peak'}"
-            " within +-10 %", drop >= 3.0))
+            " within +-10 %", drop >= 3.0,
+            "receptance with absorber at least 3 dB below the bare track's at its peak"))
     return out
 
 
@@ -343,21 +347,23 @@ def decay_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
             f"Decay rate peaks near 20 dB/m around 300 Hz, with and without absorber "
             f"[{name}, DR\u2085]",
             f"without: {peaks[0][0]:.1f} dB/m at {peaks[0][1]:.0f} Hz; with: {peaks[1][0]:.1f} "
-            f"dB/m at {peaks[1][1]:.0f} Hz", ok))
+            f"dB/m at {peaks[1][1]:.0f} Hz", ok,
+            "both maxima over 200-450 Hz within 12-30 dB/m at 200-400 Hz"))
         sel = _band(f, 600, 1100)
         dr_bare = float(np.mean(bare.decay_rate_5span[sel]))
         dr_abs = float(np.mean(treated.decay_rate_5span[sel]))
         out.append(Finding(
             f"With the absorber the decay rate rises markedly over 600-1100 Hz [{name}]",
             f"mean DR\u2085 over 600-1100 Hz: {dr_bare:.2f} dB/m without, {dr_abs:.2f} dB/m "
-            f"with ({dr_abs / dr_bare:.1f}x)", dr_abs >= 2 * dr_bare))
+            f"with ({dr_abs / dr_bare:.1f}x)", dr_abs >= 2 * dr_bare,
+            "mean DR\u2085 at least doubled"))
         e_bare = float(np.mean(bare.energy["rail"][sel]))
         e_abs = float(np.mean(treated.energy["rail"][sel]))
         drop = 10 * math.log10(e_bare / e_abs)
         out.append(Finding(
             f"... and the rail energy falls there [{name}]",
             f"mean rail energy over 600-1100 Hz {drop:.1f} dB lower with the absorber",
-            drop >= 3.0))
+            drop >= 3.0, "at least 3 dB lower"))
     return out
 
 
@@ -384,7 +390,9 @@ def bar_energy_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSer
             f"frequencies [{name}]",
             f"upper bar above the rail at {100 * frac_above_low:.0f} % of frequencies <= 250 Hz; "
             f"below it from {_fmt_hz(below_from)} on ({100 * frac_below_high:.0f} % of "
-            f"frequencies >= 450 Hz)", ok))
+            f"frequencies >= 450 Hz)", ok,
+            "upper above rail at > 80 % of f <= 250 Hz, below at > 95 % of f >= 450 Hz, "
+            "last crossing in 200-600 Hz"))
         i = _near(f, 697.0)
         d = float(energy_level_db(v.energy["bottom_bar"])[i] - energy_level_db(v.energy["rail"])[i])
         sel = _band(f, 600, 800)
@@ -394,7 +402,7 @@ def bar_energy_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSer
             f"Bottom-bar energy far above the rail's near the second rigid-body resonance "
             f"(~700 Hz) [{name}]",
             f"bottom bar {d:.1f} dB above the rail at {f[i]:.0f} Hz (at most {dmax:.1f} dB over "
-            "600-800 Hz)", d >= 6.0))
+            "600-800 Hz)", d >= 6.0, "at least 6 dB above the rail at 697 Hz"))
     return out
 
 
@@ -412,6 +420,14 @@ def rigid_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
             worst = min(worst, db)
             parts.append(f"{bar}/{name} {db:.1f} dB")
     sel = v.frequency_hz <= 1500
+    crossings = []
+    for bar in ("upper", "bottom"):
+        f = v.frequency_hz
+        bending_wins = (v.split[f"{bar}_bending"] > v.split[f"{bar}_rigid"]) & (f > 697.0)
+        first = f[bending_wins][0] if bending_wins.any() else None
+        crossings.append(f"{bar} from {_fmt_hz(first)}")
+    crossover = ("; bending energy first exceeds rigid-body energy (mid-span, above 697 Hz) at: "
+                 + ", ".join(crossings))
     total = {bar: 10 * math.log10(float(np.sum(v.split[f'{bar}_rigid'][sel]))
                                   / float(np.sum(v.split[f'{bar}_bending'][sel])))
              for bar in ("upper", "bottom")}
@@ -419,7 +435,8 @@ def rigid_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
         "Rigid-body motion dominates the absorber's response (Fig. 6, 697 Hz)",
         "rigid-body over bending energy at 697 Hz: " + ", ".join(parts)
         + f"; summed over 50-1500 Hz (mid-span): upper {total['upper']:.1f} dB, bottom "
-        f"{total['bottom']:.1f} dB", worst > 0)]
+        f"{total['bottom']:.1f} dB" + crossover, worst > 0,
+        "rigid-body energy above bending energy for both bars and forcings at 697 Hz")]
 
 
 def _band_levels(v: VariantSeries, key: str, centres: np.ndarray) -> np.ndarray:
@@ -442,7 +459,8 @@ def spread_findings(study: PaperStudy, variants: Sequence[VariantSeries],
         f"[{study.key}: {', '.join(study.labels)}]",
         f"largest spread between variants over the 63-2500 Hz one-third-octave bands: rail "
         f"energy {rail_spread:.1f} dB (in the {centres[iband]:g} Hz band), band-mean DR\u2085 "
-        f"{100 * dr_spread:.0f} % of its mean", rail_spread <= 3.0 and dr_spread <= 0.3)]
+        f"{100 * dr_spread:.0f} % of its mean", rail_spread <= 3.0 and dr_spread <= 0.3,
+        "band rail-energy spread <= 3 dB and band DR\u2085 spread <= 30 % of the mean")]
 
 
 def bending_peak_findings(fig7: Sequence[VariantSeries], fig8: Sequence[VariantSeries]
@@ -469,7 +487,8 @@ def bending_peak_findings(fig7: Sequence[VariantSeries], fig8: Sequence[VariantS
                  "peak(s) over 1400-2100 Hz")
         out.append(Finding(
             f"Bending modes add peaks to the bars' energy, e.g. 1580 and 1859 Hz for 1.2 m "
-            f"[{name}]", text, all(b is not None for _, b in found)))
+            f"[{name}]", text, all(b is not None for _, b in found),
+            "a local maximum of a bar's energy within 5 % of both, 1.2 m beam model"))
     return out
 
 
@@ -487,11 +506,13 @@ def noise_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
             f"overall (flat spectrum, {r.band_centres_hz[0]:g}-{r.band_centres_hz[-1]:g} Hz "
             f"bands) {r.overall_db:.1f} dB; 630/800/1000 Hz bands "
             + "/".join(f"{x:.1f}" for x in r.per_band_db[sel]) + " dB",
-            bool(np.all(r.per_band_db[sel] > 0)) and r.overall_db > 0))
+            bool(np.all(r.per_band_db[sel] > 0)) and r.overall_db > 0,
+            "positive reduction overall and in the 630, 800 and 1000 Hz bands"))
     mid, sl = per["mid-span"], per["above a sleeper"]
     for i, c in enumerate(mid.band_centres_hz):
-        rows.append([c, mid.per_band_db[i], sl.per_band_db[i]])
-    rows.append(["overall", mid.overall_db, sl.overall_db])
+        rows.append([f"{c:g}", round(float(mid.per_band_db[i]), 1),
+                     round(float(sl.per_band_db[i]), 1)])
+    rows.append(["overall", round(mid.overall_db, 1), round(sl.overall_db, 1)])
     return out, rows
 
 
@@ -563,7 +584,8 @@ def table1_findings(matched: Sequence[Sequence[Any]],
         f"(worst); one-to-one match within {np.median(one):.1f} % (median), {one.max():.1f} % "
         f"(worst); mode 1 -> {rigid[0][4]:.0f} Hz {rigid[0][6]} {rigid[0][7]}, mode 5 -> "
         f"{rigid[1][4]:.0f} Hz {rigid[1][6]} {rigid[1][7]}; we find {n_below} modes below "
-        "2200 Hz", bool(near.max() <= 5.0 and rigid_ok))]
+        "2200 Hz", bool(near.max() <= 5.0 and rigid_ok),
+        "every listed value within 5 % of a computed mode; modes 1 and 5 rigid-body")]
 
 
 # --------------------------------------------------------------------------- report
@@ -598,8 +620,9 @@ def write_report(path: Path, findings: Sequence[Finding], *, count: int,
         "",
         f"## Findings (physics.md section 5): {held} of {len(findings)} hold",
         "",
-        _md_table(["finding of the paper", "computed here", "holds"],
-                  [[f.claim, f.computed, "yes" if f.holds else "**no**"] for f in findings]),
+        _md_table(["finding of the paper", "computed here", "holds", "criterion"],
+                  [[f.claim, f.computed, "yes" if f.holds else "**no**", f.criterion]
+                   for f in findings]),
         "",
         "## Table 1: natural frequencies of the 1.2 m absorber, rail fixed",
         "",

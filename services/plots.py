@@ -438,7 +438,7 @@ def draw_energy(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries]
         _legend(ax)
     if not any(ax.lines for ax in axes):
         raise QuantityUnavailable("the study has no energy output")
-    axes[0].set_title(title)
+    fig.suptitle(title)
     axes[-1].set_xlabel("frequency, Hz")
     fig.supylabel(_energy_label(), fontsize="medium")
 
@@ -462,7 +462,7 @@ def draw_rigid_bending(fig: Figure, axes: list[Axes], variants: Sequence[Variant
         _legend(ax)
     if not any(ax.lines for ax in axes):
         raise QuantityUnavailable("the study has no rigid/bending split (no absorber?)")
-    axes[0].set_title(title)
+    fig.suptitle(title)
     axes[-1].set_xlabel("frequency, Hz")
     fig.supylabel(_energy_label(), fontsize="medium")
 
