@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from schemas.messages import ChunkTask
+from schemas.messages import ChunkResult, ChunkTask, StudySummary
 from schemas.results import build_results_document
 from schemas.study import StudyRequest
 from services.archive import archive_path, read_archive
@@ -192,3 +192,48 @@ def test_sigkilled_server_resumes_the_study_from_its_archive(tmp_path: Path) -> 
     counts = {summary.channels[c].topic: n
               for c, n in summary.statistics.channel_message_counts.items()}
     assert counts["/chunk"] == total and counts["/study"] == 1 and counts["/summary"] == 1
+
+
+def test_archive_copied_in_is_served_like_a_live_study(tmp_path: Path, bus_settings,
+                                                       start_coordinator) -> None:
+    """A finished archive from elsewhere, dropped into the archive dir, is served on restart."""
+    from services.api.main import create_app
+    from services.archive import ArchiveWriter
+    from services.replay import results_document
+    from services.server import running
+    from tests.services.test_archive import REQUEST, VARIANTS
+
+    elsewhere = tmp_path / "elsewhere"
+    study_id = uuid.uuid4().hex
+    plan = plan_chunks([v.content_hash for v in VARIANTS], [v.frequency_hz for v in VARIANTS],
+                       CHUNK_SIZE)
+    with ArchiveWriter.create(elsewhere, study_id, REQUEST, VARIANTS,
+                              [c.chunk_id for c in plan], meta={"chunk_size": CHUNK_SIZE}) as w:
+        for chunk in plan:
+            variant = VARIANTS[chunk.variants[0]]
+            task = ChunkTask(study_id=study_id, chunk_id=chunk.chunk_id, lease_seconds=60,
+                             variant=variant.model_dump(mode="json"),
+                             frequency_hz=variant.frequency_hz[chunk.start:chunk.stop])
+            w.write_chunk(ChunkResult(study_id=study_id, chunk_id=chunk.chunk_id,
+                                      worker_id="far-away", arrays=compute(task)),
+                          chunk.variant_id)
+        w.finish(StudySummary(study_id=study_id, status="done", chunks_done=len(plan),
+                              chunks_total=len(plan), workers=["far-away"]))
+    settings = bus_settings()
+    settings.archive.mkdir(parents=True)
+    copied = archive_path(settings.archive, study_id)
+    copied.write_bytes(archive_path(elsewhere, study_id).read_bytes())
+
+    coord = start_coordinator(settings)
+    with running(create_app(settings, coord)) as url, httpx.Client(base_url=url,
+                                                                   timeout=10) as http:
+        status = _status(http, study_id)
+        assert status["status"] == "done" and status["chunks_done"] == len(plan)
+        response = http.get(f"/v1/studies/{study_id}/results")
+        response.raise_for_status()
+        served = response.json()
+        archive = http.get(f"/v1/studies/{study_id}/archive")
+        archive.raise_for_status()
+    assert json.dumps(served, sort_keys=True) == \
+        json.dumps(results_document(copied), sort_keys=True)
+    assert archive.content == copied.read_bytes()
