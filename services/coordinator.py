@@ -51,10 +51,12 @@ from services.settings import Settings
 from services.study_state import (
     ChunkPlan,
     Study,
+    aligned_chunk_size,
     chunk_event_data,
     now_utc,
     plan_chunks,
     results_document,
+    results_inputs,
     study_from_archive,
     variant_arrays,
 )
@@ -64,6 +66,9 @@ log = logging.getLogger(__name__)
 HOLD_S = 2.0  # longest a work query is held while there is nothing to hand out
 MAX_CAPACITY = 16  # most chunks one worker may hold, whatever it asks
 MAX_DEAD_WORKERS = 64  # lost workers remembered for GET /v1/workers
+STAT_NAMES = ("tasks_sent", "results_accepted", "results_duplicate", "results_late",
+              "results_foreign", "results_malformed", "results_mismatched", "queries_malformed",
+              "chunk_failures", "requeued_lost", "requeued_expired")
 
 
 class StudyNotFound(KeyError):
@@ -126,6 +131,7 @@ class Coordinator:
         self._handlers: list[Any] = []
         self._running = False
         self._draining = False
+        self._stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -228,7 +234,7 @@ class Coordinator:
                 f"more than max_work = {self.settings.max_work}; split it or coarsen the "
                 "frequency grid")
         study_id = uuid.uuid4().hex
-        chunk_size = self.settings.chunk_size
+        chunk_size = aligned_chunk_size(self.settings.chunk_size)
         plan = plan_chunks([v.content_hash for v in variants], [v.frequency_hz for v in variants],
                            chunk_size)
         study = Study(id=study_id, request=request, variants=variants,
@@ -283,8 +289,8 @@ class Coordinator:
     def results(self, study_id: str) -> dict[str, Any]:
         """The results document (partial while the study runs)."""
         with self._lock:
-            study = self._study(study_id)
-            return results_document(study)
+            inputs = results_inputs(self._study(study_id))
+        return results_document(inputs)
 
     def events(self, study_id: str, after: int = 0, timeout: float = 15.0) -> list[StudyEvent]:
         """Events with id > `after`; blocks until one exists, the study is final, or `timeout`."""
@@ -336,6 +342,11 @@ class Coordinator:
                     return False
                 self._changed.wait(remaining)
             return True
+
+    def stats(self) -> dict[str, int]:
+        """Counters of what the coordinator did and dropped (see STAT_NAMES)."""
+        with self._lock:
+            return dict(self._stats)
 
     def variant_arrays(self, study_id: str, index: int) -> dict[str, np.ndarray] | None:
         """Variant `index`'s output arrays over the chunks accepted so far (frequency order)."""
@@ -405,6 +416,8 @@ class Coordinator:
             self.keys.worker(request.worker_id)
         except (MalformedMessage, InvalidKeyChunk) as exc:
             log.warning("dropped malformed work query: %s", exc)
+            self._stats["queries_malformed"] += 1
+            self._changed.notify_all()
             query.drop()
             return
         self._seen_worker(request.worker_id)
@@ -443,6 +456,7 @@ class Coordinator:
                          frequency_hz=study.frequencies(chunk))
         with held.query as query:
             query.reply(self.keys.work, task.to_bytes())
+        self._stats["tasks_sent"] += 1
         if study.status == "queued":
             study.started = time.monotonic()
             study.done_at_start = study.chunks_done
@@ -468,20 +482,24 @@ class Coordinator:
             key_ids = self.keys.parse_result(str(sample.key_expr))
         except (MalformedMessage, InvalidKeyChunk) as exc:
             log.warning("dropped malformed result on %s: %s", sample.key_expr, exc)
+            self._count("results_malformed")
             return
         if key_ids != (result.study_id, result.chunk_id):
             log.warning("dropped result for %s/%s published on %s", result.study_id,
                         result.chunk_id, sample.key_expr)
+            self._count("results_malformed")
             return
         study = self._studies.get(result.study_id)
         chunk = study.plan.get(result.chunk_id) if study is not None else None
         if study is None or chunk is None:
             log.warning("dropped result of unknown chunk %s/%s", result.study_id, result.chunk_id)
+            self._count("results_foreign")
             return
-        if study.final or chunk.chunk_id in study.results:
-            log.info("ignored %s result %s/%s from %s",
-                     "late" if study.final else "duplicate", study.id, chunk.chunk_id,
-                     result.worker_id)
+        if chunk.chunk_id in study.results or study.final:
+            late = chunk.chunk_id not in study.results
+            log.info("ignored %s result %s/%s from %s", "late" if late else "duplicate",
+                     study.id, chunk.chunk_id, result.worker_id)
+            self._count("results_late" if late else "results_duplicate")
             return
         if result.error is not None:
             self._on_failure(study, chunk, result)
@@ -490,12 +508,14 @@ class Coordinator:
         if problem:
             log.warning("dropped result %s/%s from %s: %s", study.id, chunk.chunk_id,
                         result.worker_id, problem)
+            self._count("results_mismatched")
             self._queue.retry(study.id, chunk.chunk_id)
             return
         self._accept(study, chunk, result)
 
     def _accept(self, study: Study, chunk: ChunkPlan, result: ChunkResult) -> None:
         self._queue.complete(study.id, chunk.chunk_id)
+        self._stats["results_accepted"] += 1
         study.results[chunk.chunk_id] = dict(result.arrays)
         study.accepted.append(result)
         worker = self._workers.get(result.worker_id)
@@ -523,6 +543,7 @@ class Coordinator:
             log.info("ignored stale failure of %s/%s attempt %d", study.id, chunk.chunk_id,
                      result.attempt)
             return
+        self._stats["chunk_failures"] += 1
         failures = study.failures.get(chunk.chunk_id, 0) + 1
         study.failures[chunk.chunk_id] = failures
         log.warning("chunk %s/%s failed on %s (attempt %d, %d of %d allowed): %s", study.id,
@@ -575,6 +596,7 @@ class Coordinator:
             worker = self._seen_worker(worker_id)
             worker.alive = False
             lost = self._queue.requeue_worker(worker_id)
+            self._stats["requeued_lost"] += len(lost)
             log.warning("worker %s lost; %d chunks requeued: %s", worker_id, len(lost),
                         [f"{lease.study_id}/{lease.chunk_id}" for lease in lost])
             self._forget_dead_workers()
@@ -587,6 +609,7 @@ class Coordinator:
 
     def _expire_leases(self) -> None:
         for lease in self._queue.expire():
+            self._stats["requeued_expired"] += 1
             log.warning("lease of %s/%s held by %s expired; requeued", lease.study_id,
                         lease.chunk_id, lease.worker_id)
 
@@ -615,6 +638,10 @@ class Coordinator:
                 self._idempotency[study.idempotency_key] = study.id
 
     # ------------------------------------------------------------------ small helpers
+
+    def _count(self, name: str) -> None:
+        self._stats[name] += 1
+        self._changed.notify_all()
 
     def _study(self, study_id: str) -> Study:
         study = self._studies.get(study_id)

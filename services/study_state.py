@@ -33,6 +33,30 @@ class ChunkPlan:
     stop: int
 
 
+def solver_block() -> int:
+    """Frequencies `core.solver.solve` solves together by default (its `block` argument)."""
+    import inspect
+
+    from core import solver
+
+    constant = getattr(solver, "BLOCK", None)
+    if isinstance(constant, int) and constant > 0:
+        return constant
+    default = inspect.signature(solver.solve).parameters["block"].default
+    return int(default) if isinstance(default, int) and default > 0 else 1
+
+
+def aligned_chunk_size(chunk_size: int, block: int | None = None) -> int:
+    """`chunk_size` rounded up to a multiple of the solver's block.
+
+    The solver's batched kernels give results that depend in the last bits on how frequencies are
+    grouped; chunks made of whole blocks are grouped exactly as an in-process solve of the whole
+    grid, so distributed results are bitwise equal to it.
+    """
+    b = solver_block() if block is None else block
+    return max(1, -(-chunk_size // b)) * b
+
+
 def chunk_id_for(variant_id: str, frequency_hz: np.ndarray) -> str:
     """Deterministic, key-safe chunk id from a variant's content hash and its frequency block."""
     digest = hashlib.sha256(variant_id.encode())
@@ -187,18 +211,29 @@ def variant_arrays(study: Study, index: int) -> dict[str, np.ndarray] | None:
     return out
 
 
-def results_document(study: Study) -> dict[str, Any]:
-    """The study's results document (partial while it runs): see schemas.results."""
-    from schemas.results import build_results_document  # type: ignore[import-not-found]
+def results_inputs(study: Study) -> dict[str, Any]:
+    """What `results_document` needs, gathered quickly (under the coordinator's lock)."""
+    by_hash: dict[str, list[dict[str, np.ndarray]]] = {}
+    for chunk_id, arrays in study.results.items():
+        by_hash.setdefault(study.plan[chunk_id].variant_id, []).append(arrays)
+    return {"request": study.request, "arrays": by_hash, "study_id": study.id,
+            "status": study.status, "variants": list(study.variants)}
 
-    return build_results_document(study)  # type: ignore[no-any-return]
+
+def results_document(inputs: dict[str, Any]) -> dict[str, Any]:
+    """The results document (partial while the study runs) from `results_inputs(study)`."""
+    from schemas.results import build_results_document
+
+    return build_results_document(inputs["request"], inputs["arrays"],
+                                  study_id=inputs["study_id"], status=inputs["status"],
+                                  variants=inputs["variants"])
 
 
 def _restore_chunk_size(archived: Any, variants: list[Any], default: int) -> tuple[int, list[ChunkPlan]]:
     """The chunk size whose plan reproduces the archive's recorded chunk ids, and that plan."""
     recorded = archived.study.chunk_ids
     meta = archived.study.meta or {}
-    candidates = [meta.get("chunk_size"), default]
+    candidates = [meta.get("chunk_size"), aligned_chunk_size(default), default]
     candidates += sorted({len(c.frequency_hz) for c in archived.chunks.values()}, reverse=True)
     ids = [v.content_hash for v in variants]
     freqs = [v.frequency_hz for v in variants]

@@ -87,6 +87,7 @@ class Worker:
         self.stop_event = threading.Event()
         self._cancel_get = zenoh.CancellationToken()
         self.chunks_done = 0
+        self.dropped = 0  # malformed or unexpected messages logged and dropped
         self._compute = compute_fn
         self._cancelled: set[str] = set()
         self._cancel_lock = threading.Lock()
@@ -145,6 +146,7 @@ class Worker:
             except MalformedMessage as exc:
                 log.warning("worker %s: dropped malformed cancel notice on %s: %s",
                             self.worker_id, sample.key_expr, exc)
+                self.dropped += 1
                 continue
             with self._cancel_lock:
                 self._cancelled.add(notice.study_id)
@@ -188,6 +190,7 @@ class Worker:
                 msg = decode_message(reply.ok.payload.to_bytes())
             except MalformedMessage as exc:
                 log.warning("worker %s: dropped malformed work reply: %s", self.worker_id, exc)
+                self.dropped += 1
                 continue
             if isinstance(msg, ChunkTask) and task is None:
                 task = msg
@@ -196,6 +199,7 @@ class Worker:
             else:
                 log.warning("worker %s: dropped unexpected %s on the work key", self.worker_id,
                             type(msg).__name__)
+                self.dropped += 1
         return task, idle
 
     def _run_task(self, session: zenoh.Session, task: ChunkTask) -> None:

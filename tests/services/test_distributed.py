@@ -12,6 +12,7 @@ from core.solver import solve
 from schemas.study import StudyRequest
 from services.archive import read_archive
 from services.coordinator import Coordinator
+from services.study_state import aligned_chunk_size
 from services.worker import FAULT_ENV
 from tests.services.conftest import alive_workers
 
@@ -69,7 +70,8 @@ def test_results_are_bitwise_equal_to_the_in_process_solve(
     ids = wait_alive(coord, n_workers)
     request = small_study()
     status = coord.submit(request)
-    assert status.chunks_total == 20
+    per_variant = -(-640 // aligned_chunk_size(settings.chunk_size))
+    assert status.chunks_total == 2 * per_variant >= 3 * 2
     final = coord.wait(status.id, timeout=90)
     assert final.status == "done", final.error
     assert_bitwise_equal_to_in_process(coord, status.id, request)
@@ -80,11 +82,11 @@ def test_results_are_bitwise_equal_to_the_in_process_solve(
 
 def test_sigkilled_worker_holding_a_chunk_does_not_lose_or_duplicate_work(
         bus_settings, start_coordinator, spawn_workers) -> None:
-    settings = bus_settings(chunk_size=64)
+    settings = bus_settings()
     coord = start_coordinator(settings)
     spawn_workers(settings, 2)
     wait_alive(coord, 2)
-    request = small_study(count=1280, sleepers=100)
+    request = small_study(count=2560, sleepers=100)
     status = coord.submit(request)
 
     def someone_holds_after_progress(c: Coordinator) -> bool:
@@ -106,7 +108,7 @@ def test_worker_started_mid_study_takes_chunks(bus_settings, start_coordinator,
     coord = start_coordinator(settings)
     group = spawn_workers(settings, 1)
     first = wait_alive(coord, 1)
-    request = small_study(count=1280, sleepers=100)
+    request = small_study(count=2560, sleepers=100)
     status = coord.submit(request)
     assert coord.wait_for(lambda c: c.get(status.id).chunks_done >= 1, timeout=60)
     group.add()
