@@ -50,6 +50,13 @@ def test_worker_never_holds_more_than_capacity(queue: WorkQueue) -> None:
     assert queue.held("w") == ["c1", "c2"]
 
 
+def test_capacity_counts_what_the_worker_says_it_holds(queue: WorkQueue) -> None:
+    assert queue.lease("w", capacity=1) is not None
+    assert queue.lease("w", capacity=1) is None
+    assert queue.lease("w", capacity=1, held=0) is not None
+    assert queue.held("w") == ["c1", "c2"]
+
+
 def test_completion_is_accepted_once(queue: WorkQueue) -> None:
     queue.lease("w")
     assert queue.complete("s", "c1") is True
