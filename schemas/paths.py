@@ -13,9 +13,9 @@ import types
 import typing
 from typing import Any, Union
 
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 
-from schemas.base import MAX_JSON_DEPTH, MAX_JSON_ITEMS, custom_error
+from schemas.base import MAX_JSON_DEPTH, MAX_JSON_ITEMS, validation_error
 
 
 class PathError(ValueError):
@@ -116,26 +116,30 @@ def flatten(doc: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 def check_json(value: Any, max_depth: int = MAX_JSON_DEPTH,
                max_items: int = MAX_JSON_ITEMS) -> Any:
     """`value` if it is plain JSON data (finite numbers, str keys) nested <= max_depth; else a
-    pydantic error of type json_value."""
-    stack: list[tuple[Any, int]] = [(value, 0)]
+    ValidationError of type json_value located at the offending item."""
+    stack: list[tuple[Any, tuple[str | int, ...]]] = [(value, ())]
     seen = 0
+
+    def fail(loc: tuple[str | int, ...], message: str, item: Any) -> ValidationError:
+        return validation_error("JSON value", [(loc, "json_value", message, item)])
+
     while stack:
-        item, depth = stack.pop()
+        item, loc = stack.pop()
         seen += 1
         if seen > max_items:
-            raise custom_error("json_value", f"holds more than {max_items} values")
-        if depth > max_depth:
-            raise custom_error("json_value", f"nested deeper than {max_depth} levels")
+            raise fail((), f"holds more than {max_items} values", None)
+        if len(loc) > max_depth:
+            raise fail(loc[:max_depth], f"nested deeper than {max_depth} levels", None)
         if isinstance(item, dict):
             for k, v in item.items():
                 if not isinstance(k, str):
-                    raise custom_error("json_value", f"object keys must be strings, got {k!r:.40}")
-                stack.append((v, depth + 1))
+                    raise fail(loc, f"object keys must be strings, got {k!r:.40}", k)
+                stack.append((v, (*loc, k)))
         elif isinstance(item, list | tuple):
-            stack.extend((v, depth + 1) for v in item)
+            stack.extend((v, (*loc, i)) for i, v in enumerate(item))
         elif isinstance(item, float):
             if not math.isfinite(item):
-                raise custom_error("json_value", f"numbers must be finite, got {item}")
+                raise fail(loc, f"numbers must be finite, got {item}", item)
         elif not (item is None or isinstance(item, str | int | bool)):
-            raise custom_error("json_value", f"must be JSON data, got a {type(item).__name__}")
+            raise fail(loc, f"must be JSON data, got a {type(item).__name__}", None)
     return value
