@@ -9,6 +9,7 @@ from __future__ import annotations
 import socket
 from collections.abc import Iterator
 
+import anyio
 import httpx
 import pytest
 from pydantic import SecretStr
@@ -80,8 +81,11 @@ def test_unknown_route_is_problem_json(http: httpx.Client) -> None:
     assert_problem(http.get("/v1/nothing-here"), 404)
 
 
-def test_wrong_method_is_405_problem(http: httpx.Client) -> None:
-    assert_problem(http.put("/v1/studies"), 405)
+def test_wrong_method_is_405_problem_listing_every_allowed_method(http: httpx.Client) -> None:
+    response = http.put("/v1/studies")
+    assert_problem(response, 405)
+    assert response.headers["allow"] == "GET, POST"
+    assert http.post("/v1/studies/0123456789abcdef").headers["allow"] == "DELETE, GET"
 
 
 # -- 422 ----------------------------------------------------------------------------------------
@@ -111,7 +115,8 @@ def test_bad_list_query_is_422_naming_the_parameter(http: httpx.Client, query: s
 
 
 def test_bad_last_event_id_is_422(http: httpx.Client) -> None:
-    body = assert_problem(http.get("/v1/studies/0123456789abcdef/events",
+    study_id = http.post("/v1/studies", json=small_study()).json()["id"]  # queued: no workers
+    body = assert_problem(http.get(f"/v1/studies/{study_id}/events",
                                    headers={"Last-Event-ID": "abc"}), 422)
     assert body["errors"][0]["field"] == "header.last-event-id"
 
@@ -217,14 +222,18 @@ def test_healthz_and_readyz(http: httpx.Client) -> None:
     assert ready["workers"] == 0
 
 
-def test_readyz_is_503_without_a_running_coordinator(svc: LiveService) -> None:
-    # Before its lifespan has run an app has no coordinator: probe it in-process (TestClient
-    # outside a `with` block never runs the lifespan).
-    from starlette.testclient import TestClient
+def test_readyz_is_503_before_the_lifespan_has_run(svc: LiveService) -> None:
+    # ASGITransport never runs the lifespan, so the app has no coordinator yet.
+    app = create_app(svc.settings, svc.coordinator)
 
-    client = TestClient(create_app(svc.settings, svc.coordinator))
-    assert_problem(client.get("/readyz"), 503)
-    assert client.get("/healthz").status_code == 200
+    async def probe() -> tuple[httpx.Response, httpx.Response]:
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://app") as client:
+            return await client.get("/readyz"), await client.get("/v1/studies")
+
+    ready, studies = anyio.run(probe)
+    assert_problem(ready, 503)
+    assert_problem(studies, 503)
 
 
 def test_openapi_documents_every_endpoint(http: httpx.Client) -> None:

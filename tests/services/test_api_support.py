@@ -57,9 +57,12 @@ class LiveService:
 @contextmanager
 def live_service(settings: Settings) -> Iterator[LiveService]:
     """Router, coordinator, ``settings.workers`` worker processes and uvicorn; stopped on exit."""
-    from services.embedded import EmbeddedService
+    if settings.workers == 0:
+        from services.coordinator import Coordinator as Service
+    else:
+        from services.embedded import EmbeddedService as Service
 
-    with EmbeddedService(settings) as coordinator:
+    with Service(settings) as coordinator:
         with running(create_app(settings, coordinator)) as url:
             yield LiveService(url, coordinator, settings)
 
