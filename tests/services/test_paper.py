@@ -1,0 +1,107 @@
+"""`railsweep paper`: the paper's figures, tables and findings recomputed through the run path."""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import re
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from matplotlib.image import imread
+
+from services import paper
+
+ROOT = Path(__file__).resolve().parents[2]
+COUNT = 400  # frequencies per variant: enough to resolve the bending peaks near 1.6-1.9 kHz
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def paper_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    base = tmp_path_factory.mktemp("paper")
+    out = base / "paper"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "RAILSWEEP_ARCHIVE": str(base / "archive")}
+    proc = subprocess.run(
+        [sys.executable, "-m", "services.cli", "paper", "--out", str(out), "--count", str(COUNT),
+         "--workers", "2", "--listen", f"tcp/127.0.0.1:{free_port()}", "--quiet"],
+        capture_output=True, text=True, timeout=280, env=env, cwd=ROOT, check=False)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"report: {out / 'report.md'}" in proc.stdout
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("figure", ["fig3", "fig4", "fig6", "fig7", "fig8", "fig9", "fig10"])
+def test_each_figure_has_a_png_and_its_data(paper_dir: Path, figure: str) -> None:
+    png = (paper_dir / f"{figure}.png").read_bytes()
+    height, width = imread(io.BytesIO(png), format="png").shape[:2]
+    assert (width, height) == (paper.PAPER_FIGSIZE_IN[0] * paper.PAPER_DPI,
+                               paper.PAPER_FIGSIZE_IN[1] * paper.PAPER_DPI)
+    assert len(png) > 50_000
+    with (paper_dir / f"{figure}.csv").open() as f:
+        rows = list(csv.reader(f))
+    assert rows[0][0] == "frequency_hz" and len(rows) == COUNT + 1
+    assert float(rows[1][0]) == pytest.approx(50.0) and float(rows[-1][0]) == pytest.approx(3000.0)
+
+
+@pytest.mark.slow
+def test_tables_1_and_2_are_written(paper_dir: Path) -> None:
+    with (paper_dir / "table1.csv").open() as f:
+        table1 = list(csv.DictReader(f))
+    assert [float(r["paper_hz"]) for r in table1][:2] == [247.0, 342.0] and len(table1) == 14
+    assert all(abs(float(r["nearest_diff_percent"])) < 5 for r in table1)
+    with (paper_dir / "table2.csv").open() as f:
+        table2 = list(csv.reader(f))
+    assert len(table2) == 7  # header + six cases
+    for row in table2[1:]:
+        assert float(row[5]) == pytest.approx(14.0, rel=0.02)  # same mass per length, bottom
+        assert float(row[10]) == pytest.approx(6.0, rel=0.04)  # and upper
+
+
+@pytest.mark.slow
+def test_report_states_every_finding_and_they_hold(paper_dir: Path) -> None:
+    report = (paper_dir / "report.md").read_text()
+    for claim in ("80 Hz", "pinned-pinned peak", "20 dB/m around 300 Hz", "600-1100 Hz",
+                  "Upper-bar energy above the rail", "Bottom-bar energy far above",
+                  "Rigid-body motion dominates", "Absorber length", "Bottom-bar cross-section",
+                  "Upper-bar cross-section", "1580 and 1859 Hz", "Table 1",
+                  "rail-radiated noise"):
+        assert claim in report, claim
+    held = re.search(r"Findings \(physics.md section 5\): (\d+) of (\d+) hold", report)
+    assert held is not None
+    assert held.group(1) == held.group(2), [line for line in report.splitlines()
+                                            if "| **no** |" in line]
+    assert "## Table 2" in report and "## Estimated rail-noise reduction" in report
+
+
+@pytest.mark.slow
+def test_every_study_went_through_the_archive(paper_dir: Path) -> None:
+    studies = paper_dir / "studies"
+    for study in paper.paper_studies(COUNT):
+        name = study.document["name"]
+        assert (studies / f"{name}.json").stat().st_size > 0
+        assert (studies / f"{name}.mcap").stat().st_size > 0
+
+
+def test_paper_studies_validate_and_name_their_variants() -> None:
+    from schemas.study import StudyRequest
+
+    for study in paper.paper_studies(50):
+        variants = StudyRequest.model_validate(study.document).resolve()
+        assert tuple(v.label for v in variants) == study.labels
+
+
+def test_table2_sections_reproduce_the_paper_moments() -> None:
+    for row in paper.table2_rows():
+        assert row[3] == pytest.approx(row[2], rel=0.2)  # I1 computed vs the paper's rounding
+        assert row[8] == pytest.approx(row[7], rel=0.2)
