@@ -65,7 +65,8 @@ def complex_of(series: dict[str, list[float]]) -> np.ndarray:
 
 
 TAGS_SUPPORTED = "tags" in StudyRequest.model_fields
-STUDY = small_study(name="end-to-end", count=COUNT, **({"tags": ["api-e2e"]} if TAGS_SUPPORTED else {}))
+STUDY = small_study(name="end-to-end", count=COUNT,
+                    **({"tags": ["api-e2e"]} if TAGS_SUPPORTED else {}))
 
 
 @pytest.fixture(scope="module")
