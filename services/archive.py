@@ -20,10 +20,10 @@ complete message of an unfinished or truncated file. MCAP cannot append to an un
 
 Restart recipe for the coordinator::
 
-    for study in scan_archive_dir(settings.archive):
+    for study in scan_archive_dir(settings.archive):      # finished and unfinished studies
         if not study.complete:
             writer = ArchiveWriter.resume(settings.archive, study.study_id)
-            todo = missing_chunks(writer.study, planned_chunk_ids)   # plan again, or None
+            todo = missing_chunks(writer.study)   # planned ids recorded at create, not archived
 """
 
 from __future__ import annotations
@@ -41,9 +41,9 @@ from typing import IO, Any, NamedTuple
 
 import numpy as np
 import zstandard
-from mcap.exceptions import EndOfFile, InvalidMagic, McapError, RecordLengthLimitExceeded
+from mcap.exceptions import EndOfFile, InvalidMagic, McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Footer, Message
+from mcap.records import Channel, Message
 from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel, ValidationError
@@ -123,6 +123,10 @@ class _ExactReads:
         return data
 
 
+# what a damaged (not merely truncated) record can raise while it is parsed
+_DAMAGE = (McapError, CRCValidationError, struct.error, zstandard.ZstdError, UnicodeDecodeError)
+
+
 def _ends_with_magic(f: IO[bytes]) -> bool:
     size = f.seek(0, os.SEEK_END)
     if size < 2 * len(MAGIC):
@@ -142,17 +146,16 @@ def _read_finished(f: IO[bytes]) -> list[RawMessage] | None:
             return None
         return [RawMessage(channel.topic, m.log_time, m.publish_time, bytes(m.data))
                 for _, channel, m in reader.iter_messages(log_time_order=False)]
-    except (McapError, CRCValidationError, struct.error, zstandard.ZstdError) as exc:
+    except _DAMAGE as exc:
         log.warning("archive summary unreadable (%s): scanning the data section instead", exc)
         return None
 
 
-def _recover(f: IO[bytes]) -> tuple[list[RawMessage], bool]:
-    """Every complete message in file order, and whether the file's footer was reached."""
+def _recover(f: IO[bytes]) -> list[RawMessage]:
+    """Every complete message in file order, up to the end of the file or the first damage."""
     f.seek(0)
     channels: dict[int, str] = {}
     out: list[RawMessage] = []
-    footer = False
     reader = StreamReader(_ExactReads(f), validate_crcs=True)  # type: ignore[arg-type]
     try:
         for record in reader.records:
@@ -164,13 +167,14 @@ def _recover(f: IO[bytes]) -> tuple[list[RawMessage], bool]:
                     raise ArchiveError(f"message on unknown channel {record.channel_id}")
                 out.append(RawMessage(topic, record.log_time, record.publish_time,
                                       bytes(record.data)))
-            elif isinstance(record, Footer):
-                footer = True
+    except InvalidMagic:
+        raise
     except EndOfFile:
         pass  # an unfinished or truncated file: everything complete so far is in `out`
-    except (RecordLengthLimitExceeded, CRCValidationError) as exc:
-        log.warning("archive damaged after %d messages (%s): keeping those", len(out), exc)
-    return out, footer
+    except _DAMAGE as exc:
+        log.warning("archive damaged after %d messages (%s: %s): keeping those", len(out),
+                    type(exc).__name__, exc)
+    return out
 
 
 def read_raw(path: str | os.PathLike[str]) -> tuple[list[RawMessage], bool]:
@@ -183,10 +187,9 @@ def read_raw(path: str | os.PathLike[str]) -> tuple[list[RawMessage], bool]:
             finished = _read_finished(f)
             if finished is not None:
                 return finished, True
-            messages, _footer = _recover(f)
+            return _recover(f), False
         except InvalidMagic as exc:
             raise ArchiveError(f"{path} is not an MCAP file ({exc})") from None
-    return messages, False
 
 
 @dataclass(frozen=True)

@@ -280,18 +280,25 @@ def test_non_mcap_file_is_an_archive_error(tmp_path: Path) -> None:
         read_archive(junk)
 
 
-def test_corrupted_chunk_keeps_the_chunks_before_it(tmp_path: Path) -> None:
+@pytest.mark.parametrize("finish", [False, True], ids=["unfinished", "finished"])
+def test_damaged_chunk_keeps_the_chunks_before_it(tmp_path: Path, finish: bool) -> None:
     sid = new_id()
-    sizes = write_study(tmp_path, sid, 4, finish=True)
+    write_study(tmp_path, sid, 4, finish=finish)
     path = archive_path(tmp_path, sid)
-    data = bytearray(path.read_bytes())
-    chunk_ends = sizes[1::2]
-    middle = (chunk_ends[1] + chunk_ends[2]) // 2  # inside the MCAP chunk of chunk c2
-    data[middle] ^= 0xFF
-    path.write_bytes(bytes(data))
-    study = read_archive(path)
-    assert sorted(study.chunks) == ["c0", "c1"]
-    assert not study.complete
+    original = path.read_bytes()
+    ends = chunk_record_ends(original)
+    start, end = ends[4], ends[5]  # the MCAP chunk (record) holding chunk c2
+    for offset in range(start + 1, end, max((end - start) // 40, 1)):
+        data = bytearray(original)
+        data[offset] ^= 0xFF
+        path.write_bytes(bytes(data))
+        study = read_archive(path)  # never raises: damage ends the readable part
+        assert sorted(study.chunks) in (["c0", "c1"], ["c0", "c1", "c2", "c3"]), offset
+        if len(study.chunks) == 2:
+            assert not study.complete
+        for chunk_id, chunk in study.chunks.items():
+            assert_bitwise(chunk.arrays["point_receptance"],
+                           chunk_arrays(int(chunk_id[1:]))["point_receptance"])
 
 
 # --------------------------------------------------------------------------- resume
