@@ -7,6 +7,8 @@ import dataclasses
 import json
 import queue
 import socket
+import subprocess
+import sys
 import time
 import uuid
 from collections.abc import Iterator
@@ -248,3 +250,14 @@ def test_replay_main_plot_writes_the_standard_plots(solved: SolvedStudy, tmp_pat
     pngs = sorted((tmp_path / "plots").glob("*.png"))
     assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
     assert "plots:" in capsys.readouterr().out
+
+
+def test_railsweep_replay_command_runs_as_a_process(solved: SolvedStudy) -> None:
+    repo = Path(__file__).resolve().parents[2]
+    proc = subprocess.run(
+        [sys.executable, "-c", "import sys; from services.cli import main; sys.exit(main())",
+         "replay", str(solved.archive), "--json"],
+        cwd=repo, capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert canonical(json.loads(proc.stdout)) == canonical(solved.live)
+    assert "summary: done" in proc.stderr
