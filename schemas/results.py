@@ -259,6 +259,9 @@ def build_variant_result(variant: Variant,
         "complete": bool(known.all()), "missing": _ranges(known),
         "frequency_hz": variant.frequency_hz.tolist(),
         "point_receptance": cplx(arrays.get("point_receptance")),
+        "transfer_receptance": [], "decay_rate_5span_db_per_m": None,
+        "decay_rate_en15461_db_per_m": None, "decay_rate_unreliable": None, "energy": None,
+        "rigid_bending": None, "absorber_modes": None,
     }
     transfer = arrays.get("transfer_receptance")
     doc["transfer_receptance"] = [
