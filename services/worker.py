@@ -90,7 +90,8 @@ class Worker:
         self.dropped = 0  # malformed or unexpected messages logged and dropped
         self._compute = compute_fn
         self._cancelled: set[str] = set()
-        self._cancel_lock = threading.Lock()
+        self._cancel_lock = threading.Condition()
+        self.control_messages = 0  # messages seen on the cancel key, valid or not
 
     def stop(self) -> None:
         """Ask the loop to end after the current chunk; a pending work request is interrupted."""
@@ -106,8 +107,9 @@ class Worker:
         if session is None:
             return self.chunks_done
         with session:
-            token = session.liveliness().declare_token(self.keys.worker(self.worker_id))
             cancel_sub = session.declare_subscriber(self.keys.cancel())
+            # declared after the subscriber: whoever sees the token can already cancel
+            token = session.liveliness().declare_token(self.keys.worker(self.worker_id))
             listener = threading.Thread(target=self._listen_cancel, args=(cancel_sub,),
                                         name=f"worker-cancel-{self.worker_id}", daemon=True)
             listener.start()
@@ -141,15 +143,22 @@ class Worker:
 
     def _listen_cancel(self, sub: zenoh.Subscriber) -> None:
         for sample in sub:
-            try:
-                notice = CancelNotice.from_bytes(sample.payload.to_bytes())
-            except MalformedMessage as exc:
-                log.warning("worker %s: dropped malformed cancel notice on %s: %s",
-                            self.worker_id, sample.key_expr, exc)
-                self.dropped += 1
-                continue
             with self._cancel_lock:
-                self._cancelled.add(notice.study_id)
+                self.control_messages += 1
+                try:
+                    notice = CancelNotice.from_bytes(sample.payload.to_bytes())
+                except MalformedMessage as exc:
+                    log.warning("worker %s: dropped malformed cancel notice on %s: %s",
+                                self.worker_id, sample.key_expr, exc)
+                    self.dropped += 1
+                else:
+                    self._cancelled.add(notice.study_id)
+                self._cancel_lock.notify_all()
+
+    def wait_control(self, count: int, timeout: float) -> bool:
+        """Block until `count` messages arrived on the cancel key (or timeout); True if so."""
+        with self._cancel_lock:
+            return self._cancel_lock.wait_for(lambda: self.control_messages >= count, timeout)
 
     def _is_cancelled(self, study_id: str) -> bool:
         with self._cancel_lock:
