@@ -16,12 +16,28 @@ from schemas import export
 from schemas.frequencies import FrequencyList, FrequencyRange, ThirdOctaveBands
 from schemas.outputs import OutputOptions
 from schemas.parameters import (
-    AbsorberParams, BallastParams, BarProperties, BarSection, ExcitationPosition, ExcitationZ,
-    PadParams, RailParams, SleeperParams, TrackParams,
+    AbsorberParams,
+    BallastParams,
+    BarProperties,
+    BarSection,
+    ExcitationPosition,
+    ExcitationZ,
+    PadParams,
+    RailParams,
+    SleeperParams,
+    TrackParams,
 )
 from schemas.results import (
-    AbsorberModesResult, ComplexSeries, Energy, ResultsDocument, RigidBending, RigidBendingSplit,
-    StudyInfo, TransferReceptance, VariantResult, build_results_document,
+    AbsorberModesResult,
+    ComplexSeries,
+    Energy,
+    ResultsDocument,
+    RigidBending,
+    RigidBendingSplit,
+    StudyInfo,
+    TransferReceptance,
+    VariantResult,
+    build_results_document,
 )
 from schemas.study import StudyRequest
 from schemas.variant import ResolvedAbsorber, ResolvedExcitation, ResolvedParameters, Variant

@@ -1,4 +1,4 @@
-"""Parameter groups: defaults are core's, the mapping to core.params, bounds with field locations."""
+"""Parameter groups: defaults are core's, the mapping to core.params, bounds with locations."""
 
 from __future__ import annotations
 
@@ -12,8 +12,17 @@ from pydantic import ValidationError
 
 from core import params as core
 from schemas.parameters import (
-    AbsorberParams, BallastParams, BarProperties, BarSection, ExcitationPosition, ExcitationZ,
-    PadParams, RailParams, SleeperParams, TrackParams, excitation_z,
+    AbsorberParams,
+    BallastParams,
+    BarProperties,
+    BarSection,
+    ExcitationPosition,
+    ExcitationZ,
+    PadParams,
+    RailParams,
+    SleeperParams,
+    TrackParams,
+    excitation_z,
 )
 from schemas.study import StudyRequest
 from tests.schemas.conftest import locs

@@ -12,7 +12,11 @@ from numpy.testing import assert_allclose, assert_array_equal
 from core.modes import absorber_modes
 from core.solver import Response, solve
 from schemas.results import (
-    ChunkMismatch, ResultsDocument, VariantResult, assemble, build_results_document,
+    ChunkMismatch,
+    ResultsDocument,
+    VariantResult,
+    assemble,
+    build_results_document,
     build_variant_result,
 )
 from schemas.study import StudyRequest, Variant

@@ -1,4 +1,4 @@
-"""The study request: the Fig. 3 document, sweeps, explicit variants, error paths and the work cap."""
+"""The study request: the Fig. 3 document, sweeps, variants, error paths and the work cap."""
 
 from __future__ import annotations
 
