@@ -88,8 +88,8 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
     # bending part of the field: remove the rigid-body modal part, sum_n W_n(z) W_n(z_j) / (0 - w^2)
     rigid_part = -np.einsum("bnq,bnj->bqj", rig, rig_s)[:, None] / (w**2)[None, :, None, None]
     bend = field - rigid_part
-    gram = np.einsum("q,bfqi,bfqj->bfij", qw, np.conj(field), field)
-    gram_b = np.einsum("q,bfqi,bfqj->bfij", qw, np.conj(bend), bend)
+    gram = np.conj(np.swapaxes(field, -1, -2)) @ (field * qw[:, None])
+    gram_b = np.conj(np.swapaxes(bend, -1, -2)) @ (bend * qw[:, None])
     return CondensedAbsorber(
         omega=w, stations=xs, k1=k1, k2=k2, k3=k3, stiffness=stiff,
         transfer=np.stack([t1, t2], axis=1), quad_z=qz, quad_w=qw, field=field,

@@ -4,7 +4,7 @@ The rail is cut at supports that lie outside every absorber's station span (and 
 where no support does). Each cell between two cuts is assembled from exact segment dynamic
 stiffnesses, pads and condensed absorbers, then condensed onto its two end nodes; identical cells (the
 periodic track) are condensed once per frequency. The cut nodes form a block-tridiagonal chain with
-semi-infinite rail at both ends, solved by block Thomas elimination vectorised over frequency. Every
+semi-infinite rail at both ends, solved by block Thomas elimination (`core.kernels`). Every
 formula agrees with the naive Eq. (22) solve in `core.oracle` to round-off (tested).
 """
 
@@ -12,11 +12,12 @@ from __future__ import annotations
 
 from collections import defaultdict
 from dataclasses import dataclass, fields
+from functools import lru_cache
 
 import numpy as np
 
 from core import absorber as absorber_mod
-from core import geometry, metrics, timoshenko
+from core import geometry, kernels, metrics, timoshenko
 from core.params import Support, Track
 
 _KEY = 1e9  # positions are merged on a 1 nm grid
@@ -154,56 +155,27 @@ class _Layout:
             self.groups[sig].append(c)
             self.cell_absorbers.append(absorbers)
 
+        # frequency-independent index arrays used by every frequency block
+        self.cut_pads = np.array([self.nodes[gi].pad for gi in self.cuts])
+        self.station_idx = np.array([[self.idx(z) for z in row] for row in self.stations], dtype=int)
+        self.support_idx = np.array([self.idx(z) for z in self.supports])
+        half = track.supported_half_length
+        inside = (self.z[:-1] >= -half - 1e-9) & (self.z[1:] <= half + 1e-9)
+        lengths = np.diff(np.array(keys, dtype=np.int64))
+        self.segments_by_length = {int(lk): np.nonzero(inside & (lengths == lk))[0]
+                                   for lk in np.unique(lengths[inside])}
+
     def idx(self, z: float) -> int:
         return self.index[int(round(z * _KEY))]
 
+    def indices(self, zs) -> np.ndarray:
+        return np.array([self.idx(float(z)) for z in zs], dtype=int)
 
-def _block_thomas(diag: np.ndarray, upper: np.ndarray, lower: np.ndarray,
-                  rhs: np.ndarray) -> np.ndarray:
-    """Solve a block-tridiagonal system with 2x2 blocks.
 
-    diag (nI, nf, 2, 2), upper/lower (nI-1, nf, 2, 2) (row n, column n+1 / row n+1, column n),
-    rhs (nI, nf, 2). Returns (nI, nf, 2). The blocks are dynamic stiffnesses of a damped passive
-    structure (imaginary part positive definite), so the pivots cannot vanish. The 2x2 algebra is
-    written out on contiguous per-frequency arrays: numpy's stacked matmul is slow for 2x2 blocks.
-    """
-    n = diag.shape[0]
-    dg = np.ascontiguousarray(np.moveaxis(diag, 1, -1))  # (nI, 2, 2, nf)
-    up = np.ascontiguousarray(np.moveaxis(upper, 1, -1))
-    lo = np.ascontiguousarray(np.moveaxis(lower, 1, -1))
-    g = np.ascontiguousarray(np.moveaxis(rhs, 1, -1))  # (nI, 2, nf)
-    inv = np.empty_like(dg)
-    a, b, c, d = dg[0, 0, 0], dg[0, 0, 1], dg[0, 1, 0], dg[0, 1, 1]
-    det = a * d - b * c
-    inv[0, 0, 0], inv[0, 0, 1], inv[0, 1, 0], inv[0, 1, 1] = d / det, -b / det, -c / det, a / det
-    for i in range(1, n):
-        l00, l01, l10, l11 = lo[i - 1, 0, 0], lo[i - 1, 0, 1], lo[i - 1, 1, 0], lo[i - 1, 1, 1]
-        p = inv[i - 1]
-        m00 = l00 * p[0, 0] + l01 * p[1, 0]
-        m01 = l00 * p[0, 1] + l01 * p[1, 1]
-        m10 = l10 * p[0, 0] + l11 * p[1, 0]
-        m11 = l10 * p[0, 1] + l11 * p[1, 1]
-        u = up[i - 1]
-        a = dg[i, 0, 0] - (m00 * u[0, 0] + m01 * u[1, 0])
-        b = dg[i, 0, 1] - (m00 * u[0, 1] + m01 * u[1, 1])
-        c = dg[i, 1, 0] - (m10 * u[0, 0] + m11 * u[1, 0])
-        d = dg[i, 1, 1] - (m10 * u[0, 1] + m11 * u[1, 1])
-        det = a * d - b * c
-        inv[i, 0, 0], inv[i, 0, 1], inv[i, 1, 0], inv[i, 1, 1] = d / det, -b / det, -c / det, a / det
-        g0, g1 = g[i - 1, 0], g[i - 1, 1]
-        g[i, 0] -= m00 * g0 + m01 * g1
-        g[i, 1] -= m10 * g0 + m11 * g1
-    x = np.empty_like(g)
-    r0, r1 = g[-1, 0], g[-1, 1]
-    x[-1, 0] = inv[-1, 0, 0] * r0 + inv[-1, 0, 1] * r1
-    x[-1, 1] = inv[-1, 1, 0] * r0 + inv[-1, 1, 1] * r1
-    for i in range(n - 2, -1, -1):
-        u = up[i]
-        r0 = g[i, 0] - (u[0, 0] * x[i + 1, 0] + u[0, 1] * x[i + 1, 1])
-        r1 = g[i, 1] - (u[1, 0] * x[i + 1, 0] + u[1, 1] * x[i + 1, 1])
-        x[i, 0] = inv[i, 0, 0] * r0 + inv[i, 0, 1] * r1
-        x[i, 1] = inv[i, 1, 0] * r0 + inv[i, 1, 1] * r1
-    return np.moveaxis(x, -1, 1)
+@lru_cache(maxsize=32)
+def _layout(track: Track, z_force: float, extra: tuple[float, ...]) -> _Layout:
+    """Layouts are frequency independent: a worker solving many chunks of one variant builds one."""
+    return _Layout(track, z_force, np.asarray(extra))
 
 
 def _validate(frequency_hz: np.ndarray, transfer_z: np.ndarray, z_force: float) -> None:
@@ -218,7 +190,7 @@ def _validate(frequency_hz: np.ndarray, transfer_z: np.ndarray, z_force: float) 
 
 
 def solve(track: Track, frequency_hz, z_force: float = 0.0, transfer_z=(), *,
-          forces: bool = False, block: int = 64) -> Response:
+          forces: bool = False, block: int = 256) -> Response:
     """Response of the track to a unit vertical force at `z_force` (m), per frequency (Hz).
 
     transfer_z: rail positions (m) for transfer receptances. forces: also return pad and absorber
@@ -230,10 +202,47 @@ def solve(track: Track, frequency_hz, z_force: float = 0.0, transfer_z=(), *,
     d = track.sleeper_spacing
     en_z = z_force + metrics.en15461_points(track, z_force)
     dr5_z = z_force + metrics.DR5_SPANS * d
-    layout = _Layout(track, z_force, np.concatenate([tz, en_z, [dr5_z]]))
+    layout = _layout(track, float(z_force), tuple(np.concatenate([tz, en_z, [dr5_z]]).tolist()))
     parts = [_solve_block(layout, f[i:i + block], tz, en_z, dr5_z, forces)
              for i in range(0, f.size, block)]
     return parts[0] if len(parts) == 1 else Response.concatenate(parts)
+
+
+def _condense_cell(sig: tuple, nf: int, seg, kd: np.ndarray, ca):
+    """Assemble one cell (segments, internal pads, its absorbers, internal load) and condense it.
+
+    Returns kc (nf, 4, 4) on the end DOFs [u, phi left; u, phi right], X (nf, ni, 4) and y (nf, ni)
+    with internal DOFs = y - X d_b (None for a cell without internal nodes), and the equivalent end
+    load feq (nf, 4).
+    """
+    nn = len(sig)
+    k = np.zeros((nf, 2 * nn, 2 * nn), dtype=complex)
+    for a in range(nn - 1):
+        s = slice(2 * a, 2 * a + 4)
+        k[:, s, s] += seg(sig[a + 1][0] - sig[a][0])
+    fvec = np.zeros((nf, 2 * nn), dtype=complex)
+    stations_by_slot: dict[int, dict[int, int]] = defaultdict(dict)
+    for a, (_, pad, st, force) in enumerate(sig):
+        if pad:
+            k[:, 2 * a, 2 * a] += kd
+        if force:
+            fvec[:, 2 * a] = 1.0
+        for slot, j in st:
+            stations_by_slot[slot][j] = a
+    for slot_map in stations_by_slot.values():
+        idx = 2 * np.array([slot_map[j] for j in range(len(slot_map))])
+        k[:, idx[:, None], idx[None, :]] += ca.stiffness
+    bdof = np.array([0, 1, 2 * nn - 2, 2 * nn - 1])
+    idof = np.arange(2, 2 * nn - 2)
+    kbb = k[:, bdof[:, None], bdof[None, :]]
+    if not idof.size:
+        return kbb, None, None, np.zeros((nf, 4), dtype=complex)
+    kbi = k[:, bdof[:, None], idof[None, :]]
+    kib = k[:, idof[:, None], bdof[None, :]]
+    kii = k[:, idof[:, None], idof[None, :]]
+    sol = np.linalg.solve(kii, np.concatenate([kib, fvec[:, idof, None]], axis=2))
+    x_ib, y = sol[..., :4], sol[..., 4]
+    return kbb - kbi @ x_ib, x_ib, y, -(kbi @ y[..., None])[..., 0]
 
 
 def _solve_block(lay: _Layout, f: np.ndarray, tz, en_z, dr5_z, forces: bool) -> Response:
@@ -255,55 +264,22 @@ def _solve_block(lay: _Layout, f: np.ndarray, tz, en_z, dr5_z, forces: bool) -> 
     upper = np.zeros((ncut - 1, nf, 2, 2), dtype=complex)
     lower = np.zeros((ncut - 1, nf, 2, 2), dtype=complex)
     rhs = np.zeros((ncut, nf, 2), dtype=complex)
-    recover = []  # (cells, local node global indices, X, y)
-    for sig, cells in lay.groups.items():
-        nn = len(sig)
-        k = np.zeros((nf, 2 * nn, 2 * nn), dtype=complex)
-        for a in range(nn - 1):
-            s = slice(2 * a, 2 * a + 4)
-            k[:, s, s] += seg(sig[a + 1][0] - sig[a][0])
-        fvec = np.zeros((nf, 2 * nn), dtype=complex)
-        stations_by_slot: dict[int, dict[int, int]] = defaultdict(dict)
-        for a, (_, pad, st, force) in enumerate(sig):
-            if pad:
-                k[:, 2 * a, 2 * a] += kd
-            if force:
-                fvec[:, 2 * a] = 1.0
-            for slot, j in st:
-                stations_by_slot[slot][j] = a
-        for slot_map in stations_by_slot.values():
-            idx = 2 * np.array([slot_map[j] for j in range(len(slot_map))])
-            k[:, idx[:, None], idx[None, :]] += ca.stiffness
-        bdof = np.array([0, 1, 2 * nn - 2, 2 * nn - 1])
-        idof = np.arange(2, 2 * nn - 2)
-        kbb = k[:, bdof[:, None], bdof[None, :]]
-        if idof.size:
-            kbi = k[:, bdof[:, None], idof[None, :]]
-            kib = k[:, idof[:, None], bdof[None, :]]
-            kii = k[:, idof[:, None], idof[None, :]]
-            sol = np.linalg.solve(kii, np.concatenate([kib, fvec[:, idof, None]], axis=2))
-            x_ib, y = sol[..., :4], sol[..., 4]
-            kc = kbb - kbi @ x_ib
-            feq = -(kbi @ y[..., None])[..., 0]
-        else:
-            kc, x_ib, y, feq = kbb, None, None, np.zeros((nf, 4), dtype=complex)
-        for c in cells:
-            diag[c] += kc[:, :2, :2]
-            diag[c + 1] += kc[:, 2:, 2:]
-            upper[c] = kc[:, :2, 2:]
-            lower[c] = kc[:, 2:, :2]
-            rhs[c] += feq[:, :2]
-            rhs[c + 1] += feq[:, 2:]
-        g0 = np.array([lay.cuts[c] for c in cells])
-        recover.append((np.array(cells), g0, nn, x_ib, y))
-    for n, gi in enumerate(lay.cuts):
-        if lay.nodes[gi].pad:
-            diag[n, :, 0, 0] += kd
-        if gi == lay.force_node:
-            rhs[n, :, 0] += 1.0
+    recover = []  # (cells, first global node of each cell, nodes per cell, X, y)
+    for sig, cells_list in lay.groups.items():
+        cells = np.array(cells_list)
+        kc, x_ib, y, feq = _condense_cell(sig, nf, seg, kd, ca)
+        diag[cells] += kc[None, :, :2, :2]
+        diag[cells + 1] += kc[None, :, 2:, 2:]
+        upper[cells] = kc[None, :, :2, 2:]
+        lower[cells] = kc[None, :, 2:, :2]
+        rhs[cells] += feq[None, :, :2]
+        rhs[cells + 1] += feq[None, :, 2:]
+        recover.append((cells, lay.cuts[cells], len(sig), x_ib, y))
+    diag[lay.cut_pads, :, 0, 0] += kd
+    rhs[lay.cuts == lay.force_node, :, 0] += 1.0
     diag[0] += timoshenko.semi_infinite_stiffness(wv, "left")
     diag[-1] += timoshenko.semi_infinite_stiffness(wv, "right")
-    xb = _block_thomas(diag, upper, lower, rhs)  # (ncut, nf, 2)
+    xb = kernels.solve_chain(diag, upper, lower, rhs)  # (ncut, nf, 2)
 
     dofs = np.empty((lay.z.size, nf, 2), dtype=complex)
     dofs[lay.cuts] = xb
@@ -311,30 +287,33 @@ def _solve_block(lay: _Layout, f: np.ndarray, tz, en_z, dr5_z, forces: bool) -> 
         if x_ib is None:
             continue
         db = np.concatenate([xb[cells], xb[cells + 1]], axis=-1)  # (nc, nf, 4)
-        di = y[None] - np.einsum("fik,cfk->cfi", x_ib, db)  # (nc, nf, ni)
+        di = y[None] - (x_ib[None] @ db[..., None])[..., 0]  # (nc, nf, ni)
         di = di.reshape(len(cells), nf, nn - 2, 2)
         for a in range(nn - 2):
             dofs[g0 + 1 + a] = di[:, :, a]
-    u = dofs[..., 0].T  # (nf, nnodes)
+    def u_at(idx) -> np.ndarray:  # rail displacement (nf, ...) at global node indices
+        return np.moveaxis(dofs[idx, :, 0], -1, 0) if np.ndim(idx) else dofs[idx, :, 0]
 
-    u0 = u[:, lay.force_node]
-    ut = u[:, [lay.idx(z) for z in tz]] if tz.size else np.zeros((nf, 0), dtype=complex)
-    u_en = u[:, [lay.idx(z) for z in en_z]]
-    u5 = u[:, lay.idx(dr5_z)]
-    dr5 = metrics.decay_rate_5span(u0, u5, track.sleeper_spacing)
+    u0 = u_at(lay.force_node)
+    ut = u_at(lay.indices(tz))
+    u_en = u_at(lay.indices(en_z))
+    dr5 = metrics.decay_rate_5span(u0, u_at(lay.idx(dr5_z)), track.sleeper_spacing)
     dr_en = metrics.decay_rate_en15461(u_en, en_z - en_z[0])
     unreliable = metrics.decay_rate_unreliable(u_en, en_z - en_z[0], dr_en, dr5)
 
-    energy_rail = _rail_energy(lay, wv, dofs, w)
+    energy_rail = np.zeros(nf)
+    for lk, segs in lay.segments_by_length.items():
+        kernels.add_quadratic_forms(dofs, segs, timoshenko.segment_energy_form(wv, lk / _KEY),
+                                    energy_rail)
+    energy_rail *= w**2
     if ca is not None:
-        st_idx = np.array([[lay.idx(z) for z in row] for row in lay.stations])
-        br = absorber_mod.bar_response(ca, u[:, st_idx])
+        br = absorber_mod.bar_response(ca, u_at(lay.station_idx))
         e, er, eb = br.energy, br.energy_rigid, br.energy_bending
         spring = br.forces if forces else None
     else:
         e = er = eb = np.zeros((2, nf))
         spring = None
-    pad_f = kd[:, None] * u[:, [lay.idx(z) for z in lay.supports]] if forces else None
+    pad_f = kd[:, None] * u_at(lay.support_idx) if forces else None
     return Response(
         frequency_hz=f, z_force=float(lay.z[lay.force_node]), transfer_z=tz,
         point_receptance=u0, transfer_receptance=ut, decay_rate_5span=dr5,
@@ -342,19 +321,3 @@ def _solve_block(lay: _Layout, f: np.ndarray, tz, en_z, dr5_z, forces: bool) -> 
         energy_bottom=e[0], energy_upper=e[1], energy_bottom_rigid=er[0],
         energy_bottom_bending=eb[0], energy_upper_rigid=er[1], energy_upper_bending=eb[1],
         pad_forces=pad_f, spring_forces=spring)
-
-
-def _rail_energy(lay: _Layout, wv, dofs: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """omega^2 * integral of |u|^2 over the supported length (exact within each segment)."""
-    half = lay.track.supported_half_length
-    zk = np.round(lay.z * _KEY).astype(np.int64)
-    inside = (lay.z[:-1] >= -half - 1e-9) & (lay.z[1:] <= half + 1e-9)
-    lengths = np.diff(zk)
-    total = np.zeros(w.size)
-    u_phi = np.swapaxes(dofs, 0, 1)  # (nf, nnodes, 2)
-    for lk in np.unique(lengths[inside]):
-        segs = np.nonzero(inside & (lengths == lk))[0]
-        q = timoshenko.segment_energy_form(wv, lk / _KEY)  # (nf, 4, 4) Hermitian
-        ends = np.concatenate([u_phi[:, segs], u_phi[:, segs + 1]], axis=-1)  # (nf, ns, 4)
-        total += np.real(np.sum((ends @ np.swapaxes(q, 1, 2)) * np.conj(ends), axis=(1, 2)))
-    return w**2 * total

@@ -1,0 +1,123 @@
+"""Speed and memory of the production solver against the naive Eq. 22 solve, side by side.
+
+Run by hand: `python benchmarks/solver.py [--quick]`. Prints frequencies/second, ratios, the growth of
+time per frequency with track length, and peak memory (RSS of a fresh child process) at 400 sleepers
+each side. Timings are best of `--repeat` runs; the machine is shared, so read ratios, not seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from core import timoshenko
+from core.geometry import support_positions
+from core.oracle import solve_dense
+from core.params import Absorber, Track
+from core.solver import pad_stiffness, solve
+
+
+def best_time(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def batched_support_dense(track: Track, f: np.ndarray, z_force: float) -> np.ndarray:
+    """The usual semi-analytical bare-track method: one dense N x N solve per frequency, batched.
+
+    (alpha(z_i, z_n) + delta_in / K_d) F_n = alpha(z_i, z_F); U(z_F) = alpha(0) - sum F_n alpha(z_F, z_n).
+    """
+    w = 2 * np.pi * f
+    wv = timoshenko.rail_waves(track.rail, w)
+    zp = support_positions(track)
+    a = timoshenko.receptance_from_waves(wv, zp[:, None] - zp[None, :])
+    a += np.eye(zp.size)[None] / pad_stiffness(track.support, w)[:, None, None]
+    b = timoshenko.receptance_from_waves(wv, zp - z_force)
+    fp = np.linalg.solve(a, b[..., None])[..., 0]
+    return timoshenko.receptance_from_waves(wv, np.zeros(1))[:, 0] - np.sum(fp * b, axis=1)
+
+
+def peak_rss_mb(ns: int, nf: int) -> float:
+    """Peak resident memory (MB) of a fresh process solving `nf` frequencies at `ns` sleepers each side."""
+    code = (
+        "import resource, numpy as np\n"
+        "from core.params import Track, Absorber\nfrom core.solver import solve\n"
+        f"solve(Track(sleepers_each_side={ns}, absorber=Absorber()), np.geomspace(40, 3000, {nf}), 0.3)\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(out.stdout.strip())
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true", help="fewer frequencies (a smoke run)")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--json", action="store_true", help="also print the figures as one JSON line")
+    args = ap.parse_args(argv)
+    nf_fast = 100 if args.quick else 400
+    nf_naive = 2 if args.quick else 6
+    f_fast = np.geomspace(40, 3000, nf_fast)
+    f_naive = np.geomspace(40, 3000, nf_naive)
+    fig: dict[str, float] = {}
+
+    print("== Paper default track: 50 sleepers each side, tiled 1.2 m absorbers, load at mid-span")
+    track = Track(sleepers_each_side=50, absorber=Absorber())
+    t_fast = best_time(lambda: solve(track, f_fast, 0.3), args.repeat) / nf_fast
+    t_naive = best_time(lambda: solve_dense(track, f_naive, 0.3, (0.3,)), 1) / nf_naive
+    fig.update(prod_hz_per_s=1 / t_fast, naive_hz_per_s=1 / t_naive, ratio=t_naive / t_fast)
+    print(f"production: {1 / t_fast:9.1f} frequencies/s ({t_fast * 1e3:.3f} ms each)")
+    print(f"naive Eq.22: {1 / t_naive:8.2f} frequencies/s ({t_naive * 1e3:.1f} ms each)")
+    print(f"ratio: {t_naive / t_fast:.0f}x (target >= 200x)")
+
+    print("\n== Time per frequency vs track length (tiled absorbers)")
+    print(f"{'sleepers/side':>14} {'production ms':>14} {'naive ms':>10}")
+    prev = None
+    for ns in (25, 50, 100, 200, 400):
+        tr = Track(sleepers_each_side=ns, absorber=Absorber())
+        tp = best_time(lambda tr=tr: solve(tr, f_fast[:100], 0.3), args.repeat) / 100
+        tn = None
+        if ns <= 100:
+            tn = best_time(lambda tr=tr: solve_dense(tr, f_naive[:2], 0.3, (0.3,)), 1) / 2
+        growth = "" if prev is None else f"  x{tp / prev:.2f} for x2 length"
+        prev = tp
+        naive_txt = f"{tn * 1e3:10.1f}" if tn is not None else f"{'(skipped)':>10}"
+        print(f"{ns:>14} {tp * 1e3:14.3f} {naive_txt}{growth}")
+        fig[f"prod_ms_{ns}"] = tp * 1e3
+        if tn is not None:
+            fig[f"naive_ms_{ns}"] = tn * 1e3
+    print("(naive skipped beyond 100 sleepers each side: its dense matrix grows as (N+3M)^2 and its "
+          "solve as (N+3M)^3)")
+    rss = peak_rss_mb(400, nf_fast)
+    fig["peak_rss_mb_400"] = rss
+    print(f"peak RSS, fresh process, 400 sleepers each side, {nf_fast} frequencies: {rss:.0f} MB "
+          "(target < 500 MB)")
+
+    print("\n== Bare track, 120 sleepers each side: batched dense support-force solve vs production")
+    bare = Track(sleepers_each_side=120)
+    f_b = f_fast[:200]
+    t_dense = best_time(lambda: batched_support_dense(bare, f_b, 0.3), args.repeat) / f_b.size
+    t_prod = best_time(lambda: solve(bare, f_b, 0.3), args.repeat) / f_b.size
+    u_dense = batched_support_dense(bare, f_b, 0.3)
+    u_prod = solve(bare, f_b, 0.3).point_receptance
+    err = np.max(np.abs(u_prod / u_dense - 1))
+    fig.update(bare_dense_ms=t_dense * 1e3, bare_prod_ms=t_prod * 1e3, bare_ratio=t_dense / t_prod)
+    print(f"batched dense: {t_dense * 1e3:.3f} ms/frequency; production: {t_prod * 1e3:.3f} ms/frequency; "
+          f"ratio {t_dense / t_prod:.0f}x (target >= 50x); max relative difference {err:.1e}")
+    print(f"\n(self peak RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB)")
+    if args.json:
+        print(json.dumps(fig))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
