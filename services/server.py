@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import signal
 import socket
 import threading
 import time
@@ -28,15 +29,33 @@ def uvicorn_config(app: FastAPI, host: str, port: int, log_level: str = "info") 
                           timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S, access_log=True)
 
 
+class _Server(uvicorn.Server):
+    """uvicorn.Server that returns after a signal-driven graceful shutdown.
+
+    uvicorn re-raises the SIGINT/SIGTERM it handled once it has shut down, which would kill the
+    process (SIGTERM) or raise KeyboardInterrupt before the coordinator and workers are stopped;
+    returning lets the caller's ``with`` blocks close them in order.
+    """
+
+    @contextmanager
+    def capture_signals(self) -> Iterator[None]:
+        with super().capture_signals():
+            yield
+            if self._captured_signals:
+                log.info("stopping on signal %s", ", ".join(
+                    signal.Signals(s).name for s in self._captured_signals))
+                self._captured_signals.clear()
+
+
 def serve(settings: Settings) -> None:
-    """Start router, coordinator and local workers, then serve the API until interrupted."""
+    """Start router, coordinator and local workers, then serve the API until SIGINT/SIGTERM."""
     from services.embedded import EmbeddedService
 
     with EmbeddedService(settings) as coordinator:
         app = create_app(settings, coordinator)
         log.info("railsweep API on http://%s:%d (auth %s, %d local workers)", settings.host,
                  settings.port, "on" if settings.api_token else "off", settings.workers)
-        uvicorn.Server(uvicorn_config(app, settings.host, settings.port)).run()
+        _Server(uvicorn_config(app, settings.host, settings.port)).run()
 
 
 @contextmanager
