@@ -18,6 +18,7 @@ import argparse
 import json
 import logging
 import signal
+import socket
 import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
@@ -70,18 +71,64 @@ def locators(session: zenoh.Session) -> list[str]:
 
 
 def run(listen: Sequence[str], connect: Sequence[str] = (), *,
-        stop: threading.Event | None = None,
+        wait: Callable[[], object] | None = None,
         on_ready: Callable[[str, list[str]], None] | None = None) -> None:
-    """Run a router until `stop` is set; `on_ready(zid, locators)` once it listens."""
-    stop = stop or threading.Event()
+    """Run a router until `wait()` returns (default: forever); `on_ready(zid, locators)` once
+    it listens."""
     with open_router(listen, connect) as session:
         zid, bound = str(session.zid()), locators(session)
         log.info("zenoh router %s listening on %s (connect=%s)", zid, bound, list(connect))
         if on_ready is not None:
             on_ready(zid, bound)
-        stop.wait()
+        (wait or threading.Event().wait)()
         log.info("zenoh router %s stopping", zid)
     log.info("zenoh router %s stopped", zid)
+
+
+class SignalWaiter:
+    """Blocks the main thread until one of `signals` arrives: ``with SignalWaiter() as w: w.wait()``.
+
+    Zenoh's runtime threads may be the ones the kernel hands a signal to; Python then only sets a
+    flag, and a main thread blocked in a lock would never run its handler. The C-level handler
+    also writes the signal number to the wakeup fd from whichever thread caught it, so the main
+    thread blocks reading that socket instead. Main thread only (signal.set_wakeup_fd).
+    """
+
+    def __init__(self, signals: Sequence[int] = (signal.SIGTERM, signal.SIGINT)) -> None:
+        self.signals = tuple(int(s) for s in signals)
+        self.received: int | None = None
+        self._previous: dict[int, Any] = {}
+        self._previous_fd = -1
+        self._reader, self._writer = socket.socketpair()
+
+    def __enter__(self) -> SignalWaiter:
+        self._writer.setblocking(False)
+        # a Python-level handler keeps the default actions (terminate, KeyboardInterrupt) away
+        self._previous = {s: signal.signal(s, self._note) for s in self.signals}
+        self._previous_fd = signal.set_wakeup_fd(self._writer.fileno(), warn_on_full_buffer=False)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        signal.set_wakeup_fd(self._previous_fd)
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._reader.close()
+        self._writer.close()
+
+    def _note(self, signum: int, _frame: FrameType | None) -> None:
+        self.received = signum
+
+    def wait(self) -> int:
+        """Block until one of the signals arrives; its number."""
+        while True:
+            data = self._reader.recv(64)
+            if not data:
+                raise RuntimeError("the signal wakeup socket was closed")
+            for signum in data:
+                if signum in self.signals:
+                    self.received = signum
+                    log.info("signal %d: stopping the router", signum)
+                    return signum
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -102,7 +149,7 @@ def _endpoints(values: list[str] | None) -> list[str] | None:
 
 
 def run_from_args(args: argparse.Namespace) -> int:
-    """Run the router from parsed flags until SIGTERM/SIGINT; an exit code."""
+    """Run the router from parsed flags until SIGTERM/SIGINT (main thread); an exit code."""
     from pydantic import ValidationError
 
     from services.settings import Settings
@@ -120,27 +167,17 @@ def run_from_args(args: argparse.Namespace) -> int:
         sys.stderr.write("railsweep router: give at least one --listen endpoint\n")
         return EXIT_USAGE
 
-    stop = threading.Event()
-
-    def _stop(signum: int, _frame: FrameType | None) -> None:
-        log.info("signal %d: stopping the router", signum)
-        stop.set()
-
-    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGTERM, signal.SIGINT)}
-
     def _announce(zid: str, bound: list[str]) -> None:
         # the one line of user output: scripts and tests read the bound endpoints from it
         sys.stdout.write(f"railsweep router {zid} listening on {','.join(bound)}\n")
         sys.stdout.flush()
 
     try:
-        run(settings.listen, settings.connect, stop=stop, on_ready=_announce)
+        with SignalWaiter() as waiter:
+            run(settings.listen, settings.connect, wait=waiter.wait, on_ready=_announce)
     except RouterStartError as exc:
         sys.stderr.write(f"railsweep router: {exc}\n")
         return EXIT_FAILED
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     return EXIT_OK
 
 
