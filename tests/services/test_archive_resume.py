@@ -156,13 +156,14 @@ def test_sigkilled_server_resumes_the_study_from_its_archive(tmp_path: Path) -> 
             study_id = response.json()["id"]
             total = response.json()["chunks_total"]
             assert total == TOTAL_CHUNKS
-            _wait_status(http, study_id, done_at_least=3)
+            _wait_status(http, study_id, done_at_least=4)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
 
     assert "resumed" not in log_path.read_text()
     crashed = read_archive(archive_path(archive, study_id))
     assert not crashed.complete and crashed.summary is None
+    # the chunk being archived when the kill landed may be lost: at most that one
     assert 3 <= len(crashed.chunks) < total, "the kill did not land mid-study"
 
     with serving(archive, namespace, log_path) as (_proc, base):
