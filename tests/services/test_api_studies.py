@@ -17,7 +17,8 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from mcap.reader import make_reader
+from mcap.exceptions import EndOfFile
+from mcap.reader import NonSeekingReader, make_reader
 
 from core.solver import Response, solve
 from schemas.study import StudyRequest
@@ -244,11 +245,28 @@ def test_sse_resume_with_last_event_id_yields_every_chunk_exactly_once(client: C
     assert int(rest[0].id) == int(first[-1].id) + 1
 
 
-def test_cancel_mid_run_stops_the_study(client: Client) -> None:
+def _recovered_topics(path: Path) -> list[str]:
+    """Topics of every complete message of a (possibly unfinished) MCAP file, in file order."""
+    topics = []
+    with path.open("rb") as f:
+        try:
+            for _, channel, _ in NonSeekingReader(f).iter_messages(log_time_order=False):
+                topics.append(channel.topic)
+        except EndOfFile:
+            pass  # an unfinished archive simply stops
+    return topics
+
+
+def test_cancel_mid_run_stops_the_study(client: Client, tmp_path: Path) -> None:
     study_id = client.submit(_long_study("cancel"))["id"]
     for event in client.events(study_id):
         if event.event == "chunk":
             break  # running: at least one chunk is in
+    # While it runs, the archive download is the part written so far, readable with mcap.
+    partial = client.download_archive(study_id, tmp_path / "running.mcap")
+    topics = _recovered_topics(partial)
+    assert topics[0] == "/study" and topics.count("/chunk") >= 1
+    assert "/summary" not in topics
     cancelled = client.cancel(study_id)
     assert cancelled["status"] == "cancelled"
     # The stream of a cancelled study ends with its status, and no chunk is accepted later.
