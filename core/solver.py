@@ -21,6 +21,9 @@ from core import geometry, kernels, metrics, timoshenko
 from core.params import Support, Track
 
 _KEY = 1e9  # positions are merged on a 1 nm grid
+# Frequencies solved together. Results are grouping-dependent in the last bits (batched kernels), so
+# callers that split a sweep (the coordinator's chunks) use multiples of BLOCK to stay bitwise equal.
+BLOCK = 256
 
 
 def pad_stiffness(support: Support, omega: np.ndarray) -> np.ndarray:
@@ -190,7 +193,7 @@ def _validate(frequency_hz: np.ndarray, transfer_z: np.ndarray, z_force: float) 
 
 
 def solve(track: Track, frequency_hz, z_force: float = 0.0, transfer_z=(), *,
-          forces: bool = False, block: int = 256) -> Response:
+          forces: bool = False, block: int = BLOCK) -> Response:
     """Response of the track to a unit vertical force at `z_force` (m), per frequency (Hz).
 
     transfer_z: rail positions (m) for transfer receptances. forces: also return pad and absorber
