@@ -23,6 +23,7 @@ from services.progress import ProgressBar
 log = logging.getLogger("railsweep.cli")
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+FINAL_STATES = frozenset({"done", "failed", "cancelled"})
 
 
 class UsageError(ValueError):
@@ -201,7 +202,7 @@ def run_study(request: Any, settings: Any, out_dir: Path, **kwargs: Any) -> RunO
 
 
 def submit_batch(client: Any, docs: Sequence[tuple[str, dict[str, Any]]], *, wait: bool,
-                 out_dir: Path | None, progress: bool = True, poll_seconds: float = 1.0) -> bool:
+                 out_dir: Path | None, progress: bool = True) -> bool:
     """Submit each document with its content-derived Idempotency-Key; optionally wait and download.
 
     A rerun of the same batch returns the studies already created instead of creating new ones.
@@ -218,7 +219,7 @@ def submit_batch(client: Any, docs: Sequence[tuple[str, dict[str, Any]]], *, wai
     if not wait:
         return True
     ids = [status["id"] for _, _, status in submitted]
-    final = wait_for_remote(client, ids, progress=progress, poll_seconds=poll_seconds)
+    final = wait_for_remote(client, ids, progress=progress)
     out = out_dir or Path("out")
     out.mkdir(parents=True, exist_ok=True)
     ok = True
@@ -239,26 +240,34 @@ def submit_batch(client: Any, docs: Sequence[tuple[str, dict[str, Any]]], *, wai
     return ok
 
 
-def wait_for_remote(client: Any, ids: Sequence[str], *, progress: bool = True,
-                    poll_seconds: float = 1.0) -> dict[str, dict[str, Any]]:
-    """Poll the service until every study is final, with one progress bar over all of them."""
-    import time
+def wait_for_remote(client: Any, ids: Sequence[str], *, progress: bool = True
+                    ) -> dict[str, dict[str, Any]]:
+    """Follow each study's event stream until it is final, with one progress bar over all.
 
-    final_states = {"done", "failed", "cancelled"}
+    Streams are read one study at a time (the others keep computing meanwhile); each progress or
+    chunk event updates that study's chunk count.
+    """
     statuses = {i: client.status(i) for i in ids}
-    bar = ProgressBar(sum(s.get("chunks_total", 0) for s in statuses.values()),
-                      label=f"{len(ids)} studies") if progress else None
+
+    def total(key: str) -> int:
+        return sum(int(s.get(key) or 0) for s in statuses.values())
+
+    bar = ProgressBar(total("chunks_total"), label=f"{len(ids)} studies") if progress else None
     try:
-        while True:
+        for study_id in ids:
+            if statuses[study_id]["status"] not in FINAL_STATES:
+                for event in client.events(study_id):
+                    if event.event not in ("progress", "chunk"):
+                        continue
+                    done = event.json().get("chunks_done")
+                    if isinstance(done, int):
+                        statuses[study_id] = {**statuses[study_id], "chunks_done": done}
+                    if bar is not None:
+                        bar.update(total("chunks_done"), total("chunks_total"))
+            statuses[study_id] = client.status(study_id)
             if bar is not None:
-                bar.update(sum(s.get("chunks_done", 0) for s in statuses.values()),
-                           sum(s.get("chunks_total", 0) for s in statuses.values()))
-            pending = [i for i, s in statuses.items() if s["status"] not in final_states]
-            if not pending:
-                return statuses
-            time.sleep(poll_seconds)  # polling a remote HTTP service: no event to await here
-            for i in pending:
-                statuses[i] = client.status(i)
+                bar.update(total("chunks_done"), total("chunks_total"))
+        return statuses
     finally:
         if bar is not None:
             bar.close()
@@ -274,6 +283,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(f"{args.study}: `run` takes one study; use `submit` for batches")
     request = validate_study(doc, source)
     settings = build_settings(args)
+    if settings.workers == 0:
+        log.warning("no local workers (--workers 0): the study waits for workers started with "
+                    "`railsweep worker --connect %s`", ",".join(settings.worker_endpoints()))
     out_dir = Path(args.out)
     outputs = run_study(request, settings, out_dir, plots=not args.no_plots,
                         progress=not args.quiet,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -151,3 +152,20 @@ def test_json_lines_files_hold_one_study_per_line(tmp_path: Path) -> None:
     path.write_text('{"name": "a"}\n[1]\n')
     with pytest.raises(cli.UsageError, match=r"batch.jsonl:2: a study document must be"):
         cli.read_study_documents(path)
+
+
+def test_console_script_lists_every_subcommand() -> None:
+    exe = shutil.which("railsweep")
+    if exe is None:
+        pytest.skip("railsweep is not installed (pip install -e .)")
+    proc = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60,
+                          check=False)
+    assert proc.returncode == 0, proc.stderr
+    for command in ("run", "serve", "worker", "submit", "status", "results", "cancel", "replay",
+                    "plot", "paper"):
+        assert f"    {command} " in proc.stdout, command
+
+
+def test_unknown_subcommand_exits_2() -> None:
+    proc = railsweep("frobnicate")
+    assert proc.returncode == 2 and "invalid choice" in proc.stderr
