@@ -133,6 +133,10 @@ class Absorber:
         if self.k3 is not None:
             _positive("absorber.k3", self.k3)
         _non_negative("absorber.loss_factor", self.loss_factor)
+        if self.stations is None and self.length / self.station_spacing > 10_000:
+            raise ValueError(
+                f"absorber.station_spacing: {self.station_spacing} m on a {self.length} m bar gives "
+                "more than 10000 stations")
         n = self.n_stations
         if n < 1:
             raise ValueError(f"absorber.stations must be at least 1, got {n}")

@@ -16,6 +16,7 @@ from core.solver import solve
         (lambda: Bar(bending_stiffness=1e4, mass_per_length=-2.0), "bar.mass_per_length"),
         (lambda: Absorber(stations=10, station_spacing=0.15, length=1.2), "absorber.stations"),
         (lambda: Absorber(model="spring"), "absorber.model"),
+        (lambda: Absorber(station_spacing=1e-310), "absorber.station_spacing"),
         (lambda: Absorber(k1=-5.0), "absorber.k1"),
         (lambda: Track(sleepers_each_side=0), "track.sleepers_each_side"),
         (lambda: Track(sleeper_spacing=-0.6), "track.sleeper_spacing"),
