@@ -86,7 +86,7 @@ def run(listen: Sequence[str], connect: Sequence[str] = (), *,
 
 
 class SignalWaiter:
-    """Blocks the main thread until one of `signals` arrives: ``with SignalWaiter() as w: w.wait()``.
+    """Blocks the main thread until one of `signals` arrives (``with SignalWaiter() as w:``).
 
     Zenoh's runtime threads may be the ones the kernel hands a signal to; Python then only sets a
     flag, and a main thread blocked in a lock would never run its handler. The C-level handler

@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -59,11 +60,13 @@ class Proc:
             stream.closed = True
             stream.changed.notify_all()
 
-    def wait_for(self, pattern: str, stream: str = "stdout", timeout: float = 30.0) -> re.Match[str]:
+    def wait_for(self, pattern: str, stream: str = "stdout",
+                 timeout: float = 30.0) -> re.Match[str]:
         """The first line of `stream` matching `pattern`; waits for it (bounded) as it arrives."""
         regex = re.compile(pattern)
         s = self.streams[stream]
         seen = 0
+        deadline = time.monotonic() + timeout
         with s.changed:
             while True:
                 for line in s.lines[seen:]:
@@ -71,10 +74,10 @@ class Proc:
                     if match:
                         return match
                 seen = len(s.lines)
-                if s.closed:
+                remaining = deadline - time.monotonic()
+                if s.closed or remaining <= 0:
                     break
-                if not s.changed.wait(timeout):
-                    break
+                s.changed.wait(remaining)
         raise AssertionError(f"{self.name}: no line matching {pattern!r} on {stream} within "
                              f"{timeout} s (exit code {self.popen.poll()})\n{self.tail()}")
 
