@@ -68,8 +68,8 @@ def dispatch_form(forms: Sequence[type[BaseModel]], what: str) -> Callable[[Any]
     The form is the one owning the dict's distinctive keys (keys no other form has); a dict with
     the keys of two forms, or of none, is refused with a message listing the forms.
     """
-    names = [set(form.model_fields) for form in forms]
-    distinctive = [n - set().union(*(m for m in names if m is not n)) for n in names]
+    names = [frozenset(form.model_fields) for form in forms]
+    distinctive = [n - frozenset().union(*(m for m in names if m is not n)) for n in names]
     listing = " | ".join("(" + ", ".join(sorted(n)) + ")" for n in distinctive)
 
     def choose(value: Any) -> Any:
@@ -77,7 +77,7 @@ def dispatch_form(forms: Sequence[type[BaseModel]], what: str) -> Callable[[Any]
             return value
         if not isinstance(value, dict):
             raise custom_error("model_type", f"{what} must be an object with one of: {listing}")
-        hits = [i for i, keys in enumerate(distinctive) if keys & value.keys()]
+        hits = [i for i, keys in enumerate(distinctive) if not keys.isdisjoint(value)]
         if len(hits) != 1:
             mixed = "mixes fields of different forms" if hits else "names none of the forms"
             raise custom_error("form", f"{what} {mixed}; give exactly one of: {listing}")

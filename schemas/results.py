@@ -8,11 +8,12 @@ and non-finite solver values (JSON has no NaN). Pad and spring forces are kept i
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from core.modes import absorber_modes
 from schemas.base import Count, Model, Name
@@ -134,6 +135,16 @@ class StudyInfo(Model):
     status: StudyState | None = None
     complete: bool = Field(description="every variant complete")
     request: StudyRequest
+
+    @field_validator("request", mode="before")
+    @classmethod
+    def _accepted_request(cls, value: Any, info: ValidationInfo) -> Any:
+        # A study that was accepted once (under its server's max_work) stays readable.
+        if isinstance(value, dict):
+            context = dict(info.context) if isinstance(info.context, Mapping) else {}
+            context.setdefault("max_work", sys.maxsize)
+            return StudyRequest.model_validate(value, context=context)
+        return value
 
 
 class ResultsDocument(Model):

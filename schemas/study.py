@@ -125,6 +125,8 @@ class StudyRequest(StudyCase):
 
     @model_validator(mode="after")
     def _resolve(self, info: ValidationInfo) -> StudyRequest:
+        if self._variants:  # an instance passed where a StudyRequest is expected: done already
+            return self
         context = info.context if isinstance(info.context, Mapping) else {}
         max_work = int(context.get("max_work", DEFAULT_MAX_WORK))
         if self.sweep is not None and self.variants is not None:
@@ -287,13 +289,14 @@ def _expand_sweep(request: StudyRequest, sweep: dict[str, list[Any]],
             path, j, parts = best
             return ("sweep", path, j, *(loc[len(parts):] if loc[:len(parts)] == parts else ()))
 
-        note = f"with {_label(assignments)}: "
+        label = _label(assignments)
+        note = f"with {label}: "
         doc = _copy_groups(base)
         try:
             for path, value in assignments.items():
                 set_path(doc, StudyCase, path, value)
             case = StudyCase.model_validate(doc)
-            variant = _variant(case, index, _label(assignments), dict(assignments))
+            variant = _variant(case, index, label, dict(assignments))
         except PathError as exc:
             errors.add(validation_error("StudyRequest", [(
                 ("sweep", paths[0]) if len(paths) == 1 else ("sweep",), "sweep_path", str(exc),

@@ -8,7 +8,7 @@ import re
 from typing import Any
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, PrivateAttr, model_validator
 
 from core import params as core
 from schemas.base import Coordinate, Count, Loc, Model, Name, Real, validation_error
@@ -113,16 +113,21 @@ def frequency_digest(frequency_hz: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(frequency_hz, dtype="<f8").tobytes()).hexdigest()
 
 
+_NEGATIVE_ZERO = re.compile(rb"-0\.0(?=[,\]}]|$)")
+
+
 def content_hash(parameters: ResolvedParameters, frequency_hz: np.ndarray,
                  outputs: OutputOptions) -> str:
-    """sha256 of the canonical JSON of the resolved physics, the frequencies and the outputs."""
-    payload = {
-        "version": HASH_VERSION,
-        "parameters": parameters.model_dump(mode="json"),
-        "frequency_hz": {"count": int(frequency_hz.size), "sha256": frequency_digest(frequency_hz)},
-        "outputs": outputs.model_dump(mode="json"),
-    }
-    return hashlib.sha256(canonical_json(payload)).hexdigest()
+    """sha256 of the canonical JSON of the resolved physics, the frequencies and the outputs.
+
+    The models' JSON has a fixed key order (their field order, versioned by HASH_VERSION) and
+    Python's shortest float repr; -0.0 is written as 0.0 (the same physics).
+    """
+    digest = hashlib.sha256(HASH_VERSION.encode())
+    for part in (parameters.model_dump_json(), outputs.model_dump_json()):
+        digest.update(b"\n" + _NEGATIVE_ZERO.sub(b"0.0", part.encode()))
+    digest.update(f"\n{frequency_hz.size}\n{frequency_digest(frequency_hz)}".encode())
+    return digest.hexdigest()
 
 
 def _core_loc(message: str) -> Loc:
@@ -154,8 +159,12 @@ class Variant(Model):
                               description="sha256 of the canonical resolved physics, frequencies "
                                           "and outputs; computed when empty, checked otherwise")
 
+    _checked: bool = PrivateAttr(False)
+
     @model_validator(mode="after")
     def _consistent(self) -> Variant:
+        if self._checked:  # an instance passed where a Variant is expected: checked already
+            return self
         self._check_geometry()
         try:
             self.to_core()
@@ -169,6 +178,7 @@ class Variant(Model):
             raise validation_error("Variant", [(("content_hash",), "content_hash",
                                                 "does not match the variant's content "
                                                 f"(expected {digest})", self.content_hash)])
+        self._checked = True
         return self
 
     def _check_geometry(self) -> None:

@@ -173,3 +173,11 @@ def test_arrays_of_another_variant_are_refused(request_and_arrays: Any) -> None:
         assemble(variant, [dict(arrays[1], energy_rail=arrays[1]["energy_rail"][:3])])
     with pytest.raises(ChunkMismatch, match="frequency_hz"):
         assemble(variant, [{"point_receptance": arrays[1]["point_receptance"]}])
+
+
+def test_results_of_a_study_accepted_above_the_default_work_cap_stay_readable() -> None:
+    doc = {"frequencies": {"start": 1, "stop": 10_000, "count": 100_000},
+           "sweep": {"rail.density": [7800.0 + i for i in range(11)]}}
+    request = StudyRequest.model_validate(doc, context={"max_work": 2_000_000})
+    results = build_results_document(request, {})
+    assert ResultsDocument.model_validate(results).study.request == request
