@@ -16,7 +16,15 @@ import re
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    StrictFloat,
+    StrictInt,
+    model_validator,
+)
 
 from schemas.study import StudyRequest
 from schemas.variant import Variant
@@ -32,7 +40,8 @@ _STUDY_ID_RE = re.compile(
     r"^(?:[0-9a-f]{8,64}|[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12})$")
 
 NonFinite = Literal["NaN", "Infinity", "-Infinity"]
-Scalar = float | int | bool | NonFinite
+# strict: a string other than the three above is refused rather than parsed as a number
+Scalar = StrictFloat | StrictInt | StrictBool | NonFinite
 ArrayDtype = Literal["<f8", "<c16", "<i8", "|b1"]
 
 _DTYPES: dict[str, np.dtype] = {
