@@ -28,3 +28,31 @@ def test_ci_runs_the_readme_test_command_verbatim():
 def test_readme_example_study_exists():
     path = re.search(r"railsweep run (\S+)", readme_commands()[0]).group(1)
     assert (ROOT / path).is_file()
+
+
+def test_readme_first_command_runs_the_main_job(tmp_path):
+    """`railsweep run examples/fig3.json --out out`, on an ephemeral router port and a scratch dir."""
+    import json
+    import os
+    import shlex
+    import socket
+    import subprocess
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    run = readme_commands()[0].split("&&", 1)[1].strip()
+    argv = shlex.split(run)
+    argv[argv.index("--out") + 1] = str(tmp_path / "out")
+    argv[2] = str(ROOT / argv[2])
+    env = dict(os.environ, RAILSWEEP_LISTEN=f"tcp/127.0.0.1:{port}", RAILSWEEP_WORKERS="2",
+               RAILSWEEP_ARCHIVE=str(tmp_path / "archive"))
+    done = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    out = tmp_path / "out"
+    assert f"{out / 'fig3.json'}" in done.stdout or "fig3.json" in done.stdout
+    doc = json.loads((out / "fig3.json").read_text())
+    assert len(doc["variants"]) == 3
+    assert all(len(v["frequency_hz"]) == 300 for v in doc["variants"])
+    assert (out / "fig3.mcap").stat().st_size > 0
+    assert len(list(out.glob("*.png"))) >= 5
