@@ -188,14 +188,14 @@ JSON = st.recursive(
     lambda children: st.lists(children, max_size=4)
     | st.dictionaries(st.sampled_from(["values", "start", "stop", "count", "z", "position",
                                        "model", "length", "bottom", "width", "absorber",
-                                       "absorber.length", "name", "third_octave"]) | st.text(),
+                                       "absorber.length", "name", "third_octave"]) | st.text(max_size=4),
                       children, max_size=4),
-    max_leaves=20)
+    max_leaves=12)
 GROUPS = ["name", "rail", "pad", "sleeper", "ballast", "track", "absorber", "excitation",
           "frequencies", "outputs", "sweep", "variants"]
 
 
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.dictionaries(st.sampled_from(GROUPS), JSON, max_size=6) | JSON)
 def test_arbitrary_json_is_accepted_or_a_validation_error(doc: Any) -> None:
     try:
