@@ -324,3 +324,62 @@ def _solve_block(lay: _Layout, f: np.ndarray, tz, en_z, dr5_z, forces: bool) -> 
         energy_bottom=e[0], energy_upper=e[1], energy_bottom_rigid=er[0],
         energy_bottom_bending=eb[0], energy_upper_rigid=er[1], energy_upper_bending=eb[1],
         pad_forces=pad_f, spring_forces=spring)
+
+
+@dataclass(frozen=True)
+class AbsorberField:
+    """Displacement (m/N) along both bars of one absorber, split as in the paper's Fig. 6.
+
+    z (nz,): local coordinate along the bar, m; centre: the absorber's centre on the rail, m;
+    bottom, upper (nf, nz) complex: total displacement; *_rigid: its rigid-body part (modes 1-2);
+    *_bending: the rest.
+    """
+
+    frequency_hz: np.ndarray
+    centre: float
+    z: np.ndarray
+    bottom: np.ndarray
+    upper: np.ndarray
+    bottom_rigid: np.ndarray
+    upper_rigid: np.ndarray
+
+    @property
+    def bottom_bending(self) -> np.ndarray:
+        return self.bottom - self.bottom_rigid
+
+    @property
+    def upper_bending(self) -> np.ndarray:
+        return self.upper - self.upper_rigid
+
+
+def absorber_field(track: Track, frequency_hz, z_force: float = 0.0, absorber: int | None = None,
+                   nz: int = 49) -> AbsorberField:
+    """Bars' displacement along one absorber (default: the one nearest the load), per frequency."""
+    from core import bars
+
+    ab = track.absorber
+    if ab is None:
+        raise ValueError("track.absorber is None: there is no absorber to evaluate")
+    centres = geometry.absorber_centres(track)
+    h = int(np.argmin(np.abs(centres - z_force))) if absorber is None else int(absorber)
+    if not 0 <= h < centres.size:
+        raise ValueError(f"absorber index {absorber} out of range 0..{centres.size - 1}")
+    f = np.atleast_1d(np.asarray(frequency_hz, dtype=float))
+    stations = geometry.station_positions(track)[h]
+    u_rail = solve(track, f, z_force, stations).transfer_receptance  # (nf, Mp)
+    ca = absorber_mod.condense(ab, 2 * np.pi * f)
+    u1 = (ca.transfer[:, 0] @ u_rail[..., None])[..., 0]
+    u2 = (ca.transfer[:, 1] @ u_rail[..., None])[..., 0]
+    loads = (ca.k1 * (u_rail - u1) + ca.k2 * (u2 - u1), ca.k3 * (u_rail - u2) - ca.k2 * (u2 - u1))
+    z = np.linspace(0, ab.length, nz)
+    xs = np.asarray(ab.station_positions())
+    w2 = (2 * np.pi * f) ** 2
+    out = []
+    for bar, p in zip((ab.bottom, ab.upper), loads, strict=True):
+        beta = bars.receptance(bar, ab.length, 2 * np.pi * f, z, xs, ab.model)
+        total = (beta @ p[..., None])[..., 0]
+        shapes = bars.mode_shapes(bar, ab.length, 2, np.concatenate([z, xs]))
+        q = -(p @ shapes[:, nz:].T) / w2[:, None]  # rigid modal coordinates
+        out.append((total, q @ shapes[:, :nz]))
+    return AbsorberField(frequency_hz=f, centre=float(centres[h]), z=z, bottom=out[0][0],
+                         upper=out[1][0], bottom_rigid=out[0][1], upper_rigid=out[1][1])

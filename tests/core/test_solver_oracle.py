@@ -51,3 +51,20 @@ def test_frequency_blocks_do_not_change_results():
     b = solve(track, f, 0.3, (1.0,), block=64)
     for key, va in a.arrays().items():
         assert_allclose(va, b.arrays()[key], rtol=1e-12, err_msg=key)
+
+
+@pytest.mark.parametrize("name", ["beam", "rigid"])
+def test_bar_field_at_stations_agrees_with_dense_oracle(name):
+    from core.solver import absorber_field
+
+    track = small_track(ABSORBERS[name])
+    ab = track.absorber
+    # a grid through the stations: (j - 1/2) d = 0.075 + 0.15 j lies on a 0.075 m grid of 17 points
+    field = absorber_field(track, ORACLE_HZ, 0.3, nz=17)
+    dense = solve_dense(track, ORACLE_HZ, 0.3)
+    h = int(np.argmin(np.abs(np.array([-1.2, 0.0, 1.2]) - 0.3))) + 4  # centres -6D..6D in 2D steps
+    at = [int(round(x / 0.075)) for x in ab.station_positions()]
+    assert_allclose(field.bottom[:, at], dense["u_bottom"][:, h], rtol=1e-8)
+    assert_allclose(field.upper[:, at], dense["u_upper"][:, h], rtol=1e-8)
+    if name == "rigid":
+        assert_allclose(field.bottom_bending, 0, atol=1e-12 * np.abs(field.bottom).max())
