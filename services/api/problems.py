@@ -85,6 +85,7 @@ def field_errors(exc: RequestValidationError) -> list[FieldError]:
 PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {
     code: {"model": Problem, "content": {PROBLEM_MEDIA_TYPE: {}}, "description": desc}
     for code, desc in (
+        (400, "Request body that cannot be decoded (e.g. not UTF-8)"),
         (401, "Missing or wrong bearer token"),
         (413, "Request body over the size limit"),
         (422, "Invalid input; `errors` lists each field path and reason"),

@@ -108,6 +108,12 @@ def test_malformed_json_is_422_with_body_location(http: httpx.Client) -> None:
     assert body["errors"][0]["field"].startswith("body")
 
 
+def test_undecodable_body_is_400_problem(http: httpx.Client) -> None:
+    response = http.post("/v1/studies", content=b"\xff\xfe{", headers={"content-type":
+                                                                     "application/json"})
+    assert_problem(response, 400)
+
+
 @pytest.mark.parametrize("query", ["status=sleeping", "limit=0", "limit=100000", "offset=-1"])
 def test_bad_list_query_is_422_naming_the_parameter(http: httpx.Client, query: str) -> None:
     body = assert_problem(http.get(f"/v1/studies?{query}"), 422)
