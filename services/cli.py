@@ -420,7 +420,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
 
 def _add_bus_flags(p: argparse.ArgumentParser, *, listen: bool = True, connect: bool = False,
-                   workers: bool = True) -> None:
+                   workers: bool = True, chunks: bool = True) -> None:
     if listen:
         p.add_argument("--listen", help="zenoh endpoint(s) of the embedded router, comma "
                        "separated (default tcp/127.0.0.1:7447; env RAILSWEEP_LISTEN)")
@@ -431,8 +431,9 @@ def _add_bus_flags(p: argparse.ArgumentParser, *, listen: bool = True, connect: 
         p.add_argument("--workers", type=int, help="local worker processes (default: one per "
                        "core; 0 for none; env RAILSWEEP_WORKERS)")
     p.add_argument("--namespace", help="key namespace railsweep/<ns>/... (env RAILSWEEP_NAMESPACE)")
-    p.add_argument("--chunk-size", dest="chunk_size", type=int,
-                   help="frequency points per chunk (env RAILSWEEP_CHUNK_SIZE)")
+    if chunks:
+        p.add_argument("--chunk-size", dest="chunk_size", type=int,
+                       help="frequency points per chunk (env RAILSWEEP_CHUNK_SIZE)")
 
 
 def _add_api_flags(p: argparse.ArgumentParser) -> None:
@@ -468,7 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_serve)
 
     p = sub.add_parser("worker", help="run one worker connected to a coordinator's router")
-    _add_bus_flags(p, listen=False, connect=True, workers=False)
+    _add_bus_flags(p, listen=False, connect=True, workers=False, chunks=False)
     p.set_defaults(func=cmd_worker)
 
     p = sub.add_parser("submit", help="submit studies to a running service")
@@ -499,7 +500,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="re-publish the chunk results on the zenoh results keys")
     p.add_argument("--speed", type=float, default=None,
                    help="pace of --publish relative to the original (default: as fast as possible)")
-    _add_bus_flags(p, connect=True, workers=False)
+    _add_bus_flags(p, connect=True, workers=False, chunks=False)
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("plot", help="standard plots of a results document or an archive")

@@ -169,3 +169,45 @@ def test_console_script_lists_every_subcommand() -> None:
 def test_unknown_subcommand_exits_2() -> None:
     proc = railsweep("frobnicate")
     assert proc.returncode == 2 and "invalid choice" in proc.stderr
+
+
+def test_replay_rebuilds_the_results_the_run_wrote(small_run: tuple[Path, Any]) -> None:
+    out, proc = small_run
+    assert proc.returncode == 0, proc.stderr
+    replay = railsweep("replay", str(out / "small.mcap"), "--json")
+    assert replay.returncode == 0, replay.stderr
+    rebuilt = json.loads(replay.stdout)
+    written = json.loads((out / "small.json").read_text())
+    assert rebuilt["variants"] == written["variants"]
+
+
+def test_run_without_local_workers_is_served_by_a_railsweep_worker(tmp_path: Path) -> None:
+    """Scale-out path: `run --workers 0` waits; `railsweep worker --connect` computes it."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "RAILSWEEP_ARCHIVE": str(tmp_path / "archive")}
+    run = subprocess.Popen(
+        [sys.executable, "-m", "services.cli", "run", str(EXAMPLES / "small.json"), "--out",
+         str(tmp_path / "out"), "--workers", "0", "--listen", endpoint, "--no-plots"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    worker = None
+    try:
+        assert run.stderr is not None
+        line = run.stderr.readline()  # the warning is written before anything is computed
+        assert "no local workers" in line and endpoint in line
+        worker = subprocess.Popen(
+            [sys.executable, "-m", "services.cli", "worker", "--connect", endpoint],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=ROOT)
+        stdout, stderr = run.communicate(timeout=120)
+        assert run.returncode == 0, stderr
+        assert "results:" in stdout
+        doc = json.loads((tmp_path / "out" / "small.json").read_text())
+        assert doc["study"]["complete"]
+    finally:
+        for p in (run, worker):
+            if p is not None and p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
