@@ -237,6 +237,8 @@ def get_plot(study_id: StudyId, quantity: str, coord: CoordinatorDep) -> Respons
     if quantity not in plots.QUANTITIES:
         raise HTTPException(404, f"unknown plot {quantity!r}; choose one of "
                                  f"{', '.join(plots.QUANTITIES)}")
+    if coord.get(study_id).chunks_done == 0:
+        raise HTTPException(404, f"study {study_id} has no results to plot yet")
     document = coord.results(study_id)
     try:
         png = plots.plot_quantity(document, quantity)

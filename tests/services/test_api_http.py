@@ -120,6 +120,13 @@ def test_bad_list_query_is_422_naming_the_parameter(http: httpx.Client, query: s
     assert body["errors"][0]["field"] == "query." + query.split("=")[0]
 
 
+@pytest.mark.parametrize("quantity", ["receptance", "transfer_receptance", "energy"])
+def test_plot_of_a_study_without_results_is_404(http: httpx.Client, quantity: str) -> None:
+    study_id = http.post("/v1/studies", json=small_study()).json()["id"]  # queued: no workers
+    body = assert_problem(http.get(f"/v1/studies/{study_id}/plots/{quantity}.png"), 404)
+    assert "no results" in body["detail"]
+
+
 def test_bad_last_event_id_is_422(http: httpx.Client) -> None:
     study_id = http.post("/v1/studies", json=small_study()).json()["id"]  # queued: no workers
     body = assert_problem(http.get(f"/v1/studies/{study_id}/events",

@@ -57,12 +57,9 @@ class LiveService:
 @contextmanager
 def live_service(settings: Settings) -> Iterator[LiveService]:
     """Router, coordinator, ``settings.workers`` worker processes and uvicorn; stopped on exit."""
-    if settings.workers == 0:
-        from services.coordinator import Coordinator as Service
-    else:
-        from services.embedded import EmbeddedService as Service
+    from services.embedded import EmbeddedService
 
-    with Service(settings) as coordinator:
+    with EmbeddedService(settings) as coordinator:
         with running(create_app(settings, coordinator)) as url:
             yield LiveService(url, coordinator, settings)
 
