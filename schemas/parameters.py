@@ -25,11 +25,12 @@ from schemas.base import (
 _ABSORBER = core.Absorber()
 _SECTION = inspect.signature(core.Bar.from_section).parameters
 
-# Generous bounds: they catch unit mistakes and overflow, not unusual designs.
-_MODULUS_MAX = 1e13  # Pa
+# Generous bounds: they catch unit mistakes, overflow and numerical nonsense, not unusual designs.
+_MODULUS_MIN, _MODULUS_MAX = 1e6, 1e13  # Pa
 _DENSITY_MAX = 1e5  # kg/m^3
-_STIFFNESS_MAX = 1e12  # N/m
+_STIFFNESS_MIN, _STIFFNESS_MAX = 1.0, 1e12  # N/m
 _LOSS_MAX = 10.0
+MAX_STATIONS = 500  # attachment stations per absorber
 
 
 def _loss(default: float, what: str) -> float:
@@ -39,23 +40,23 @@ def _loss(default: float, what: str) -> float:
 class RailParams(Model):
     """Timoshenko rail; damping as E(1 + i eta), G(1 + i eta). Defaults: UIC60."""
 
-    youngs_modulus: Real = Field(core.Rail.youngs_modulus, gt=0, le=_MODULUS_MAX,
+    youngs_modulus: Real = Field(core.Rail.youngs_modulus, ge=_MODULUS_MIN, le=_MODULUS_MAX,
                                  description="Young's modulus E, Pa")
-    shear_modulus: Real = Field(core.Rail.shear_modulus, gt=0, le=_MODULUS_MAX,
+    shear_modulus: Real = Field(core.Rail.shear_modulus, ge=_MODULUS_MIN, le=_MODULUS_MAX,
                                 description="shear modulus G, Pa")
     loss_factor: Real = _loss(core.Rail.loss_factor, "rail")
     shear_coefficient: Real = Field(core.Rail.shear_coefficient, gt=0, le=1.0,
                                     description="Timoshenko shear coefficient kappa (-)")
-    density: Real = Field(core.Rail.density, gt=0, le=_DENSITY_MAX, description="density, kg/m^3")
-    area: Real = Field(core.Rail.area, gt=0, le=1.0, description="cross-section area A, m^2")
-    second_moment: Real = Field(core.Rail.second_moment, gt=0, le=1.0,
+    density: Real = Field(core.Rail.density, ge=1.0, le=_DENSITY_MAX, description="density, kg/m^3")
+    area: Real = Field(core.Rail.area, ge=1e-6, le=1.0, description="cross-section area A, m^2")
+    second_moment: Real = Field(core.Rail.second_moment, ge=1e-12, le=1.0,
                                 description="second moment of area I, m^4")
 
 
 class PadParams(Model):
     """Rail pad between rail and sleeper."""
 
-    stiffness: Real = Field(core.Support.pad_stiffness, gt=0, le=_STIFFNESS_MAX,
+    stiffness: Real = Field(core.Support.pad_stiffness, ge=_STIFFNESS_MIN, le=_STIFFNESS_MAX,
                             description="pad stiffness Kp, N/m")
     loss_factor: Real = _loss(core.Support.pad_loss_factor, "pad")
 
@@ -63,13 +64,14 @@ class PadParams(Model):
 class SleeperParams(Model):
     """Sleeper: a rigid mass (half of it, in the half-track model)."""
 
-    mass: Real = Field(core.Support.sleeper_mass, gt=0, le=1e5, description="sleeper mass m_s, kg")
+    mass: Real = Field(core.Support.sleeper_mass, ge=0.1, le=1e5,
+                       description="sleeper mass m_s, kg")
 
 
 class BallastParams(Model):
     """Ballast between sleeper and ground."""
 
-    stiffness: Real = Field(core.Support.ballast_stiffness, gt=0, le=_STIFFNESS_MAX,
+    stiffness: Real = Field(core.Support.ballast_stiffness, ge=_STIFFNESS_MIN, le=_STIFFNESS_MAX,
                             description="ballast stiffness Kb, N/m")
     loss_factor: Real = _loss(core.Support.ballast_loss_factor, "ballast")
 
@@ -79,7 +81,7 @@ class TrackParams(Model):
 
     sleepers_each_side: Count = Field(core.Track.sleepers_each_side, ge=1, le=2000,
                                       description="supports on each side of z = 0 (Ns)")
-    sleeper_spacing: Real = Field(core.Track.sleeper_spacing, gt=0, le=10.0,
+    sleeper_spacing: Real = Field(core.Track.sleeper_spacing, ge=0.05, le=10.0,
                                   description="sleeper spacing D, m")
 
     @property
@@ -106,11 +108,11 @@ class BarSection(Model):
     The model's EI and rho*A cover both sides of the web, hence `sides` = 2 by default.
     """
 
-    width: Real = Field(gt=0, le=1.0, description="section width on one side, m")
-    height: Real = Field(gt=0, le=1.0, description="section height on one side, m")
-    youngs_modulus: Real = Field(_SECTION["youngs_modulus"].default, gt=0, le=_MODULUS_MAX,
-                                 description="material Young's modulus, Pa")
-    density: Real = Field(_SECTION["density"].default, gt=0, le=_DENSITY_MAX,
+    width: Real = Field(ge=1e-4, le=1.0, description="section width on one side, m")
+    height: Real = Field(ge=1e-4, le=1.0, description="section height on one side, m")
+    youngs_modulus: Real = Field(_SECTION["youngs_modulus"].default, ge=_MODULUS_MIN,
+                                 le=_MODULUS_MAX, description="material Young's modulus, Pa")
+    density: Real = Field(_SECTION["density"].default, ge=1.0, le=_DENSITY_MAX,
                           description="material density, kg/m^3")
     loss_factor: Real = _loss(_SECTION["loss_factor"].default, "bar material")
     sides: Count = Field(_SECTION["sides"].default, ge=1, le=2,
@@ -138,14 +140,14 @@ class AbsorberParams(Model):
     model: Literal["beam", "rigid"] = Field(
         _ABSORBER.model,
         description="beam: flexible Euler-Bernoulli bars; rigid: the mass-spring model")
-    length: Real = Field(_ABSORBER.length, gt=0, le=50.0, description="bar length L_a, m")
-    station_spacing: Real = Field(_ABSORBER.station_spacing, gt=0, le=10.0,
+    length: Real = Field(_ABSORBER.length, ge=0.01, le=50.0, description="bar length L_a, m")
+    station_spacing: Real = Field(_ABSORBER.station_spacing, ge=1e-3, le=10.0,
                                   description="distance d between attachment stations, m")
-    stations: Count | None = Field(_ABSORBER.stations, ge=1, le=500,
+    stations: Count | None = Field(_ABSORBER.stations, ge=1, le=MAX_STATIONS,
                                    description="number of stations; default round(length / d)")
-    k1: Real = Field(_ABSORBER.k1, gt=0, le=_STIFFNESS_MAX, description="rail-bottom bar, N/m")
-    k2: Real = Field(_ABSORBER.k2, gt=0, le=_STIFFNESS_MAX, description="bottom-upper bar, N/m")
-    k3: Real | None = Field(_ABSORBER.k3, gt=0, le=_STIFFNESS_MAX,
+    k1: Real = Field(_ABSORBER.k1, ge=1.0, le=_STIFFNESS_MAX, description="rail-bottom bar, N/m")
+    k2: Real = Field(_ABSORBER.k2, ge=1.0, le=_STIFFNESS_MAX, description="bottom-upper bar, N/m")
+    k3: Real | None = Field(_ABSORBER.k3, ge=1.0, le=_STIFFNESS_MAX,
                             description="rail-upper bar, N/m; default k2 / 4")
     loss_factor: Real = _loss(_ABSORBER.loss_factor, "absorber spring")
     bottom: Bar = Field(default_factory=lambda: _bar_default(_ABSORBER.bottom),
@@ -165,6 +167,10 @@ class AbsorberParams(Model):
     def _geometry(self) -> AbsorberParams:
         errors = []
         n = self.n_stations
+        if self.stations is None and n > MAX_STATIONS:
+            errors.append((("station_spacing",), "geometry",
+                           f"a {self.length} m bar with stations every {self.station_spacing} m "
+                           f"has {n} stations, more than {MAX_STATIONS}", self.station_spacing))
         if (n - 1) * self.station_spacing > self.length * (1 + 1e-12):
             errors.append((("stations",), "geometry",
                            f"{n} stations spaced {self.station_spacing} m span "

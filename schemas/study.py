@@ -22,6 +22,7 @@ from pydantic import (
     ValidationError,
     ValidationInfo,
     WithJsonSchema,
+    field_validator,
     model_validator,
 )
 
@@ -91,6 +92,8 @@ VariantDocument = Annotated[
                     "deep-merged onto the study's own parameters"}),
 ]
 _NAME = TypeAdapter(Name)
+MAX_TAGS = 32
+Tag = Annotated[str, Strict(), Field(min_length=1, max_length=64, pattern=r"^[^\x00-\x1f\x7f]+$")]
 
 
 class StudyCase(Model):
@@ -113,6 +116,8 @@ class StudyRequest(StudyCase):
     """A study: one case, or a parametric set of them (`sweep` or `variants`)."""
 
     name: Name = Field("study", description="a label for the study")
+    tags: list[Tag] = Field(default_factory=list, max_length=MAX_TAGS,
+                            description="labels to find the study by (GET /v1/studies?tag=)")
     sweep: dict[SweepPath, SweepValues] | None = Field(
         None, min_length=1, max_length=MAX_SWEEP_PATHS,
         description="dotted parameter path -> values; variants are the cartesian product, the "
@@ -141,6 +146,13 @@ class StudyRequest(StudyCase):
             self._variants = [_variant(self, 0, None, {})]
             check_work(self, max_work)
         return self
+
+    @field_validator("tags")
+    @classmethod
+    def _distinct_tags(cls, tags: list[str]) -> list[str]:
+        if len(set(tags)) != len(tags):
+            raise ValueError("tags must be distinct")
+        return tags
 
     def resolve(self) -> list[Variant]:
         """Every variant of the study, fully resolved, in order (index 0..n-1)."""

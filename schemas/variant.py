@@ -15,6 +15,7 @@ from schemas.base import Coordinate, Count, Loc, Model, Name, Real, validation_e
 from schemas.frequencies import FrequencyGrid
 from schemas.outputs import OutputOptions
 from schemas.parameters import (
+    MAX_STATIONS,
     AbsorberParams,
     BallastParams,
     BarProperties,
@@ -36,7 +37,7 @@ _SUPPORT_NAMES: dict[str, Loc] = {
 class ResolvedAbsorber(AbsorberParams):
     """An absorber with every default filled in: station count, k3 and bar properties explicit."""
 
-    stations: Count = Field(ge=1, le=500, description="number of attachment stations")
+    stations: Count = Field(ge=1, le=MAX_STATIONS, description="number of attachment stations")
     k3: Real = Field(gt=0, le=1e12, description="rail-upper bar, N/m")
     bottom: BarProperties = Field(description="bottom bar")  # type: ignore[assignment]
     upper: BarProperties = Field(description="upper bar")  # type: ignore[assignment]

@@ -151,6 +151,12 @@ def test_stations_must_fit_on_the_bar() -> None:
     assert AbsorberParams(length=1.2, station_spacing=0.15, stations=9).n_stations == 9
 
 
+def test_station_count_is_capped_with_the_spacing_named() -> None:
+    with pytest.raises(ValidationError) as info:
+        AbsorberParams(length=2.0, station_spacing=0.002)
+    assert locs(info.value) == [("station_spacing",)]
+
+
 def test_explicit_centres_must_not_overlap() -> None:
     assert AbsorberParams(length=1.2, centres=[2.4, 0.0, 1.2]).centres == [2.4, 0.0, 1.2]
     with pytest.raises(ValidationError) as info:

@@ -278,3 +278,14 @@ def test_request_round_trips_through_json(fig3: dict[str, Any]) -> None:
                                                         for v in request.resolve()]
     dumped = copy.deepcopy(request.model_dump())
     assert StudyRequest.model_validate(dumped).model_dump() == dumped
+
+
+def test_tags_label_the_study_but_not_the_physics(fig3: dict[str, Any]) -> None:
+    tagged = StudyRequest.model_validate({**fig3, "tags": ["paper", "fig3"]})
+    assert tagged.tags == ["paper", "fig3"]
+    assert [v.content_hash for v in tagged.resolve()] == [
+        v.content_hash for v in StudyRequest.model_validate(fig3).resolve()]
+    for bad in (["a", "a"], [""], ["x" * 65], "paper", [3]):
+        with pytest.raises(ValidationError) as info:
+            StudyRequest.model_validate({**fig3, "tags": bad})
+        assert locs(info.value)[0][0] == "tags"
