@@ -1,4 +1,4 @@
-"""`railsweep paper`: the paper's Figs. 3, 4, 6-10 and Tables 1-2 recomputed, with a findings report.
+"""`railsweep paper`: the paper's Figs. 3, 4, 6-10 and Tables 1-2 recomputed, with a report.
 
 Every figure's data comes from studies run through the same embedded path as `railsweep run`
 (coordinator, zenoh router, local workers, archive), Table 1 from the absorber modes in the
@@ -369,7 +369,7 @@ def decay_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
 
 def bar_energy_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
                         ) -> list[Finding]:
-    """Upper-bar energy above the rail's up to ~300 Hz, below above; bottom bar far above ~700 Hz."""
+    """Upper bar above the rail up to ~300 Hz and below it above; bottom bar far above ~700 Hz."""
     out = []
     for name, (_, v) in (("mid-span", fig3), ("above a sleeper", fig4)):
         f = v.frequency_hz
@@ -503,8 +503,8 @@ def noise_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
         sel = np.isin(r.band_centres_hz, (630, 800, 1000))
         out.append(Finding(
             f"The drop in rail energy estimates the drop in rail-radiated noise [{name}]",
-            f"overall (flat spectrum, {r.band_centres_hz[0]:g}-{r.band_centres_hz[-1]:g} Hz "
-            f"bands) {r.overall_db:.1f} dB; 630/800/1000 Hz bands "
+            f"overall (bands weighted equally, {r.band_centres_hz[0]:g}-"
+            f"{r.band_centres_hz[-1]:g} Hz bands) {r.overall_db:.1f} dB; 630/800/1000 Hz bands "
             + "/".join(f"{x:.1f}" for x in r.per_band_db[sel]) + " dB",
             bool(np.all(r.per_band_db[sel] > 0)) and r.overall_db > 0,
             "positive reduction overall and in the 630, 800 and 1000 Hz bands"))
@@ -654,7 +654,8 @@ def write_report(path: Path, findings: Sequence[Finding], *, count: int,
         "",
         "Rail radiation taken proportional to the rail's mean-square velocity: 10 log10 of the "
         "band-mean rail energy without over with the 1.2 m absorber; overall: the same over the "
-        "sum of the bands (flat spectrum, no A-weighting).",
+        "sum of the band means (every band weighted equally, as for a pink force spectrum; no "
+        "A-weighting).",
         "",
         _md_table(["band (Hz)", "mid-span force", "above a sleeper"], noise_rows),
         "",

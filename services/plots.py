@@ -48,7 +48,7 @@ class QuantityUnavailable(ValueError):
 
 @dataclass(frozen=True)
 class VariantSeries:
-    """The arrays of one variant of a results document, as numpy (SI units, frequency axis first)."""
+    """One variant of a results document as numpy arrays (SI units, frequency axis first)."""
 
     label: str
     has_absorber: bool
@@ -234,7 +234,7 @@ def energy_level_db(energy: np.ndarray) -> np.ndarray:
 
 
 def bands_in(frequency_hz: np.ndarray) -> np.ndarray:
-    """One-third-octave band centres (Hz) whose band holds at least one of the frequencies."""
+    """Nominal one-third-octave band centres (Hz) within the range of the frequencies."""
     f = np.asarray(frequency_hz, dtype=float)
     centres = np.asarray(third_octave_centres(float(f.min()), float(f.max())), dtype=float)
     return centres
@@ -253,7 +253,8 @@ class NoiseReduction:
 
     Rail radiation is taken proportional to the rail's vibration energy (physics.md section 4), so
     the reduction per band is 10 log10(E_bare / E_treated) of the band-mean rail energies, and the
-    overall figure the same over the sum of the bands (flat spectrum, no A-weighting).
+    overall figure the same over the sum of the band means (every band weighted equally, as
+    for a pink force spectrum; no A-weighting).
     """
 
     label: str
@@ -478,7 +479,8 @@ def draw_noise_reduction(fig: Figure, axes: list[Axes], variants: Sequence[Varia
     width = 0.8 / n
     for i, r in enumerate(reductions):
         ax.bar(x - 0.4 + (i + 0.5) * width, np.nan_to_num(r.per_band_db), width=width,
-               color=f"C{i}", label=f"{r.label}: overall {r.overall_db:.1f} dB")
+               color=f"C{i}", label=f"{r.label}: overall {r.overall_db:.1f} dB "
+                                   "(bands weighted equally)")
     ax.axhline(0.0, color="k", linewidth=0.8)
     ax.set_xticks(x, [f"{c:g}" for c in centres], rotation=60, fontsize="small")
     ax.set_xlabel("one-third-octave band centre frequency, Hz")
@@ -551,7 +553,7 @@ def available_quantities(results: Mapping[str, Any]) -> list[str]:
 
 def write_standard_plots(results: Mapping[str, Any], out_dir: Path, prefix: str = "",
                          quantities: Iterable[str] | None = None) -> list[Path]:
-    """Write every available standard plot as `out_dir/<prefix><quantity>.png`; the paths written."""
+    """Write each available standard plot as `out_dir/<prefix><quantity>.png`; the paths."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     names = list(quantities) if quantities is not None else available_quantities(results)

@@ -39,7 +39,8 @@ def railsweep(*args: str, env: dict[str, str] | None = None, timeout: float = 18
 
 
 @pytest.fixture(scope="module")
-def small_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess[str]]:
+def small_run(tmp_path_factory: pytest.TempPathFactory
+              ) -> tuple[Path, subprocess.CompletedProcess[str]]:
     """`railsweep run examples/small.json` with one local worker, once for this module."""
     base = tmp_path_factory.mktemp("run")
     out = base / "out"
