@@ -13,10 +13,10 @@ Frame layout (all integers little-endian)::
     ...           zero padding to a multiple of 8 bytes
     ...           each array's raw bytes in C order, each padded with zeros to a multiple of 8 bytes
 
-dtypes are ``<f8`` (float64), ``<c16`` (complex128, real/imaginary interleaved), ``<i8`` and ``|b1``.
-The frame must end exactly after the last array: any other length, an unknown magic, version or
-dtype, or a header that is not a JSON object raises `MalformedMessage` (a ValueError), which callers
-log and drop. Decoded arrays are writable copies, bitwise equal to what was encoded.
+dtypes are ``<f8`` (float64), ``<c16`` (complex128, real/imaginary interleaved), ``<i8`` and
+``|b1``. The frame must end exactly after the last array: any other length, an unknown magic,
+version or dtype, or a header that is not a JSON object raises `MalformedMessage` (a ValueError),
+which callers log and drop. Decoded arrays are writable copies, bitwise equal to what was encoded.
 """
 
 from __future__ import annotations

@@ -2,10 +2,10 @@
 
 Layout (one namespace per deployment, so several can share one router):
 
-- ``railsweep/<ns>/work/next``: the coordinator's complete queryable; an idle worker `get`s it and the
-  reply is one leased chunk (or an idle notice).
-- ``railsweep/<ns>/results/<study>/<chunk>``: a worker puts each ChunkResult here; replay re-publishes
-  archived chunks on the same keys.
+- ``railsweep/<ns>/work/next``: the coordinator's complete queryable; an idle worker `get`s it
+  and the reply is one leased chunk (or an idle notice).
+- ``railsweep/<ns>/results/<study>/<chunk>``: a worker puts each ChunkResult here; replay
+  re-publishes archived chunks on the same keys.
 - ``railsweep/<ns>/progress/<study>``: progress events for live consumers.
 - ``railsweep/<ns>/workers/<worker>``: one liveliness token per worker.
 - ``railsweep/<ns>/control/cancel/<study>``: cancel notices, so workers drop chunks of that study.

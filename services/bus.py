@@ -28,7 +28,8 @@ def _init_zenoh_log() -> None:
             _log_initialised = True
 
 
-def zenoh_config(mode: str, *, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> zenoh.Config:
+def zenoh_config(mode: str, *, listen: Iterable[str] = (),
+                 connect: Iterable[str] = ()) -> zenoh.Config:
     """A zenoh config: `mode` is "router", "client" or "peer"; multicast scouting off."""
     if mode not in ("router", "client", "peer"):
         raise ValueError(f"zenoh mode must be router, client or peer, got {mode!r}")
@@ -45,7 +46,8 @@ def zenoh_config(mode: str, *, listen: Iterable[str] = (), connect: Iterable[str
     return conf
 
 
-def open_session(mode: str, *, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> zenoh.Session:
+def open_session(mode: str, *, listen: Iterable[str] = (),
+                 connect: Iterable[str] = ()) -> zenoh.Session:
     """Open a zenoh session (close it, or use it in a `with` block)."""
     _init_zenoh_log()
     conf = zenoh_config(mode, listen=listen, connect=connect)

@@ -2,10 +2,11 @@
 
 Bus side (see schemas.keys): a complete queryable on the work key answers each worker's WorkRequest
 with one leased ChunkTask, or holds the query up to HOLD_S while there is no work and then answers
-IdleReply (so a worker that joins mid-study gets a chunk at once, without busy polling). Results come
-back by pub/sub and are accepted once per chunk id. A liveliness subscriber (history on) requeues the
-chunks of a worker whose token disappears; expired leases are requeued; a chunk whose computation
-raised is retried up to `max_retries` times, then the study fails with the solver's message.
+IdleReply (so a worker that joins mid-study gets a chunk at once, without busy polling). Results
+come back by pub/sub and are accepted once per chunk id. A liveliness subscriber (history on)
+requeues the chunks of a worker whose token disappears; expired leases are requeued; a chunk whose
+computation raised is retried up to `max_retries` times, then the study fails with the solver's
+message.
 
 Threads: one receive loop per zenoh handler (queries, results, liveliness) forwards items to one
 engine thread, which owns every change of state (under `_lock`, shared with the API's calls). The
@@ -109,7 +110,8 @@ class _HeldQuery:
 
 def _fingerprint(request: Any) -> str:
     doc = request.model_dump(mode="json")
-    return hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 class Coordinator:
@@ -167,8 +169,9 @@ class Coordinator:
         engine = threading.Thread(target=self._engine, name="coordinator-engine", daemon=True)
         engine.start()
         self._threads.append(engine)
-        log.info("coordinator on %s (%s), %d studies known", self.keys.prefix,
-                 "router " + ",".join(s.listen) if s.embedded else "client of " + ",".join(s.connect),
+        where = ("router on " + ",".join(s.listen) if s.embedded
+                 else "client of " + ",".join(s.connect))
+        log.info("coordinator on %s (%s), %d studies known", self.keys.prefix, where,
                  len(self._studies))
 
     def drain(self) -> None:

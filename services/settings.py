@@ -2,11 +2,11 @@
 
 | variable | default | meaning |
 |---|---|---|
-| RAILSWEEP_LISTEN | tcp/127.0.0.1:7447 | where the embedded zenoh router listens (comma separated) |
-| RAILSWEEP_CONNECT | (empty) | zenoh endpoints to connect to instead (comma separated); a worker needs one |
+| RAILSWEEP_LISTEN | tcp/127.0.0.1:7447 | where the embedded zenoh router listens (a,b,...) |
+| RAILSWEEP_CONNECT | (empty) | zenoh endpoints to connect to instead (a,b,...); workers need one |
 | RAILSWEEP_NAMESPACE | default | key namespace: railsweep/<namespace>/... |
-| RAILSWEEP_WORKERS | os.cpu_count() | local worker processes the coordinating process starts (0: none) |
-| RAILSWEEP_CHUNK_SIZE | 512 | frequency points per chunk |
+| RAILSWEEP_WORKERS | os.cpu_count() | local worker processes of the coordinator (0: none) |
+| RAILSWEEP_CHUNK_SIZE | 512 | frequencies per chunk (rounded up to a core.solver.BLOCK multiple) |
 | RAILSWEEP_ARCHIVE | ./archive | directory of the studies' MCAP archives |
 | RAILSWEEP_HOST / RAILSWEEP_PORT | 127.0.0.1 / 8000 | HTTP bind address |
 | RAILSWEEP_API_TOKEN | (unset) | bearer token required by the API when set |

@@ -1,9 +1,9 @@
 """One study as the coordinator tracks it: its chunk plan, accepted results, events and state.
 
 Chunks are variant x block of frequencies. Variants with the same content hash share their chunks
-(computed once, their results serve every such variant). Chunk ids are derived from content (variant
-hash and frequency block), so planning the same study again gives the same ids: that is how a resumed
-study finds its missing chunks.
+(computed once, their results serve every such variant). Chunk ids are derived from content
+(variant hash and frequency block), so planning the same study again gives the same ids: that is how
+a resumed study finds its missing chunks.
 """
 
 from __future__ import annotations
@@ -229,7 +229,8 @@ def results_document(inputs: dict[str, Any]) -> dict[str, Any]:
                                   variants=inputs["variants"])
 
 
-def _restore_chunk_size(archived: Any, variants: list[Any], default: int) -> tuple[int, list[ChunkPlan]]:
+def _restore_chunk_size(archived: Any, variants: list[Any],
+                        default: int) -> tuple[int, list[ChunkPlan]]:
     """The chunk size whose plan reproduces the archive's recorded chunk ids, and that plan."""
     recorded = archived.study.chunk_ids
     meta = archived.study.meta or {}
@@ -257,7 +258,6 @@ def study_from_archive(archived: Any, chunk_size: int) -> Study:
     longer valid documents.
     """
     from schemas.study import StudyRequest
-
     from schemas.variant import Variant
 
     # a study accepted once is restored whatever today's max_work
@@ -268,7 +268,8 @@ def study_from_archive(archived: Any, chunk_size: int) -> Study:
     created = (datetime.fromisoformat(meta["created"]) if meta.get("created")
                else datetime.fromtimestamp(archived.start_ns / 1e9, UTC))
     study = Study(id=archived.study_id, request=request, variants=variants,
-                  plan={c.chunk_id: c for c in plan}, name=meta.get("name", getattr(request, "name", None)),
+                  plan={c.chunk_id: c for c in plan},
+                  name=meta.get("name", getattr(request, "name", None)),
                   tags=list(meta.get("tags") or getattr(request, "tags", None) or []),
                   created=created, idempotency_key=meta.get("idempotency_key"),
                   fingerprint=meta.get("fingerprint"))

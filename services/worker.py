@@ -1,14 +1,16 @@
 """A railsweep worker: pulls leased chunks from the coordinator, solves them, publishes results.
 
 Pull loop: `get` on ``railsweep/<ns>/work/next`` with a WorkRequest; the coordinator answers with
-one ChunkTask (or holds the query while it has no work, then answers IdleReply). The worker solves the
-task with `core.solver.solve` on the variant's `to_core()` and puts a ChunkResult (arrays, or the
-solver's error message) on the chunk's result key with congestion control BLOCK. A liveliness token
-``railsweep/<ns>/workers/<id>`` announces the worker; malformed replies are logged and dropped.
+one ChunkTask (or holds the query while it has no work, then answers IdleReply). The worker solves
+the task with `core.solver.solve` on the variant's `to_core()` and puts a ChunkResult (arrays, or
+the solver's error message) on the chunk's result key with congestion control BLOCK. A liveliness
+token ``railsweep/<ns>/workers/<id>`` announces the worker; malformed replies are logged and
+dropped.
 
 Fault injection (tests and drills): a worker started with the environment variable
-``RAILSWEEP_WORKER_FAULT`` set to a message raises ``InjectedFault(<message>)`` for every chunk instead
-of solving it, so the coordinator's retry-then-fail path can be exercised through real workers.
+``RAILSWEEP_WORKER_FAULT`` set to a message raises ``InjectedFault(<message>)`` for every chunk
+instead of solving it, so the coordinator's retry-then-fail path can be exercised through real
+workers.
 """
 
 from __future__ import annotations
