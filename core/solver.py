@@ -23,7 +23,10 @@ from core.params import Support, Track
 _KEY = 1e9  # positions are merged on a 1 nm grid
 # Frequencies solved together. Results are grouping-dependent in the last bits (batched kernels), so
 # callers that split a sweep (the coordinator's chunks) use multiples of BLOCK to stay bitwise equal.
+# Long tracks use a smaller power-of-two block (it divides BLOCK, so the same alignment holds) to keep
+# the working set near BLOCK_NODE_FREQUENCIES node-frequencies.
 BLOCK = 256
+BLOCK_NODE_FREQUENCIES = 1 << 19
 
 
 def pad_stiffness(support: Support, omega: np.ndarray) -> np.ndarray:
@@ -206,6 +209,9 @@ def solve(track: Track, frequency_hz, z_force: float = 0.0, transfer_z=(), *,
     en_z = z_force + metrics.en15461_points(track, z_force)
     dr5_z = z_force + metrics.DR5_SPANS * d
     layout = _layout(track, float(z_force), tuple(np.concatenate([tz, en_z, [dr5_z]]).tolist()))
+    if block == BLOCK:
+        while block > 16 and block * layout.z.size > BLOCK_NODE_FREQUENCIES:
+            block //= 2
     parts = [_solve_block(layout, f[i:i + block], tz, en_z, dr5_z, forces)
              for i in range(0, f.size, block)]
     return parts[0] if len(parts) == 1 else Response.concatenate(parts)
