@@ -75,9 +75,10 @@ def paper_studies(count: int = 800) -> list[PaperStudy]:
                "variants": [{"name": label, **partial} for label, partial in variants]}
         return PaperStudy(key, caption, tuple(label for label, _ in variants), doc)
 
-    with_without = [("without absorber", {"absorber": None}),
-                    ("with 1.2 m absorber", {"absorber": dict(beam)})]
-    lengths = [("mass-spring model (1.2 m)", {"absorber": {"model": "rigid", "length": 1.2}})] + [
+    with_without: list[tuple[str, dict[str, Any]]] = [
+        ("without absorber", {"absorber": None}), ("with 1.2 m absorber", {"absorber": beam})]
+    lengths: list[tuple[str, dict[str, Any]]] = [
+        ("mass-spring model (1.2 m)", {"absorber": {"model": "rigid", "length": 1.2}})] + [
         (f"{length} m", {"absorber": {"model": "beam", "length": length}})
         for length in (0.6, 1.2, 2.4)]
 
@@ -268,6 +269,12 @@ class Finding:
     criterion: str = ""
 
 
+def _dr5(v: VariantSeries) -> np.ndarray:
+    if v.decay_rate_5span is None:
+        raise ValueError(f"variant {v.label!r} has no DR5 decay rate in its results")
+    return v.decay_rate_5span
+
+
 def _near(f: np.ndarray, hz: float) -> int:
     return int(np.argmin(np.abs(f - hz)))
 
@@ -339,7 +346,7 @@ def decay_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
         sel = _band(f, 200, 450)
         peaks = []
         for v in (bare, treated):
-            dr = v.decay_rate_5span
+            dr = _dr5(v)
             i = int(np.argmax(np.where(sel, dr, -np.inf)))
             peaks.append((float(dr[i]), float(f[i])))
         ok = all(12 <= p <= 30 and 200 <= hz <= 400 for p, hz in peaks)
@@ -350,8 +357,8 @@ def decay_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
             f"dB/m at {peaks[1][1]:.0f} Hz", ok,
             "both maxima over 200-450 Hz within 12-30 dB/m at 200-400 Hz"))
         sel = _band(f, 600, 1100)
-        dr_bare = float(np.mean(bare.decay_rate_5span[sel]))
-        dr_abs = float(np.mean(treated.decay_rate_5span[sel]))
+        dr_bare = float(np.mean(_dr5(bare)[sel]))
+        dr_abs = float(np.mean(_dr5(treated)[sel]))
         out.append(Finding(
             f"With the absorber the decay rate rises markedly over 600-1100 Hz [{name}]",
             f"mean DR\u2085 over 600-1100 Hz: {dr_bare:.2f} dB/m without, {dr_abs:.2f} dB/m "
@@ -449,7 +456,7 @@ def spread_findings(study: PaperStudy, variants: Sequence[VariantSeries],
     f = variants[0].frequency_hz
     centres = third_octave_centres(63, 2500)
     rail = np.array([_band_levels(v, "rail", centres) for v in variants])
-    dr = np.array([band_average(f, v.decay_rate_5span, centres) for v in variants])
+    dr = np.array([band_average(f, _dr5(v), centres) for v in variants])
     rail_spread = float(np.nanmax(rail.max(axis=0) - rail.min(axis=0)))
     rel_dr = (dr.max(axis=0) - dr.min(axis=0)) / np.nanmean(dr, axis=0)
     dr_spread = float(np.nanmax(rel_dr))

@@ -62,29 +62,18 @@ class VariantSeries:
     split: dict[str, np.ndarray] = field(default_factory=dict)  # bottom_rigid, ..., upper_bending
 
 
-def _complex(value: Any) -> np.ndarray:
-    if isinstance(value, Mapping):
-        return np.asarray(value["re"], dtype=float) + 1j * np.asarray(value["im"], dtype=float)
-    return np.asarray(value, dtype=complex)
+def _complex(value: Mapping[str, Any]) -> np.ndarray:
+    """{"re": [...], "im": [...]} (null for unknown) as a complex array (nan where unknown)."""
+    return _floats(value["re"]) + 1j * _floats(value["im"])
 
 
-def _floats(value: Any) -> np.ndarray | None:
-    if value is None:
-        return None
+def _floats(value: Sequence[Any]) -> np.ndarray:
+    """A series with nulls (unknown values) as a float array with nan."""
     return np.asarray([math.nan if v is None else v for v in value], dtype=float)
 
 
-def _transfer(value: Any) -> dict[float, np.ndarray]:
-    """Transfer receptances keyed by z (m), from a list of {z, re, im} or a {z: {re, im}} map."""
-    if not value:
-        return {}
-    if isinstance(value, Mapping):
-        return {float(z): _complex(v) for z, v in value.items()}
-    out: dict[float, np.ndarray] = {}
-    for item in value:
-        z = item.get("z", item.get("z_m"))
-        out[float(z)] = _complex(item.get("receptance", item))
-    return out
+def _optional(value: Sequence[Any] | None) -> np.ndarray | None:
+    return None if value is None else _floats(value)
 
 
 def _flatten(doc: Any, prefix: str = "") -> dict[str, Any]:
@@ -105,10 +94,8 @@ def _fmt(value: Any) -> str:
 
 
 def _variant_parameters(variant: Mapping[str, Any]) -> Mapping[str, Any]:
-    for key in ("parameters", "params", "resolved"):
-        if isinstance(variant.get(key), Mapping):
-            return variant[key]
-    return {}
+    params = variant.get("parameters")
+    return params if isinstance(params, Mapping) else {}
 
 
 def _override_labels(variants: Sequence[Mapping[str, Any]]) -> list[list[str]] | None:
@@ -184,38 +171,32 @@ def variant_labels(variants: Sequence[Mapping[str, Any]]) -> list[str]:
 
 
 def read_variants(results: Mapping[str, Any]) -> list[VariantSeries]:
-    """The variants of a results document (see schemas.results) as VariantSeries."""
+    """The variants of a results document (schemas.results.ResultsDocument) as VariantSeries."""
     variants = results.get("variants") or []
     if not variants:
         raise QuantityUnavailable("the results document has no variants (is the study finished?)")
     labels = variant_labels(variants)
     out = []
     for label, v in zip(labels, variants, strict=True):
-        params = _variant_parameters(v)
         energy_doc = v.get("energy") or {}
-        energy = {k: _floats(energy_doc.get(k)) for k in ("rail", "bottom_bar", "upper_bar")
+        energy = {k: _floats(energy_doc[k]) for k in ("rail", "bottom_bar", "upper_bar")
                   if energy_doc.get(k) is not None}
-        split_doc = v.get("rigid_bending") or v.get("split") or {}
-        split = {}
-        for bar in ("bottom", "upper"):
-            for part in ("rigid", "bending"):
-                val = split_doc.get(f"{bar}_{part}", (split_doc.get(f"{bar}_bar") or {}).get(part))
-                if val is None:
-                    val = energy_doc.get(f"{bar}_bar_{part}", energy_doc.get(f"{bar}_{part}"))
-                if val is not None:
-                    split[f"{bar}_{part}"] = _floats(val)
-        has_absorber = params.get("absorber", True) is not None if params else bool(
-            energy.get("bottom_bar") is not None and np.any(energy["bottom_bar"] > 0))
+        split = {f"{bar}_{part}": _floats(series[part])
+                 for bar in ("bottom", "upper")
+                 if (series := (v.get("rigid_bending") or {}).get(f"{bar}_bar")) is not None
+                 for part in ("rigid", "bending")}
+        unreliable = v.get("decay_rate_unreliable")
         out.append(VariantSeries(
             label=label,
-            has_absorber=bool(has_absorber),
+            has_absorber=_variant_parameters(v).get("absorber") is not None,
             frequency_hz=np.asarray(v["frequency_hz"], dtype=float),
             point_receptance=_complex(v["point_receptance"]),
-            transfer_receptance=_transfer(v.get("transfer_receptance")),
-            decay_rate_5span=_floats(v.get("decay_rate_5span_db_per_m")),
-            decay_rate_en15461=_floats(v.get("decay_rate_en15461_db_per_m")),
-            decay_rate_unreliable=(None if v.get("decay_rate_unreliable") is None
-                                   else np.asarray(v["decay_rate_unreliable"], dtype=bool)),
+            transfer_receptance={float(t["z"]): _complex(t)
+                                 for t in v.get("transfer_receptance") or ()},
+            decay_rate_5span=_optional(v.get("decay_rate_5span_db_per_m")),
+            decay_rate_en15461=_optional(v.get("decay_rate_en15461_db_per_m")),
+            decay_rate_unreliable=(None if unreliable is None
+                                   else np.array([bool(x) for x in unreliable])),
             energy=energy,
             split=split,
         ))
