@@ -1,8 +1,27 @@
 """The study request (the public document), its sweep/variant expansion and the work cap.
 
+The document (SI units; every group optional except `frequencies`, defaults from core.params)::
+
+    {"name": "fig3", "tags": [...],
+     "rail": {youngs_modulus, shear_modulus, loss_factor, shear_coefficient, density, area,
+              second_moment},
+     "pad": {stiffness, loss_factor}, "sleeper": {mass}, "ballast": {stiffness, loss_factor},
+     "track": {sleepers_each_side, sleeper_spacing},
+     "absorber": null (bare track, the default) | {model: beam | rigid, length, station_spacing,
+                 stations, k1, k2, k3, loss_factor, centres,
+                 bottom / upper: {bending_stiffness, mass_per_length, loss_factor}
+                               | {width, height, youngs_modulus, density, loss_factor, sides}},
+     "excitation": {z} | {position: sleeper | midspan},
+     "frequencies": {values} | {start, stop, count, spacing: linear | log}
+                  | {third_octave: [lowest, highest]},
+     "outputs": {transfer_z, decay_rate_5span, decay_rate_en15461, energy, rigid_bending,
+                 absorber_modes, forces},
+     "sweep": {"absorber.length": [0.6, 1.2, 2.4], ...}  |  "variants": [{partial document}, ...]}
+
 `StudyRequest.model_validate(doc)` validates the document and resolves it into variants at once, so
 every error (a sweep path that names no parameter, a swept value out of bounds, geometry that does
-not fit, too much work) is a pydantic ValidationError whose `loc` names the field.
+not fit, too much work) is a pydantic ValidationError whose `loc` names the field. The work cap is
+`context={"max_work": n}` at validation (default DEFAULT_MAX_WORK) or `check_work(request, n)`.
 """
 
 from __future__ import annotations

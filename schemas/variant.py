@@ -5,10 +5,10 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
-from pydantic import Field, PrivateAttr, model_validator
+from pydantic import AfterValidator, Field, PrivateAttr, model_validator
 
 from core import params as core
 from schemas.base import Coordinate, Count, Loc, Model, Name, Real, validation_error
@@ -24,6 +24,7 @@ from schemas.parameters import (
     SleeperParams,
     TrackParams,
 )
+from schemas.paths import check_json
 
 HASH_VERSION = "railsweep.variant/1"
 _CORE_NAME = re.compile(r"^([a-z][a-z0-9_]*)\.([a-z][a-z0-9_]*)")
@@ -151,7 +152,7 @@ class Variant(Model):
 
     index: Count = Field(0, ge=0, description="position of the variant in its study")
     label: Name | None = Field(None, description="variant name, or the swept values")
-    overrides: dict[str, Any] = Field(
+    overrides: Annotated[dict[str, Any], AfterValidator(check_json)] = Field(
         default_factory=dict, description="dotted parameter paths this variant sets, and values")
     parameters: ResolvedParameters
     frequencies: FrequencyGrid
