@@ -6,7 +6,9 @@ ephemeral loopback port via real uvicorn.
 
 from __future__ import annotations
 
+import contextlib
 import socket
+import time
 from collections.abc import Iterator
 
 import anyio
@@ -256,3 +258,20 @@ def test_openapi_documents_every_endpoint(http: httpx.Client) -> None:
                  "/v1/studies/{study_id}/plots/{quantity}.png", "/v1/workers", "/healthz",
                  "/readyz"):
         assert path in paths, path
+
+
+# -- many open streams ---------------------------------------------------------------------------
+
+def test_open_event_streams_do_not_starve_the_other_endpoints(svc: LiveService) -> None:
+    study_id = httpx.post(f"{svc.url}/v1/studies", json=small_study()).json()["id"]  # stays queued
+    streams = 60  # more than the default thread pool (40) that sync endpoints run in
+    with contextlib.ExitStack() as stack:
+        clients = [stack.enter_context(httpx.Client(base_url=svc.url, timeout=10))
+                   for _ in range(streams)]
+        for c in clients:
+            response = stack.enter_context(c.stream("GET", f"/v1/studies/{study_id}/events"))
+            assert next(response.iter_lines()).startswith("event: status")
+        # Every stream now waits in the coordinator for the next event.
+        started = time.monotonic()
+        assert httpx.get(f"{svc.url}/v1/studies/{study_id}", timeout=10).status_code == 200
+        assert time.monotonic() - started < 2.0
