@@ -44,12 +44,17 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def in_process(req: StudyRequest) -> tuple[float, dict]:
+def in_process(req: StudyRequest, repeat: int = 2) -> tuple[float, dict]:
+    """Best of `repeat` in-process solves (the first also loads the compiled kernels)."""
     variant = req.resolve()[0]
     track, z_force, transfer_z = variant.to_core()
-    t0 = time.perf_counter()
-    arrays = solve(track, variant.frequency_hz, z_force=z_force, transfer_z=transfer_z).arrays()
-    return time.perf_counter() - t0, arrays
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        arrays = solve(track, variant.frequency_hz, z_force=z_force,
+                       transfer_z=transfer_z).arrays()
+        best = min(best, time.perf_counter() - t0)
+    return best, arrays
 
 
 def distributed(req: StudyRequest, workers: int, chunk_size: int,

@@ -17,7 +17,6 @@ archive directory and resumes unfinished ones with only their missing chunks.
 from __future__ import annotations
 
 import hashlib
-import inspect
 import json
 import logging
 import queue as queue_mod
@@ -247,8 +246,9 @@ class Coordinator:
         meta = {"name": study.name, "tags": study.tags, "created": study.created.isoformat(),
                 "idempotency_key": idempotency_key, "fingerprint": fingerprint,
                 "chunk_size": chunk_size}
-        writer = _create_archive(self.settings.archive, study_id, request, variants,
-                                 [c.chunk_id for c in plan], meta)
+        writer = archive_mod.ArchiveWriter.create(
+            self.settings.archive, study_id, request, variants, [c.chunk_id for c in plan],
+            meta=meta)
         with self._lock:
             if idempotency_key is not None and idempotency_key in self._idempotency:
                 writer.close()
@@ -395,7 +395,7 @@ class Coordinator:
                         self._on_liveliness(obj)
                     self._expire_leases()
                     self._dispatch()
-                except (zenoh.ZError, OSError, ValueError) as exc:
+                except Exception as exc:  # noqa: BLE001 - one bad item must not stop the engine
                     log.exception("coordinator engine: %s while handling a %s: %s",
                                   type(exc).__name__, kind, exc)
 
@@ -659,15 +659,6 @@ class Coordinator:
     def __iter__(self) -> Iterator[StudyStatus]:
         with self._lock:
             return iter([s.snapshot() for s in self._studies.values()])
-
-
-def _create_archive(archive_dir: Path, study_id: str, request: Any, variants: list[Any],
-                    chunk_ids: list[str], meta: dict[str, Any]) -> Any:
-    """A new ArchiveWriter; `meta` goes into the /study record when the writer accepts it."""
-    create = archive_mod.ArchiveWriter.create
-    if "meta" in inspect.signature(create).parameters:
-        return create(archive_dir, study_id, request, variants, chunk_ids, meta=meta)
-    return create(archive_dir, study_id, request, variants, chunk_ids)
 
 
 def _check_arrays(result: ChunkResult, frequency_hz: np.ndarray) -> str | None:

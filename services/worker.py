@@ -68,9 +68,25 @@ def compute(task: ChunkTask) -> dict[str, np.ndarray]:
         raise InjectedFault(fault)
     variant = Variant.model_validate(task.variant)
     track, z_force, transfer_z = variant.to_core()
+    forces = bool(task.options.get("forces", variant.outputs.forces))
     response = solve(track, task.frequency_hz, z_force=z_force, transfer_z=transfer_z,
-                     forces=bool(task.options.get("forces", False)))
+                     forces=forces)
     return response.arrays()
+
+
+def warm_up() -> float:
+    """Import the solver and run it once on a tiny track (loads compiled kernels); seconds taken.
+
+    Done before a worker announces itself, so its first real chunk is not slowed by start-up.
+    """
+    t0 = time.perf_counter()
+    from core.params import Absorber, Track
+    from core.solver import solve
+    from schemas.variant import Variant  # noqa: F401 - imported for its start-up cost
+
+    solve(Track(sleepers_each_side=4, absorber=Absorber()), [100.0, 1000.0], z_force=0.3,
+          transfer_z=(0.6,))
+    return time.perf_counter() - t0
 
 
 def _error_text(exc: BaseException) -> str:
@@ -81,7 +97,8 @@ class Worker:
     """One worker's pull loop over a zenoh client session (run it in a process or a thread)."""
 
     def __init__(self, settings: Settings, *, worker_id: str | None = None, burst: bool = False,
-                 compute_fn: Callable[[ChunkTask], dict[str, np.ndarray]] = compute) -> None:
+                 compute_fn: Callable[[ChunkTask], dict[str, np.ndarray]] = compute,
+                 warm: bool = True) -> None:
         self.settings = settings
         self.keys = Keys(settings.namespace)
         self.worker_id = worker_id or new_worker_id()
@@ -91,6 +108,7 @@ class Worker:
         self.chunks_done = 0
         self.dropped = 0  # malformed or unexpected messages logged and dropped
         self._compute = compute_fn
+        self._warm = warm
         self._cancelled: set[str] = set()
         self._cancel_lock = threading.Condition()
         self.control_messages = 0  # messages seen on the cancel key, valid or not
@@ -105,6 +123,11 @@ class Worker:
 
         Returns the number of chunks this worker computed.
         """
+        if self._warm:
+            try:
+                log.info("worker %s warmed up in %.2f s", self.worker_id, warm_up())
+            except ValueError as exc:  # a broken solver shows up again, per chunk, as errors
+                log.warning("worker %s: warm-up solve failed: %s", self.worker_id, exc)
         session = self._open()
         if session is None:
             return self.chunks_done

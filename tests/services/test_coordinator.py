@@ -227,7 +227,7 @@ def test_unfinished_study_is_resumed_from_the_archive_with_only_missing_chunks(
     request = study(count=2560, sleepers=100)
     try:
         done_study = first.submit(study(count=64, absorber=False, name="finished"))
-        status = first.submit(request)
+        status = first.submit(request, idempotency_key="resume-key")
         worker = thread_workers(settings)
         assert first.wait_for(lambda c: c.get(status.id).chunks_done >= 3, timeout=60)
         worker.stop()
@@ -240,6 +240,7 @@ def test_unfinished_study_is_resumed_from_the_archive_with_only_missing_chunks(
     restored = second.get(status.id)
     assert restored.status == "queued" and restored.chunks_done == len(archived.chunks)
     assert second.get(done_study.id).status == "done"
+    assert second.submit(request, idempotency_key="resume-key").id == status.id
     thread_workers(settings)
     assert second.wait(status.id, timeout=60).status == "done"
     log = [r.chunk_id for r in second.chunk_log(status.id)]
