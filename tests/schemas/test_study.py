@@ -289,3 +289,17 @@ def test_tags_label_the_study_but_not_the_physics(fig3: dict[str, Any]) -> None:
         with pytest.raises(ValidationError) as info:
             StudyRequest.model_validate({**fig3, "tags": bad})
         assert locs(info.value)[0][0] == "tags"
+
+
+@pytest.mark.parametrize(("field", "value"), [
+    ("name", "x" * 201),
+    ("tags", [f"t{i}" for i in range(33)]),
+    ("sweep", {f"rail.{name}": [1.0] for name in ("a", "b", "c", "d", "e", "f", "g", "h", "i",
+                                                  "j", "k", "l", "m", "n", "o", "p", "q")}),
+    ("variants", [{}] * (MAX_VARIANTS + 1)),
+])
+def test_absurd_sizes_fail_fast_naming_the_field(field: str, value: Any) -> None:
+    with pytest.raises(ValidationError) as info:
+        StudyRequest.model_validate({"frequencies": FREQ, field: value})
+    assert locs(info.value) == [(field,)] and info.value.errors()[0]["type"] in (
+        "too_long", "string_too_long")
