@@ -28,6 +28,7 @@ Series = list[float | None]
 ChunkArrays = Mapping[str, np.ndarray]
 
 _SCALAR_ARRAYS = ("z_force", "transfer_z")
+_ARCHIVE_ONLY = ("pad_forces", "spring_forces")  # large; kept in the archive, not the document
 
 
 class ChunkMismatch(ValueError):
@@ -214,7 +215,7 @@ def assemble(variant: Variant, chunks: Iterable[ChunkArrays]) -> tuple[dict[str,
             raise ChunkMismatch(f"arrays computed for transfer_z {np.ravel(chunk['transfer_z'])}"
                                 f" m, variant {variant.index} asks for {list(transfer_z)} m")
         for name, value in chunk.items():
-            if name in _SCALAR_ARRAYS or name == "frequency_hz":
+            if name in _SCALAR_ARRAYS or name in _ARCHIVE_ONLY or name == "frequency_hz":
                 continue
             arr = np.asarray(value)
             if arr.ndim == 0 or arr.shape[0] != cf.size:

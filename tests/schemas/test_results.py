@@ -113,6 +113,16 @@ def test_partial_results_are_null_where_missing(request_and_arrays: Any) -> None
     ResultsDocument.model_validate(full)
 
 
+def test_forces_stay_out_of_the_document(request_and_arrays: Any) -> None:
+    request, arrays = request_and_arrays
+    variant = request.resolve()[1]
+    track, z_force, transfer_z = variant.to_core()
+    with_forces = solve(track, variant.frequency_hz, z_force, transfer_z, forces=True).arrays()
+    assert "pad_forces" in with_forces and "spring_forces" in with_forces
+    assert "pad_forces" not in assemble(variant, [with_forces])[0]
+    assert build_variant_result(variant, with_forces) == build_variant_result(variant, arrays[1])
+
+
 def test_arrays_may_be_keyed_by_content_hash(request_and_arrays: Any) -> None:
     request, arrays = request_and_arrays
     by_hash = {v.content_hash: arrays[v.index] for v in request.resolve()}
