@@ -425,6 +425,36 @@ def draw_energy(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries]
     fig.supylabel(_energy_label(), fontsize="medium")
 
 
+def draw_energy_bands(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries],
+                      title: str) -> None:
+    """One-third-octave band means of the rail's and the bars' energy, as levels."""
+    rail_ax, bars_ax = axes
+    for i, v in enumerate(variants):
+        centres = bands_in(v.frequency_hz)
+        st = _style(i, v)
+        if "rail" in v.energy:
+            rail_ax.plot(centres, energy_level_db(band_means(v.frequency_hz, v.energy["rail"],
+                                                             centres)),
+                         marker="o", markersize=4, label=v.label, **st)
+        for key, marker, name in (("bottom_bar", "s", "bottom bar"),
+                                  ("upper_bar", "^", "upper bar")):
+            if v.has_absorber and key in v.energy:
+                bars_ax.plot(centres, energy_level_db(band_means(v.frequency_hz, v.energy[key],
+                                                                 centres)),
+                             marker=marker, markersize=4, color=st["color"],
+                             linestyle="-" if key == "bottom_bar" else ":",
+                             label=f"{v.label}: {name}")
+    if not rail_ax.lines:
+        raise QuantityUnavailable("the study has no energy output")
+    for ax, name in ((rail_ax, "rail"), (bars_ax, "mass-bars")):
+        _finish(ax, "dB")
+        ax.set_title(f"{name}, one-third-octave band means", fontsize="medium", loc="left")
+        _legend(ax)
+    fig.suptitle(title)
+    bars_ax.set_xlabel("one-third-octave band centre frequency, Hz")
+    fig.supylabel(_energy_label(), fontsize="medium")
+
+
 def draw_rigid_bending(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries],
                        title: str) -> None:
     """Energy of each bar split into rigid-body (modes 1-2) and bending (modes >= 3) parts."""
@@ -480,6 +510,7 @@ QUANTITIES: dict[str, tuple[int, _Drawer]] = {
     "decay_rate": (2, draw_decay_rate),
     "decay_rate_bands": (1, draw_decay_rate_bands),
     "energy": (3, draw_energy),
+    "energy_bands": (2, draw_energy_bands),
     "rigid_bending": (2, draw_rigid_bending),
     "noise_reduction": (1, draw_noise_reduction),
 }

@@ -115,7 +115,7 @@ def test_bare_track_study_has_no_bar_plots() -> None:
                        "frequencies": {"third_octave": [200, 1000]}})
     names = plots.available_quantities(doc)
     assert "rigid_bending" not in names and "noise_reduction" not in names
-    assert {"receptance", "decay_rate", "decay_rate_bands", "energy"} <= set(names)
+    assert {"receptance", "decay_rate", "decay_rate_bands", "energy", "energy_bands"} <= set(names)
 
 
 def test_write_standard_plots_writes_each_available_plot(small_results: dict[str, Any],
