@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import json
 import secrets
+import socket
+import subprocess
+import sys
 import time
 import uuid
 from collections.abc import Iterator
@@ -18,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from mcap.reader import make_reader
 from numpy.testing import assert_allclose
 
@@ -114,6 +118,24 @@ def test_both_worker_processes_are_listed_by_the_api(topology: Topology) -> None
     with topology.client() as client:
         alive = _wait_workers(client, [w.pid for w in topology.workers], 10.0)
     assert len(alive) == 2
+
+
+def _api_healthcheck(port: int) -> subprocess.CompletedProcess[str]:
+    """docker-compose.yml's api healthcheck, run here against 127.0.0.1:`port`."""
+    compose = yaml.safe_load((REPO / "docker-compose.yml").read_text(encoding="utf-8"))
+    kind, program, *args = compose["services"]["api"]["healthcheck"]["test"]
+    assert (kind, program) == ("CMD", "python")
+    args = [a.replace("127.0.0.1:8000", f"127.0.0.1:{port}") for a in args]
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=30)
+
+
+def test_compose_api_healthcheck_passes_on_a_serving_api_and_fails_without_one(
+        topology: Topology) -> None:
+    assert _api_healthcheck(int(topology.url.rsplit(":", 1)[1])).returncode == 0
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        closed = s.getsockname()[1]  # bound, never listening: connections are refused
+        assert _api_healthcheck(closed).returncode != 0
 
 
 def test_study_through_router_and_workers_equals_the_in_process_solver(
