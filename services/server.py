@@ -20,13 +20,15 @@ from services.settings import Settings
 log = logging.getLogger(__name__)
 
 # Open event streams would otherwise hold a shutdown forever (s).
-GRACEFUL_SHUTDOWN_S = 5
+GRACEFUL_SHUTDOWN_S = 5  # s
 
 
-def uvicorn_config(app: FastAPI, host: str, port: int, log_level: str = "info") -> uvicorn.Config:
-    """The uvicorn configuration railsweep runs with (no signal handlers of its own in threads)."""
+def uvicorn_config(app: FastAPI, host: str, port: int, log_level: str = "info",
+                   graceful_shutdown_s: int = GRACEFUL_SHUTDOWN_S) -> uvicorn.Config:
+    """The uvicorn configuration railsweep runs with; open streams are cut after
+    ``graceful_shutdown_s`` seconds of shutdown."""
     return uvicorn.Config(app, host=host, port=port, log_level=log_level, lifespan="on",
-                          timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S, access_log=True)
+                          timeout_graceful_shutdown=graceful_shutdown_s, access_log=True)
 
 
 class _Server(uvicorn.Server):
@@ -59,8 +61,8 @@ def serve(settings: Settings) -> None:
 
 
 @contextmanager
-def running(app: FastAPI, host: str = "127.0.0.1", port: int = 0,
-            ready_timeout: float = 20.0) -> Iterator[str]:
+def running(app: FastAPI, host: str = "127.0.0.1", port: int = 0, ready_timeout: float = 20.0,
+            graceful_shutdown_s: int = GRACEFUL_SHUTDOWN_S) -> Iterator[str]:
     """Serve ``app`` with uvicorn in a thread; yields its base URL once /healthz answers.
 
     ``port=0`` takes an ephemeral port. On exit the server shuts down (lifespan included) and
@@ -70,7 +72,8 @@ def running(app: FastAPI, host: str = "127.0.0.1", port: int = 0,
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.bind((host, port))
     base_url = f"http://{host}:{sock.getsockname()[1]}"
-    server = uvicorn.Server(uvicorn_config(app, host, port, log_level="warning"))
+    server = uvicorn.Server(uvicorn_config(app, host, port, log_level="warning",
+                                           graceful_shutdown_s=graceful_shutdown_s))
     failure: list[BaseException] = []
 
     def run() -> None:
@@ -88,10 +91,10 @@ def running(app: FastAPI, host: str = "127.0.0.1", port: int = 0,
         yield base_url
     finally:
         server.should_exit = True
-        thread.join(timeout=GRACEFUL_SHUTDOWN_S + 10)
+        thread.join(timeout=graceful_shutdown_s + 10)
         sock.close()
         if thread.is_alive():
-            log.error("uvicorn on %s did not stop within %s s", base_url, GRACEFUL_SHUTDOWN_S + 10)
+            log.error("uvicorn on %s did not stop within %s s", base_url, graceful_shutdown_s + 10)
 
 
 def _wait_healthy(base_url: str, thread: threading.Thread, timeout: float) -> None:

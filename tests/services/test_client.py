@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from services.api.main import create_app
 from services.client import ApiError, Client, InvalidRequest, NotFound
-from tests.services.test_api_support import LiveService, live_service, service_settings, small_study
+from services.server import running
+from tests.services.test_api_support import (
+    LiveService,
+    free_port,
+    live_service,
+    service_settings,
+    small_study,
+)
 
 
 @pytest.fixture(scope="module")
@@ -79,3 +88,22 @@ def test_list_returns_a_page(client: Client) -> None:
 def test_api_error_message_names_the_status(client: Client) -> None:
     with pytest.raises(ApiError, match="HTTP 404"):
         client.cancel("0123456789abcdef")
+
+
+def test_events_resume_after_the_server_drops_the_stream(
+        svc: LiveService, client: Client) -> None:
+    """A stream cut by a server restart resumes with Last-Event-ID: each event exactly once."""
+    port = free_port()
+    study_id = client.submit(small_study(name="reconnect"))["id"]
+    with contextlib.ExitStack() as first_server:
+        url = first_server.enter_context(
+            running(create_app(svc.settings, svc.coordinator), port=port, graceful_shutdown_s=1))
+        with Client(url) as restarted:
+            stream = restarted.events(study_id)
+            first = next(stream)
+            assert (first.id, first.json()["status"]) == ("1", "queued")
+            first_server.close()  # cuts the open stream after the 1 s grace
+            with running(create_app(svc.settings, svc.coordinator), port=port):
+                client.cancel(study_id)
+                rest = list(stream)  # reconnects to the new server on the same port
+    assert [(e.id, e.json()["status"]) for e in rest] == [("2", "cancelled")]
