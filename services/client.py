@@ -132,6 +132,11 @@ class Client:
             problem = {"detail": str(problem)}
         raise _ERRORS.get(response.status_code, ApiError)(response.status_code, problem)
 
+    def _raise_for_stream(self, response: httpx.Response) -> None:
+        if not response.is_success:
+            response.read()
+            self._raise_for(response)
+
     def _request(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
         response = self._http.request(method, path, **kwargs)
         self._raise_for(response)
@@ -178,9 +183,7 @@ class Client:
         """Stream the study's MCAP archive to ``dest``; returns the path."""
         dest = Path(dest)
         with self._http.stream("GET", f"/v1/studies/{study_id}/archive") as response:
-            if not response.is_success:
-                response.read()
-                self._raise_for(response)
+            self._raise_for_stream(response)
             with dest.open("wb") as f:
                 for chunk in response.iter_bytes():
                     f.write(chunk)
@@ -205,9 +208,7 @@ class Client:
                 with self._http.stream("GET", f"/v1/studies/{study_id}/events", headers=headers,
                                        timeout=httpx.Timeout(self._http.timeout.connect,
                                                              read=None)) as response:
-                    if not response.is_success:
-                        response.read()
-                        self._raise_for(response)
+                    self._raise_for_stream(response)
                     for event in parse_sse(response.iter_lines()):
                         last = event.id if event.id is not None else last
                         yield event
@@ -246,11 +247,6 @@ class Client:
                 log.info("event stream of %s dropped (%s); resuming", study_id, exc)
             status = self.get(study_id)
         return status
-
-    def _raise_for_stream(self, response: httpx.Response) -> None:
-        if not response.is_success:
-            response.read()
-            self._raise_for(response)
 
     # -- workers and health
     def workers(self) -> dict[str, Any]:
