@@ -523,6 +523,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _run_command(args: argparse.Namespace) -> int:
     """Run the subcommand, mapping the HTTP client's errors onto UsageError / CommandFailed."""
     import httpx
+    import zenoh
 
     from services.client import ApiError, InvalidRequest
 
@@ -535,6 +536,12 @@ def _run_command(args: argparse.Namespace) -> int:
         raise CommandFailed(f"the service answered {exc}") from exc
     except httpx.TransportError as exc:
         raise CommandFailed(f"cannot reach the service: {exc}") from exc
+    except zenoh.ZError as exc:
+        hint = ""
+        if "already in use" in str(exc):
+            hint = (" (is another railsweep running there? choose another endpoint with --listen "
+                    "or RAILSWEEP_LISTEN)")
+        raise CommandFailed(f"zenoh: {str(exc).split(' at /')[0]}{hint}") from exc
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -212,3 +212,16 @@ def test_run_without_local_workers_is_served_by_a_railsweep_worker(tmp_path: Pat
                 except subprocess.TimeoutExpired:
                     p.kill()
                     p.wait()
+
+
+def test_run_on_a_busy_endpoint_exits_1_with_a_hint(tmp_path: Path) -> None:
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        proc = railsweep("run", str(EXAMPLES / "small.json"), "--out", str(tmp_path / "out"),
+                         "--workers", "0", "--listen", f"tcp/127.0.0.1:{port}",
+                         env={"RAILSWEEP_ARCHIVE": str(tmp_path / "archive")})
+    assert proc.returncode == 1
+    assert "already in use" in proc.stderr and "--listen" in proc.stderr
+    assert "Traceback" not in proc.stderr
