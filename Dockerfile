@@ -37,10 +37,11 @@ RUN python -m pip uninstall --yes --quiet pip setuptools wheel \
  && groupadd --system --gid 10001 railsweep \
  && useradd --system --uid 10001 --gid railsweep --create-home --home-dir /home/railsweep \
             --shell /usr/sbin/nologin railsweep \
- && mkdir -p /data/archive \
- && chown railsweep:railsweep /data/archive
+ && mkdir -p /data/archive /app \
+ && chown railsweep:railsweep /data/archive /app
 COPY --from=builder /opt/venv /opt/venv
 COPY --chown=railsweep:railsweep examples /app/examples
+# writable by the service user: `railsweep run` and `submit --wait` write ./out here
 WORKDIR /app
 USER railsweep:railsweep
 # a fresh named volume on /data/archive takes this directory's owner (railsweep)

@@ -285,7 +285,15 @@ def test_image_archive_directory_matches_the_compose_volume(services: dict[str, 
     assert f"RAILSWEEP_ARCHIVE={target}" in env
     assert any(w == "VOLUME" and target in r for w, r in final)
     runs = " ".join(r for w, r in final if w == "RUN")
-    assert re.search(rf"chown \S+ {re.escape(target)}", runs), "the volume is writable by the user"
+    assert re.search(rf"chown \S+ [^&]*{re.escape(target)}", runs), "volume not user-writable"
+
+
+def test_runtime_working_directory_is_writable_by_the_user() -> None:
+    _, stages = _stages()
+    final = stages[-1][1]
+    workdir = [r for w, r in final if w == "WORKDIR"][-1]
+    runs = " ".join(r for w, r in final if w == "RUN")
+    assert re.search(rf"chown \S+ [^&]*{re.escape(workdir)}\b", runs), "./out would be unwritable"
 
 
 def test_image_default_command_is_accepted_by_the_cli(monkeypatch: pytest.MonkeyPatch) -> None:
