@@ -6,7 +6,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel
 
-from services.api.problems import PROBLEM_MEDIA_TYPE, Problem, problem_response
+from services.api.problems import problem, problem_response
 
 router = APIRouter(tags=["health"])
 
@@ -29,7 +29,7 @@ def healthz() -> Health:
 @router.get(
     "/readyz",
     response_model=Readiness,
-    responses={503: {"model": Problem, "content": {PROBLEM_MEDIA_TYPE: {}}}},
+    responses={503: problem("The coordinator is not running")},
 )
 def readyz(request: Request) -> Readiness | JSONResponse:
     """The coordinator is running and accepts studies; ``workers`` is how many are alive."""

@@ -44,16 +44,18 @@ def create_app(settings: Settings, coordinator: Coordinator | None = None) -> Fa
         summary="Frequency sweeps of railway track with tuned rail dampers, on zenoh workers",
         version="0.1.0",
         lifespan=lifespan,
-        responses=problems.PROBLEM_RESPONSES,
+        generate_unique_id_function=lambda route: route.name,  # operationId = function name
     )
     app.state.settings = settings
     app.state.coordinator = None
     problems.install(app)
     token = settings.api_token.get_secret_value() if settings.api_token is not None else ""
     secured = [Depends(documented_bearer)] if token else []
+    responses = {**problems.API_PROBLEMS, **(problems.AUTH_PROBLEMS if token else {})}
     app.include_router(health.router)
-    app.include_router(studies.router, prefix=API_PREFIX, dependencies=secured)
-    app.include_router(workers.router, prefix=API_PREFIX, dependencies=secured)
+    for router in (studies.router, workers.router):
+        app.include_router(router, prefix=API_PREFIX, dependencies=secured, responses=responses)
+    problems.document_problems(app)
     # Added last = outermost: auth answers before the body cap reads anything.
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     if token:

@@ -81,19 +81,43 @@ def field_errors(exc: RequestValidationError) -> list[FieldError]:
     return out
 
 
-# Problem documents that every operation may answer with, for the OpenAPI document.
-PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {
-    code: {"model": Problem, "content": {PROBLEM_MEDIA_TYPE: {}}, "description": desc}
-    for code, desc in (
-        (400, "Request body that cannot be decoded (e.g. not UTF-8)"),
-        (401, "Missing or wrong bearer token"),
-        (413, "Request body over the size limit"),
-        (422, "Invalid input; `errors` lists each field path and reason"),
-    )
+def problem(description: str) -> dict[str, Any]:
+    """An OpenAPI `responses` entry for a problem+json answer (see ``document_problems``)."""
+    return {"model": Problem, "description": description}
+
+
+# Problems that every /v1 operation may answer with, for the OpenAPI document.
+API_PROBLEMS: dict[int | str, dict[str, Any]] = {
+    400: problem("Request body that cannot be decoded (e.g. not UTF-8)"),
+    413: problem("Request body over the size limit"),
+    422: problem("Invalid input; `errors` lists each field path and reason"),
 }
-NOT_FOUND_RESPONSE: dict[int | str, dict[str, Any]] = {
-    404: {"model": Problem, "content": {PROBLEM_MEDIA_TYPE: {}}, "description": "Unknown study"}
-}
+AUTH_PROBLEMS: dict[int | str, dict[str, Any]] = {401: problem("Missing or wrong bearer token")}
+NOT_FOUND_RESPONSE: dict[int | str, dict[str, Any]] = {404: problem("Unknown study")}
+
+
+def document_problems(app: FastAPI) -> None:
+    """Make the OpenAPI document say application/problem+json for every 4xx/5xx body.
+
+    FastAPI files additional responses under the route's media type (application/json,
+    text/event-stream); this moves them, once, when the document is first built.
+    """
+    build = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            spec = build()
+            for operations in spec.get("paths", {}).values():
+                for operation in operations.values():
+                    for code, response in operation.get("responses", {}).items():
+                        content = response.get("content")
+                        if code[:1] in "45" and content and PROBLEM_MEDIA_TYPE not in content:
+                            # filed under the route's own type: JSON, event-stream, ...
+                            response["content"] = {PROBLEM_MEDIA_TYPE: next(iter(content.values()))}
+            app.openapi_schema = spec
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
 
 
 def _allowed_methods(request: Request) -> str:

@@ -21,7 +21,7 @@ from schemas.study import StudyRequest
 from services import plots
 from services.api.deps import CoordinatorDep, StudyId
 from services.api.models import Page
-from services.api.problems import NOT_FOUND_RESPONSE, PROBLEM_MEDIA_TYPE, Problem
+from services.api.problems import NOT_FOUND_RESPONSE, problem
 from services.api.tables import results_csv
 from services.coordinator import Coordinator, IdempotencyConflict, StudyLimitExceeded
 
@@ -57,8 +57,8 @@ def _idempotency_key(raw: str | None) -> str | None:
     "",
     status_code=202,
     response_model=StudyStatus,
-    responses={409: {"model": Problem, "content": {PROBLEM_MEDIA_TYPE: {}},
-                     "description": "Idempotency-Key reused with a different body"}},
+    responses={409: problem("Idempotency-Key reused with a different body"),
+               503: problem("The coordinator is not running")},
 )
 def submit_study(
     request: StudyRequest,

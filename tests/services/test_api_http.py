@@ -7,6 +7,7 @@ ephemeral loopback port via real uvicorn.
 from __future__ import annotations
 
 import contextlib
+import json
 import socket
 import time
 from collections.abc import Iterator
@@ -275,3 +276,16 @@ def test_open_event_streams_do_not_starve_the_other_endpoints(svc: LiveService) 
         started = time.monotonic()
         assert httpx.get(f"{svc.url}/v1/studies/{study_id}", timeout=10).status_code == 200
         assert time.monotonic() - started < 2.0
+
+
+def test_openapi_names_operations_and_documents_errors_as_problem_json(http: httpx.Client) -> None:
+    spec = http.get("/openapi.json").json()
+    operations = {op["operationId"]: op for ops in spec["paths"].values() for op in ops.values()}
+    assert {"submit_study", "list_studies", "get_study", "cancel_study", "get_results",
+            "stream_events", "download_archive", "get_plot", "list_workers"} <= set(operations)
+    for op in operations.values():
+        for code, response in op["responses"].items():
+            if code[0] in "45":
+                assert list(response["content"]) == [PROBLEM_JSON], (op["operationId"], code)
+    errors = spec["components"]["schemas"]["Problem"]["properties"]["errors"]
+    assert "FieldError" in json.dumps(errors)
