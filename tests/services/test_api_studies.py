@@ -65,9 +65,7 @@ def complex_of(series: dict[str, list[float]]) -> np.ndarray:
     return np.asarray(series["re"], dtype=float) + 1j * np.asarray(series["im"], dtype=float)
 
 
-TAGS_SUPPORTED = "tags" in StudyRequest.model_fields
-STUDY = small_study(name="end-to-end", count=COUNT,
-                    **({"tags": ["api-e2e"]} if TAGS_SUPPORTED else {}))
+STUDY = small_study(name="end-to-end", count=COUNT, tags=["api-e2e"])
 
 
 @pytest.fixture(scope="module")
@@ -290,7 +288,6 @@ def test_list_is_paginated_and_filtered_by_status(client: Client, finished: dict
     assert client.list(tag="no-such-tag") == {"data": [], "count": 0}
 
 
-@pytest.mark.skipif(not TAGS_SUPPORTED, reason="schemas.study.StudyRequest has no `tags` field yet")
 def test_list_filters_by_tag(client: Client, finished: dict[str, Any]) -> None:
     tagged = client.list(tag="api-e2e")
     assert [s["id"] for s in tagged["data"]] == [finished["id"]]
