@@ -66,6 +66,7 @@ log = logging.getLogger(__name__)
 HOLD_S = 2.0  # longest a work query is held while there is nothing to hand out
 MAX_CAPACITY = 16  # most chunks one worker may hold, whatever it asks
 MAX_DEAD_WORKERS = 64  # lost workers remembered for GET /v1/workers
+MAX_LOST_IDS = 4096  # lost worker ids remembered to refuse their stale queries
 STAT_NAMES = ("tasks_sent", "results_accepted", "results_duplicate", "results_late",
               "results_foreign", "results_malformed", "results_mismatched", "queries_malformed",
               "chunk_failures", "requeued_lost", "requeued_expired")
@@ -125,6 +126,7 @@ class Coordinator:
         self._studies: dict[str, Study] = {}
         self._idempotency: dict[str, str] = {}
         self._workers: dict[str, _Worker] = {}
+        self._lost: dict[str, None] = {}  # ids whose liveliness token went away (insertion order)
         self._held: list[_HeldQuery] = []
         self._inbox: queue_mod.Queue[tuple[str, Any] | None] = queue_mod.Queue()
         self._threads: list[threading.Thread] = []
@@ -347,9 +349,11 @@ class Coordinator:
             return True
 
     def stats(self) -> dict[str, int]:
-        """Counters of what the coordinator did and dropped (see STAT_NAMES)."""
+        """Counters of what the coordinator did and dropped (see STAT_NAMES), plus the gauges
+        queries_held, chunks_pending and chunks_leased."""
         with self._lock:
-            return dict(self._stats)
+            return {**self._stats, "queries_held": len(self._held),
+                    "chunks_pending": self._queue.pending, "chunks_leased": self._queue.leased}
 
     def variant_arrays(self, study_id: str, index: int) -> dict[str, np.ndarray] | None:
         """Variant `index`'s output arrays over the chunks accepted so far (frequency order)."""
@@ -395,6 +399,7 @@ class Coordinator:
                         self._on_liveliness(obj)
                     self._expire_leases()
                     self._dispatch()
+                    self._changed.notify_all()  # wait_for() predicates may look at anything
                 except Exception as exc:  # noqa: BLE001 - one bad item must not stop the engine
                     log.exception("coordinator engine: %s while handling a %s: %s",
                                   type(exc).__name__, kind, exc)
@@ -421,6 +426,11 @@ class Coordinator:
             log.warning("dropped malformed work query: %s", exc)
             self._stats["queries_malformed"] += 1
             self._changed.notify_all()
+            query.drop()
+            return
+        if request.worker_id in self._lost:
+            # a query that overtook its sender's lost token: the sender is gone, no lease for it
+            log.info("dropped work query of lost worker %s", request.worker_id)
             query.drop()
             return
         self._seen_worker(request.worker_id)
@@ -580,24 +590,31 @@ class Coordinator:
 
     # ------------------------------------------------------------------ workers and leases
 
-    def _seen_worker(self, worker_id: str, alive: bool = True) -> _Worker:
+    def _seen_worker(self, worker_id: str) -> _Worker:
+        """The worker's record (new ones count as alive until their token says otherwise)."""
         now = now_utc()
         worker = self._workers.get(worker_id)
         if worker is None:
-            worker = _Worker(worker_id, alive, 0, now, now)
+            worker = _Worker(worker_id, worker_id not in self._lost, 0, now, now)
             self._workers[worker_id] = worker
-        worker.alive = alive or worker.alive
         worker.last_seen = now
         return worker
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         worker_id = self.keys.last_chunk(str(sample.key_expr))
         if sample.kind == zenoh.SampleKind.PUT:
+            back = self._lost.pop(worker_id, "new") is None
             self._seen_worker(worker_id).alive = True
-            log.info("worker %s joined", worker_id)
+            log.info("worker %s %s", worker_id, "is back" if back else "joined")
         else:
             worker = self._seen_worker(worker_id)
             worker.alive = False
+            self._lost[worker_id] = None
+            while len(self._lost) > MAX_LOST_IDS:
+                del self._lost[next(iter(self._lost))]
+            for held in [h for h in self._held if h.request.worker_id == worker_id]:
+                self._held.remove(held)
+                held.query.drop()
             lost = self._queue.requeue_worker(worker_id)
             self._stats["requeued_lost"] += len(lost)
             log.warning("worker %s lost; %d chunks requeued: %s", worker_id, len(lost),

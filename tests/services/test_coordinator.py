@@ -20,6 +20,7 @@ from services.coordinator import (
     StudyLimitExceeded,
     StudyNotFound,
 )
+from tests.services.conftest import alive_workers
 
 pytestmark = pytest.mark.timeout(90)
 
@@ -250,3 +251,20 @@ def test_unfinished_study_is_resumed_from_the_archive_with_only_missing_chunks(
     expected = build_results_document(request, in_process_arrays(request), study_id=status.id,
                                       status="done")
     assert second.results(status.id) == expected
+
+
+def test_a_lost_workers_held_query_gets_no_lease(bus_settings, start_coordinator,
+                                                  thread_workers) -> None:
+    settings = bus_settings(lease_seconds=60.0)
+    coord = start_coordinator(settings)
+    gone = thread_workers(settings)
+    assert coord.wait_for(lambda c: c.stats()["queries_held"] == 1, timeout=30)
+    gone.stop()  # its pending query stays held at the coordinator until its token goes
+    assert coord.wait_for(lambda c: gone.worker_id not in alive_workers(c)
+                          and gone.worker_id in {w.id for w in c.workers()}, timeout=30)
+    assert coord.stats()["queries_held"] == 0
+    status = coord.submit(study(count=256))
+    thread_workers(settings)
+    # well within the 60 s lease: nothing was leased to the worker that left
+    assert coord.wait(status.id, timeout=20).status == "done"
+    assert coord.stats()["tasks_sent"] == status.chunks_total
