@@ -309,6 +309,13 @@ def _finish(ax: Axes, ylabel: str, log_x: bool = True) -> None:
     ax.grid(True, which="both", alpha=0.3)
 
 
+def _log_y(ax: Axes) -> None:
+    """Log y axis when the axes hold positive values (a partial study may have none yet)."""
+    values = [np.asarray(line.get_ydata(), dtype=float) for line in ax.get_lines()]
+    if any(np.any(np.isfinite(v) & (v > 0)) for v in values):
+        ax.set_yscale("log")
+
+
 def _legend(ax: Axes) -> None:
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize="small")
@@ -322,7 +329,7 @@ def draw_receptance(fig: Figure, axes: list[Axes], variants: Sequence[VariantSer
         st = _style(i, v)
         mag.plot(v.frequency_hz, np.abs(v.point_receptance), label=v.label, **st)
         phase.plot(v.frequency_hz, np.degrees(np.angle(v.point_receptance)), **st)
-    mag.set_yscale("log")
+    _log_y(mag)
     _finish(mag, "|point receptance|, m/N")
     _finish(phase, "phase, degrees")
     phase.set_ylim(-185, 5)
@@ -345,7 +352,7 @@ def draw_transfer(fig: Figure, axes: list[Axes], variants: Sequence[VariantSerie
             drawn = True
     if not drawn:
         raise QuantityUnavailable("no transfer receptance was requested (outputs.transfer_z)")
-    ax.set_yscale("log")
+    _log_y(ax)
     _finish(ax, "|transfer receptance|, m/N")
     ax.set_xlabel("frequency, Hz")
     ax.set_title(title)
@@ -395,7 +402,7 @@ def draw_decay_rate_bands(fig: Figure, axes: list[Axes], variants: Sequence[Vari
         raise QuantityUnavailable("the study has no EN 15461 decay-rate output")
     ax.step(iso_f, iso_dr, where="mid", color="r", linewidth=2.0,
             label="ISO 3095 reference-track minimum")
-    ax.set_yscale("log")
+    _log_y(ax)
     _finish(ax, "decay rate, dB/m")
     ax.set_xlabel("one-third-octave band centre frequency, Hz")
     ax.set_title(title)
@@ -539,6 +546,8 @@ def plot_quantity(results: Mapping[str, Any], quantity: str) -> bytes:
         raise UnknownQuantity(
             f"unknown plot {quantity!r}; choose one of {', '.join(QUANTITIES)}")
     variants = read_variants(results)
+    if not any(np.isfinite(v.point_receptance).any() for v in variants):
+        raise QuantityUnavailable("no frequency of the study has been computed yet")
     nrows, draw = QUANTITIES[quantity]
     fig, axes = _new_figure(nrows)
     draw(fig, axes, variants, f"{_study_name(results)}: {quantity.replace('_', ' ')}")

@@ -132,3 +132,22 @@ def test_iso3095_curve_is_the_reference_track_minimum() -> None:
     f, dr = plots.iso3095_curve()
     assert dict(zip(f.tolist(), dr.tolist(), strict=True))[800] == 2.19
     assert f[0] == 250 and f[-1] == 5000
+
+
+def test_a_study_with_nothing_computed_yet_has_no_plot_but_no_crash() -> None:
+    request = StudyRequest.model_validate(json.loads((EXAMPLES / "small.json").read_text()))
+    empty = build_results_document(request)  # every value null, as for a queued study
+    for quantity in plots.QUANTITIES:
+        with pytest.raises(plots.QuantityUnavailable, match="computed yet"):
+            plots.plot_quantity(empty, quantity)
+
+
+def test_a_partial_study_plots_what_it_has(small_results: dict[str, Any]) -> None:
+    partial = copy.deepcopy(small_results)
+    bare = partial["variants"][0]
+    for key in ("re", "im"):
+        bare["point_receptance"][key] = [None] * len(bare["frequency_hz"])
+    for t in bare["transfer_receptance"]:
+        t["re"] = t["im"] = [None] * len(bare["frequency_hz"])
+    for quantity in ("receptance", "transfer_receptance"):
+        assert png_shape(plots.plot_quantity(partial, quantity)) == plots.PNG_SIZE
