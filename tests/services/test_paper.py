@@ -105,3 +105,46 @@ def test_table2_sections_reproduce_the_paper_moments() -> None:
     for row in paper.table2_rows():
         assert row[3] == pytest.approx(row[2], rel=0.2)  # I1 computed vs the paper's rounding
         assert row[8] == pytest.approx(row[7], rel=0.2)
+
+
+@pytest.fixture(scope="module")
+def fig3_fig4() -> tuple[list[paper.VariantSeries], list[paper.VariantSeries]]:
+    """Figs. 3 and 4 solved in process (core.solver) into real results documents."""
+    from core.solver import solve
+    from schemas.results import build_results_document
+    from schemas.study import StudyRequest
+
+    out = []
+    for study in paper.paper_studies(240)[:2]:
+        request = StudyRequest.model_validate(study.document)
+        arrays = {}
+        for v in request.resolve():
+            track, z_force, transfer_z = v.to_core()
+            arrays[v.index] = solve(track, v.frequency_hz, z_force=z_force,
+                                    transfer_z=transfer_z).arrays()
+        out.append(paper.labelled_variants(study, build_results_document(request, arrays)))
+    return out[0], out[1]
+
+
+def test_findings_hold_for_the_model_and_fail_when_the_absorber_is_removed(
+        fig3_fig4: tuple[list[paper.VariantSeries], list[paper.VariantSeries]]) -> None:
+    fig3, fig4 = fig3_fig4
+    assert all(f.holds for f in paper.decay_findings(fig3, fig4))
+    assert all(f.holds for f in paper.receptance_findings(fig3, fig4))
+    # "with absorber" replaced by the bare track: the absorber's effects must not be found
+    no_effect3, no_effect4 = [fig3[0], fig3[0]], [fig4[0], fig4[0]]
+    rises = [f for f in paper.decay_findings(no_effect3, no_effect4) if "rises" in f.claim
+             or "falls" in f.claim]
+    assert len(rises) == 4 and not any(f.holds for f in rises)
+    suppressed = [f for f in paper.receptance_findings(no_effect3, no_effect4)
+                  if "suppresses" in f.claim]
+    assert len(suppressed) == 1 and not suppressed[0].holds
+
+
+def test_noise_reduction_finding_reports_the_pinned_pinned_bands(
+        fig3_fig4: tuple[list[paper.VariantSeries], list[paper.VariantSeries]]) -> None:
+    findings, rows = paper.noise_findings(*fig3_fig4)
+    assert all(f.holds for f in findings)
+    assert rows[-1][0] == "overall" and rows[-1][1] > 0 and rows[-1][2] > 0
+    bands = {row[0]: row[1] for row in rows[:-1]}
+    assert bands["800"] > 3.0
