@@ -16,28 +16,19 @@ from services.settings import Settings
 API_PREFIX = "/v1"
 
 
-def create_app(settings: Settings, coordinator: Coordinator | None = None) -> FastAPI:
-    """The HTTP API over ``coordinator``.
+def create_app(settings: Settings, coordinator: Coordinator) -> FastAPI:
+    """The HTTP API over a started ``coordinator``, which its owner stops (see services.server).
 
-    A coordinator passed in is used as is and left running on shutdown (its owner stops it);
-    with none, the app's lifespan starts one from ``settings`` and stops it on shutdown.
+    The app only reaches the coordinator between lifespan startup and shutdown.
     """
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        if coordinator is not None:
-            app.state.coordinator = coordinator
-            try:
-                yield
-            finally:
-                app.state.coordinator = None
-            return
-        with Coordinator(settings) as owned:
-            app.state.coordinator = owned
-            try:
-                yield
-            finally:
-                app.state.coordinator = None
+        app.state.coordinator = coordinator
+        try:
+            yield
+        finally:
+            app.state.coordinator = None
 
     app = FastAPI(
         title="railsweep",
