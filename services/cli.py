@@ -170,7 +170,12 @@ def run_on(coord: Any, request: Any, out_dir: Path, *, plots: bool = True,
 
     name = safe_name(getattr(request, "name", None), fallback_name)
     out_dir.mkdir(parents=True, exist_ok=True)
-    status = coord.submit(request)
+    from services.coordinator import StudyLimitExceeded
+
+    try:
+        status = coord.submit(request)
+    except StudyLimitExceeded as exc:
+        raise UsageError(f"study {name}: {exc}") from exc
     log.info("study %s (%s) submitted: %d chunks", status.id, name, status.chunks_total)
     bar = ProgressBar(status.chunks_total, label=name) if progress else None
     try:

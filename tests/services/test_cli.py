@@ -225,3 +225,12 @@ def test_run_on_a_busy_endpoint_exits_1_with_a_hint(tmp_path: Path) -> None:
     assert proc.returncode == 1
     assert "already in use" in proc.stderr and "--listen" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_study_over_the_work_cap_exits_2(tmp_path: Path) -> None:
+    proc = railsweep("run", str(EXAMPLES / "small.json"), "--out", str(tmp_path / "out"),
+                     "--workers", "0", "--listen", f"tcp/127.0.0.1:{free_port()}",
+                     env={"RAILSWEEP_ARCHIVE": str(tmp_path / "archive"),
+                          "RAILSWEEP_MAX_WORK": "10"})
+    assert proc.returncode == 2, proc.stderr
+    assert "max_work" in proc.stderr and "Traceback" not in proc.stderr
