@@ -7,8 +7,12 @@ import io
 from collections.abc import Iterator, Mapping
 from typing import Any
 
-# Keys whose lists describe the inputs, not per-frequency outputs.
-_SKIP = frozenset({"parameters", "params", "resolved", "request", "outputs", "transfer_z"})
+# Keys whose lists are not per-frequency outputs (inputs, index ranges, mode tables), even when
+# their length happens to equal the number of frequencies.
+_SKIP = frozenset({"parameters", "params", "resolved", "request", "outputs", "transfer_z",
+                   "overrides", "missing", "absorber_modes"})
+# Leading columns: which variant a row belongs to (its index, label and content hash).
+_IDENTITY = ("variant", "label", "content_hash")
 
 
 def _per_frequency(obj: Any, prefix: str, nf: int) -> Iterator[tuple[str, list[Any]]]:
@@ -29,22 +33,24 @@ def _per_frequency(obj: Any, prefix: str, nf: int) -> Iterator[tuple[str, list[A
 
 
 def results_csv(document: Mapping[str, Any]) -> str:
-    """CSV text with columns ``variant``, ``frequency_hz`` and every per-frequency array.
+    """CSV text: ``variant`` (index), ``label``, ``content_hash``, ``frequency_hz`` (Hz), then
+    every per-frequency array of the document (SI units as in the JSON).
 
     Complex arrays stored as ``{"re": [...], "im": [...]}`` become ``<name>.re`` and
     ``<name>.im``; lists of per-point objects are indexed by their ``z`` (m) when they have one.
     """
-    header: dict[str, None] = {"variant": None, "frequency_hz": None}
+    header: dict[str, None] = dict.fromkeys(_IDENTITY + ("frequency_hz",))
     rows: list[dict[str, Any]] = []
-    for index, variant in enumerate(document.get("variants", [])):
+    for position, variant in enumerate(document.get("variants", [])):
         freqs = variant.get("frequency_hz") or []
-        label = variant.get("content_hash") or variant.get("id") or index
+        identity = {"variant": variant.get("index", position), "label": variant.get("label"),
+                    "content_hash": variant.get("content_hash")}
         columns = [(name, values) for name, values in _per_frequency(variant, "", len(freqs))
                    if name != "frequency_hz"]
         for name, _ in columns:
             header.setdefault(name, None)
         for i, f in enumerate(freqs):
-            row = {"variant": label, "frequency_hz": f}
+            row = {**identity, "frequency_hz": f}
             row.update({name: values[i] for name, values in columns})
             rows.append(row)
     out = io.StringIO()

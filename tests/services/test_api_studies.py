@@ -118,7 +118,8 @@ def test_results_csv_holds_the_same_numbers(client: Client, finished: dict[str, 
     rows = list(csv.DictReader(io.StringIO(client.results_csv(finished["id"]))))
     assert len(rows) == sum(len(v["frequency_hz"]) for v in document["variants"]) == 2 * COUNT
     first = document["variants"][0]
-    assert rows[0]["variant"] == first["content_hash"]
+    assert (rows[0]["variant"], rows[0]["content_hash"]) == ("0", first["content_hash"])
+    assert rows[0]["label"] == first["label"]
     for i in (0, 70, COUNT - 1):
         assert float(rows[i]["frequency_hz"]) == first["frequency_hz"][i]
         assert float(rows[i]["point_receptance.re"]) == first["point_receptance"]["re"][i]

@@ -1,0 +1,66 @@
+"""The CSV view of a results document: one row per (variant, frequency), every output a column."""
+
+from __future__ import annotations
+
+import csv
+import io
+
+from services.api.tables import results_csv
+
+
+def _rows(text: str) -> list[dict[str, str]]:
+    return list(csv.DictReader(io.StringIO(text)))
+
+
+DOC = {
+    "study": {"name": "t"},
+    "variants": [
+        {
+            "index": 0, "label": "pad.stiffness=2e8", "content_hash": "a" * 64,
+            "parameters": {"track": {"sleeper_spacing": [0.6, 0.6]}},  # never a column
+            "outputs": {"transfer_z": [0.6, 1.2]},
+            "missing": [[1, 2]],
+            "absorber_modes": {"frequency_hz": [100.0, 200.0], "bar": ["bottom", "upper"]},
+            "frequency_hz": [50.0, 60.0],
+            "point_receptance": {"re": [1.5e-9, None], "im": [-2.0e-9, None]},
+            "transfer_receptance": [{"z": 0.6, "re": [1.0, None], "im": [2.0, None]},
+                                    {"z": 1.2, "re": [3.0, None], "im": [4.0, None]}],
+            "decay_rate_en15461_db_per_m": [3.25, None],
+            "energy": {"rail": [1e-3, None], "bottom_bar": None},
+            "rigid_bending": {"bottom_bar": {"rigid": [0.1, None], "bending": [0.2, None]}},
+        },
+        {"content_hash": "b" * 64, "frequency_hz": [50.0],
+         "point_receptance": {"re": [7.0], "im": [8.0]}},
+    ],
+}
+
+
+def test_columns_are_every_per_frequency_series_and_nothing_else() -> None:
+    header = results_csv(DOC).splitlines()[0].split(",")
+    assert header == [
+        "variant", "label", "content_hash", "frequency_hz", "point_receptance.re", "point_receptance.im",
+        "transfer_receptance[0.6].re", "transfer_receptance[0.6].im",
+        "transfer_receptance[1.2].re", "transfer_receptance[1.2].im",
+        "decay_rate_en15461_db_per_m", "energy.rail",
+        "rigid_bending.bottom_bar.rigid", "rigid_bending.bottom_bar.bending",
+    ]
+
+
+def test_values_land_in_their_row_and_unknown_values_are_empty() -> None:
+    rows = _rows(results_csv(DOC))
+    assert len(rows) == 3
+    assert (rows[0]["variant"], rows[0]["label"], rows[0]["content_hash"]) == \
+        ("0", "pad.stiffness=2e8", "a" * 64)
+    assert rows[0]["frequency_hz"] == "50.0"
+    assert float(rows[0]["point_receptance.re"]) == 1.5e-9
+    assert float(rows[0]["transfer_receptance[1.2].im"]) == 4.0
+    assert rows[1]["point_receptance.re"] == "" and rows[1]["energy.rail"] == ""
+    # A variant without some outputs leaves those cells empty.
+    assert (rows[2]["variant"], rows[2]["label"]) == ("1", "")  # position when no index
+    assert rows[2]["content_hash"] == "b" * 64 and rows[2]["point_receptance.im"] == "8.0"
+    assert rows[2]["energy.rail"] == ""
+
+
+def test_a_document_without_variants_is_just_the_header() -> None:
+    empty = results_csv({"study": {}, "variants": []})
+    assert empty == "variant,label,content_hash,frequency_hz\n"
