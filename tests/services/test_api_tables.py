@@ -38,7 +38,8 @@ DOC = {
 def test_columns_are_every_per_frequency_series_and_nothing_else() -> None:
     header = results_csv(DOC).splitlines()[0].split(",")
     assert header == [
-        "variant", "label", "content_hash", "frequency_hz", "point_receptance.re", "point_receptance.im",
+        "variant", "label", "content_hash", "frequency_hz",
+        "point_receptance.re", "point_receptance.im",
         "transfer_receptance[0.6].re", "transfer_receptance[0.6].im",
         "transfer_receptance[1.2].re", "transfer_receptance[1.2].im",
         "decay_rate_en15461_db_per_m", "energy.rail",
