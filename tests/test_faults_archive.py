@@ -1,0 +1,115 @@
+"""Archive directory faults: unwritable or full gives a clear error, never silent loss.
+
+The service runs as `railsweep serve` with its embedded router; the faults are made by the kernel,
+not by patching: an unwritable directory is mode 0555 with the process's CAP_DAC_OVERRIDE dropped
+(`setpriv`, capabilities(7): root would otherwise write anyway), and a full disk is RLIMIT_FSIZE
+(`prlimit --fsize`, setrlimit(2)): writes past the limit fail with EFBIG, as ENOSPC would.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from tests.test_faults_support import (
+    FINAL,
+    Cluster,
+    poll_until,
+    status_of,
+    study_doc,
+)
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(shutil.which("setpriv") is None or shutil.which("prlimit") is None,
+                       reason="needs util-linux setpriv and prlimit"),
+]
+
+_CAPS = "-dac_override,-dac_read_search"
+# root without these capabilities obeys file modes like any user
+NO_DAC = ["setpriv", "--bounding-set", _CAPS, "--inh-caps", _CAPS]
+FSIZE_LIMIT = 100_000  # bytes: the study record and a few chunks fit, the whole study does not
+
+
+@pytest.fixture
+def cluster(tmp_path: Path) -> Iterator[Cluster]:
+    c = Cluster(tmp_path)
+    try:
+        yield c
+    finally:
+        c.close()
+        for d in tmp_path.rglob("*"):
+            if d.is_dir():
+                d.chmod(0o755)
+
+
+def _read_only_dir(cluster: Cluster) -> Path:
+    ro = cluster.tmp / "read-only"
+    ro.mkdir()
+    ro.chmod(0o555)
+    return ro
+
+
+def test_unwritable_archive_dir_at_start_stops_the_service_naming_the_path(
+        cluster: Cluster) -> None:
+    archive = _read_only_dir(cluster) / "archive"
+    server = cluster.serve(connect=False, prefix=NO_DAC, archive=archive, wait=False)
+    assert server.proc.popen.wait(timeout=60) != 0
+    log = server.proc.log_text()
+    assert str(archive) in log and "Permission denied" in log
+
+
+def test_unwritable_archive_dir_refuses_the_study_instead_of_losing_it(
+        cluster: Cluster) -> None:
+    server = cluster.serve(connect=False, prefix=NO_DAC, archive=_read_only_dir(cluster))
+    with server.http() as http:
+        response = http.post("/v1/studies", json=study_doc("nowhere to write"))
+    assert response.status_code >= 500, response.text
+    assert response.headers["content-type"] == "application/problem+json"
+    # a new connection: after an unhandled error uvicorn closes the one that carried it
+    with server.http() as http:
+        assert http.get("/v1/studies").json()["count"] == 0  # nothing half-accepted
+        assert http.get("/healthz").status_code == 200  # and the service still answers
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "services/coordinator.py Coordinator.submit: the OSError of ArchiveWriter.create (here EACCES) "
+    "reaches the catch-all handler of services/api/problems.py and is answered as 500 'internal "
+    "error; see the server log' instead of a 503/507 problem naming the archive directory"))
+def test_unwritable_archive_dir_error_names_the_directory_and_the_reason(
+        cluster: Cluster) -> None:
+    archive = _read_only_dir(cluster)
+    server = cluster.serve(connect=False, prefix=NO_DAC, archive=archive)
+    with server.http() as http:
+        response = http.post("/v1/studies", json=study_doc("nowhere to write"))
+    assert response.status_code in (503, 507), response.text
+    detail = response.json()["detail"]
+    assert str(archive) in detail and "Permission denied" in detail
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "services/coordinator.py Coordinator._accept: an OSError from study.archive.write_chunk "
+    "(disk full, EFBIG/ENOSPC) is only logged by _engine; the result is already kept in memory "
+    "and the chunk completed, so the study stays 'running' with chunks_done == chunks_total "
+    "forever, error null, and its archive silently lacks those chunks"))
+def test_full_disk_mid_study_fails_the_study_with_the_reason(cluster: Cluster) -> None:
+    server = cluster.serve(connect=False, prefix=["prlimit", f"--fsize={FSIZE_LIMIT}"])
+    cluster.worker("worker")  # not under the limit: only the service's disk is full
+    with server.http() as http:
+        response = http.post("/v1/studies", json=study_doc("disk full", chunks_per_variant=4))
+        assert response.status_code == 202, response.text
+        study_id = response.json()["id"]
+
+        def settled() -> dict[str, object] | None:
+            st = status_of(http, study_id)
+            stuck = st["status"] == "running" and st["chunks_done"] == st["chunks_total"]
+            return st if st["status"] in FINAL or stuck else None
+
+        status = poll_until(settled, 60, "the study to settle")
+    assert status["status"] == "failed", status
+    assert "File too large" in str(status["error"]) or "archive" in str(status["error"])
+    assert os.path.getsize(cluster.archive / f"{study_id}.mcap") <= FSIZE_LIMIT
