@@ -104,6 +104,11 @@ def test_invalid_study_lists_each_field_path(http: httpx.Client) -> None:
     assert all(e["message"] for e in body["errors"])
 
 
+def test_study_ids_are_server_generated_a_client_id_is_refused(http: httpx.Client) -> None:
+    body = assert_problem(http.post("/v1/studies", json={**small_study(), "id": "0" * 32}), 422)
+    assert [e["field"] for e in body["errors"]] == ["body.id"]
+
+
 def test_malformed_json_is_422_with_body_location(http: httpx.Client) -> None:
     response = http.post("/v1/studies", content=b'{"name": ', headers={"content-type":
                                                                         "application/json"})
