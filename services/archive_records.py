@@ -60,7 +60,7 @@ def check_study_id(study_id: str) -> str:
 
     Archive file names are built from it, so anything else (paths, dots, user text) is refused.
     """
-    if not isinstance(study_id, str) or not _STUDY_ID_RE.match(study_id):
+    if not isinstance(study_id, str) or not _STUDY_ID_RE.fullmatch(study_id):
         raise InvalidStudyId(
             "study id must be a server-generated id (8-64 lowercase hex digits or a canonical "
             f"UUID), got {study_id!r:.80}")

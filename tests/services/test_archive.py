@@ -177,7 +177,7 @@ def test_study_ids_must_be_server_generated(tmp_path: Path) -> None:
     for good in ("0123abcd", uuid.uuid4().hex, str(uuid.uuid4()), "f" * 64):
         assert check_study_id(good) == good
     for bad in ("", "../etc/passwd", "abc", "ABCDEF12", "g" * 8, "f" * 65, "abcdef12.mcap",
-                "abcdef12/", " abcdef12", str(uuid.uuid4()).upper()):
+                "abcdef12/", " abcdef12", "abcdef12\n", str(uuid.uuid4()).upper()):
         with pytest.raises(InvalidStudyId):
             ArchiveWriter.create(tmp_path, bad, REQUEST, VARIANTS)
     assert list(tmp_path.iterdir()) == []
