@@ -176,7 +176,6 @@ def test_study_through_router_and_workers_equals_the_in_process_solver(
 
 
 def test_a_worker_started_later_joins_and_leaves_on_sigterm(topology: Topology) -> None:
-    # after the study test: see the xfail below for what a worker leaving does to the next study
     first = [w.pid for w in topology.workers]
     extra = topology.procs.python("worker-extra", CLI, "-v", "worker", "--connect",
                                   topology.endpoint)
@@ -186,13 +185,10 @@ def test_a_worker_started_later_joins_and_leaves_on_sigterm(topology: Topology) 
         assert len(_wait_workers(client, first, 15.0, gone=(extra.pid,))) == 2
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "coordinator bug: a work query held for a worker whose liveliness token is gone stays in "
-    "Coordinator._held (up to HOLD_S) and is answered with a lease; the chunk then waits for the "
-    "lease to expire (RAILSWEEP_LEASE_SECONDS). _on_liveliness DELETE should drop that worker's "
-    "held queries, or _dispatch skip workers that are not alive."))
 def test_a_study_submitted_right_after_a_worker_left_does_not_wait_for_its_lease(
         topology: Topology) -> None:
+    # scaling down: the leaving worker's held work query must not be given a lease (it would
+    # stall one chunk for RAILSWEEP_LEASE_SECONDS)
     first = [w.pid for w in topology.workers]
     extra = topology.procs.python("worker-leaving", CLI, "-v", "worker", "--connect",
                                   topology.endpoint)
