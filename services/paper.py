@@ -216,6 +216,39 @@ def figure_rigid_bending(sleeper: VariantSeries, midspan: VariantSeries, path: P
     return _save(fig, path)
 
 
+def figure_bar_shapes(study: PaperStudy, path: Path, at_hz: float = 697.0) -> Path:
+    """Fig. 6 as printed: |displacement| along the bars at `at_hz`, rigid-body vs bending part.
+
+    The absorber nearest the load (the middle of an absorber above a sleeper, its quarter at
+    mid-span) of the study's 1.2 m beam variant, from `core.solver.absorber_field`.
+    """
+    from core.solver import absorber_field
+    from schemas.study import StudyRequest
+
+    request = StudyRequest.model_validate(study.document)
+    track, _, _ = request.resolve()[1].to_core()
+    fig = Figure(figsize=PAPER_FIGSIZE_IN, dpi=PAPER_DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, 2, squeeze=False, sharex=True)
+    for col, (z, where) in enumerate(((0.0, "force above a sleeper"),
+                                      (0.5 * track.sleeper_spacing, "force at mid-span"))):
+        field = absorber_field(track, [at_hz], z)
+        for row, bar in enumerate(("upper", "bottom")):
+            ax = axes[row, col]
+            ax.plot(field.z, np.abs(getattr(field, f"{bar}_bending")[0]), "C3-o", markersize=3,
+                    linewidth=1.0, label="bending deformation")
+            ax.plot(field.z, np.abs(getattr(field, f"{bar}_rigid")[0]), "C0--",
+                    label="rigid body motion")
+            ax.set_ylabel(f"|{bar} bar displacement|, m/N")
+            ax.grid(True, alpha=0.3)
+            ax.set_title(f"({'abcd'[2 * row + col]}) {bar} mass-bar, {where}", fontsize="medium")
+            ax.legend(fontsize="small")
+            if row == 1:
+                ax.set_xlabel(f"position along the absorber, m (centre at z = {field.centre:g} m; "
+                              f"{at_hz:g} Hz)")
+    return _save(fig, path)
+
+
 def write_csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> Path:
     """A CSV file with a header row."""
     with path.open("w", newline="", encoding="utf-8") as f:
@@ -695,6 +728,7 @@ def analyse(results: Mapping[str, Mapping[str, Any]], out_dir: Path, *, count: i
         files.append(figure_csv(v[key], out_dir / f"{key}.csv"))
     files.append(figure_rigid_bending(v["fig4"][1], v["fig3"][1], out_dir / "fig6.png"))
     files.append(figure_csv([v["fig4"][1], v["fig3"][1]], out_dir / "fig6.csv"))
+    files.append(figure_bar_shapes(studies["fig3"], out_dir / "fig6_shapes.png"))
     for key in ("fig7", "fig8", "fig9", "fig10"):
         files.append(figure_parametric(studies[key], v[key], out_dir / f"{key}.png"))
         files.append(figure_csv(v[key], out_dir / f"{key}.csv"))
