@@ -142,20 +142,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(env RAILSWEEP_CONNECT)")
 
 
-def _endpoints(values: list[str] | None) -> list[str] | None:
+def _endpoints(values: str | list[str] | None) -> list[str] | None:
+    """Endpoints from a comma-separated string or repeated flags (None: not given)."""
     if values is None:
         return None
+    if isinstance(values, str):
+        values = [values]
     return [part.strip() for value in values for part in value.split(",") if part.strip()]
 
 
 def run_from_args(args: argparse.Namespace) -> int:
-    """Run the router from parsed flags until SIGTERM/SIGINT (main thread); an exit code."""
+    """Run the router from parsed flags until SIGTERM/SIGINT (main thread); an exit code.
+
+    `args.listen` / `args.connect`: None, a comma-separated string or a list of them.
+    """
     from pydantic import ValidationError
 
     from services.settings import Settings
 
-    overrides = {k: v for k, v in (("listen", _endpoints(args.listen)),
-                                   ("connect", _endpoints(args.connect))) if v is not None}
+    pairs = (("listen", _endpoints(getattr(args, "listen", None))),
+             ("connect", _endpoints(getattr(args, "connect", None))))
+    overrides = {k: v for k, v in pairs if v is not None}
     try:
         settings = Settings(**overrides)
     except ValidationError as exc:

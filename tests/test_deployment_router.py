@@ -69,6 +69,17 @@ def test_router_announces_ephemeral_endpoint_and_is_the_clients_router(procs: Pr
         assert [str(z) for z in client.info.routers_zid()] == [zid]
 
 
+def test_router_listens_on_every_endpoint_given_comma_separated_or_repeated(
+        procs: Processes) -> None:
+    proc = procs.python("router", "services.router", "--listen",
+                        "tcp/127.0.0.1:0,tcp/127.0.0.1:0", "--listen", "tcp/127.0.0.1:0")
+    bound = proc.wait_for(r"listening on (\S+)").group(1).split(",")
+    assert len(set(bound)) == 3
+    for endpoint in bound:
+        with open_session("client", connect=[endpoint]) as client:
+            assert len(client.info.routers_zid()) == 1
+
+
 def test_router_routes_samples_between_two_clients(procs: Processes) -> None:
     _, endpoint = procs.router()
     with open_session("client", connect=[endpoint]) as a, \
