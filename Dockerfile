@@ -2,9 +2,9 @@
 #
 #   docker build -t railsweep:0.1.0 .
 #
-# Stage 1 builds the railsweep wheel (and collects the wheels of its dependencies); stage 2 installs
-# them into a virtual environment on a slim Python with no compilers, no pip and no build backend,
-# and runs as an unprivileged user.
+# Stage 1 builds the railsweep wheel, collects the wheels of its dependencies and installs them into
+# the virtual environment /opt/venv; stage 2 copies that environment onto a fresh slim Python with
+# no compilers, no pip and no build backend, and runs as an unprivileged user.
 
 ARG PYTHON_IMAGE=python:3.11-slim-bookworm
 
