@@ -319,6 +319,13 @@ def cmd_worker(args: argparse.Namespace) -> int:
     return int(result) if isinstance(result, int) else EXIT_OK
 
 
+def cmd_router(args: argparse.Namespace) -> int:
+    """Run a standalone zenoh router (router mode, multicast scouting off) until SIGTERM/SIGINT."""
+    from services.router import run_from_args
+
+    return run_from_args(args)
+
+
 DEFAULT_API_URL = "http://127.0.0.1:8000"
 
 
@@ -476,6 +483,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("worker", help="run one worker connected to a coordinator's router")
     _add_bus_flags(p, listen=False, connect=True, workers=False, chunks=False)
     p.set_defaults(func=cmd_worker)
+
+    p = sub.add_parser("router", help="standalone zenoh router (router mode, no multicast "
+                       "scouting) that API and workers connect to")
+    from services.router import add_arguments as add_router_arguments
+
+    add_router_arguments(p)
+    p.set_defaults(func=cmd_router)
 
     p = sub.add_parser("submit", help="submit studies to a running service")
     p.add_argument("studies", nargs="+", type=Path,
