@@ -27,6 +27,7 @@ from schemas.study import StudyRequest  # noqa: E402
 from services.coordinator import Coordinator  # noqa: E402
 from services.embedded import LocalWorkers  # noqa: E402
 from services.settings import Settings  # noqa: E402
+from services.worker import warm_up  # noqa: E402
 
 
 def request(count: int, sleepers: int) -> StudyRequest:
@@ -44,17 +45,14 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def in_process(req: StudyRequest, repeat: int = 2) -> tuple[float, dict]:
-    """Best of `repeat` in-process solves (the first also loads the compiled kernels)."""
+def in_process(req: StudyRequest) -> tuple[float, dict]:
+    """One in-process solve after the same warm-up a worker does before it takes work."""
+    warm_up()
     variant = req.resolve()[0]
     track, z_force, transfer_z = variant.to_core()
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        arrays = solve(track, variant.frequency_hz, z_force=z_force,
-                       transfer_z=transfer_z).arrays()
-        best = min(best, time.perf_counter() - t0)
-    return best, arrays
+    t0 = time.perf_counter()
+    arrays = solve(track, variant.frequency_hz, z_force=z_force, transfer_z=transfer_z).arrays()
+    return time.perf_counter() - t0, arrays
 
 
 def distributed(req: StudyRequest, workers: int, chunk_size: int,

@@ -114,6 +114,42 @@ def _fingerprint(request: Any) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+class _ArchiveThread:
+    """Runs archive writes in order on one thread, so the engine never waits on disk per chunk.
+
+    `barrier()` waits until everything submitted so far is written (before finishing an archive).
+    """
+
+    def __init__(self) -> None:
+        self._jobs: queue_mod.Queue[tuple[Any, tuple[Any, ...]] | None] = queue_mod.Queue()
+        self._thread = threading.Thread(target=self._run, name="coordinator-archive",
+                                        daemon=True)
+        self._thread.start()
+
+    def submit(self, fn: Any, *args: Any) -> None:
+        self._jobs.put((fn, args))
+
+    def barrier(self) -> None:
+        self._jobs.join()
+
+    def close(self) -> None:
+        self._jobs.put(None)
+        self._thread.join(timeout=30.0)
+
+    def _run(self) -> None:
+        while True:
+            job = self._jobs.get()
+            try:
+                if job is None:
+                    return
+                fn, args = job
+                fn(*args)
+            except (OSError, ValueError) as exc:
+                log.error("archive write failed (%s): %s", type(exc).__name__, exc)
+            finally:
+                self._jobs.task_done()
+
+
 class Coordinator:
     """Registry, work queue, leases and event fan-out of every study (see docs/contracts.md)."""
 
@@ -130,6 +166,7 @@ class Coordinator:
         self._held: list[_HeldQuery] = []
         self._inbox: queue_mod.Queue[tuple[str, Any] | None] = queue_mod.Queue()
         self._threads: list[threading.Thread] = []
+        self._archive_jobs: _ArchiveThread | None = None
         self._session: zenoh.Session | None = None
         self._handlers: list[Any] = []
         self._running = False
@@ -161,6 +198,7 @@ class Coordinator:
         results = session.declare_subscriber(self.keys.results())
         liveliness = session.liveliness().declare_subscriber(self.keys.workers, history=True)
         self._handlers = [queryable, results, liveliness]
+        self._archive_jobs = _ArchiveThread()
         self._running = True
         for name, handler in (("query", queryable), ("result", results), ("live", liveliness)):
             t = threading.Thread(target=self._receive, args=(name, handler),
@@ -206,6 +244,9 @@ class Coordinator:
             t.join(timeout=10.0)
         self._threads.clear()
         self._handlers.clear()
+        if self._archive_jobs is not None:
+            self._archive_jobs.close()
+            self._archive_jobs = None
         with self._lock:
             for study in self._studies.values():
                 if study.archive is not None:
@@ -441,14 +482,16 @@ class Coordinator:
         """Answer held queries: chunks while there are some, IdleReply when a hold runs out."""
         now = time.monotonic()
         keep: list[_HeldQuery] = []
-        for held in self._held:
+        # idle workers first; a worker asking ahead (it still holds chunks) gets one only while
+        # at least two are pending, so the last chunks go to whoever is idle (balanced tail)
+        for held in sorted(self._held, key=lambda h: len(h.request.held)):
             if self._draining:
                 self._reply_idle(held, "stopping")
                 continue
             req = held.request
             capacity = min(req.capacity, MAX_CAPACITY)
             lease = None
-            if self._queue.pending:
+            if self._queue.pending >= (2 if req.held else 1):
                 lease = self._queue.lease(req.worker_id, capacity=capacity, held=len(req.held))
             if lease is not None:
                 self._reply_task(held, lease)
@@ -535,7 +578,8 @@ class Coordinator:
         if worker is not None:
             worker.chunks_done += 1
         if study.archive is not None:
-            study.archive.write_chunk(result, chunk.variant_id, study.frequencies(chunk))
+            self._archive_write(study.archive.write_chunk, result, chunk.variant_id,
+                                study.frequencies(chunk))
         study.updated = now_utc()
         study.add_event("chunk", chunk_event_data(study, chunk, result))
         progress = ProgressEvent(study_id=study.id, chunks_done=study.chunks_done,
@@ -543,7 +587,7 @@ class Coordinator:
                                  eta_seconds=study.eta_seconds())
         study.add_event("progress", progress.model_dump(mode="json", exclude={"schema_version"}))
         if study.archive is not None:
-            study.archive.write_progress(progress)
+            self._archive_write(study.archive.write_progress, progress)
         log.info("chunk %s/%s accepted from %s (%d/%d, %.3f s)", study.id, chunk.chunk_id,
                  result.worker_id, study.chunks_done, study.chunks_total, result.elapsed_s)
         if study.chunks_done == study.chunks_total:
@@ -578,6 +622,8 @@ class Coordinator:
                 log.warning("cancel notice of %s not sent: %s", study.id, exc)
         study.set_status(status, error)  # type: ignore[arg-type]
         if study.archive is not None:
+            if self._archive_jobs is not None:
+                self._archive_jobs.barrier()  # every accepted chunk is on disk before the summary
             study.archive.finish(StudySummary(
                 study_id=study.id, status=status, chunks_done=study.chunks_done,  # type: ignore[arg-type]
                 chunks_total=study.chunks_total, elapsed_s=study.elapsed(), error=error,
@@ -658,6 +704,12 @@ class Coordinator:
                 self._idempotency[study.idempotency_key] = study.id
 
     # ------------------------------------------------------------------ small helpers
+
+    def _archive_write(self, fn: Any, *args: Any) -> None:
+        if self._archive_jobs is not None:
+            self._archive_jobs.submit(fn, *args)
+        else:
+            fn(*args)
 
     def _count(self, name: str) -> None:
         self._stats[name] += 1

@@ -22,6 +22,7 @@ import socket
 import threading
 import time
 import uuid
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -45,6 +46,7 @@ log = logging.getLogger(__name__)
 
 FAULT_ENV = "RAILSWEEP_WORKER_FAULT"
 QUERY_TIMEOUT_S = 15.0  # longer than the coordinator's long-poll hold (coordinator.HOLD_S)
+DEFAULT_CAPACITY = 2  # chunks held at once: one computing, one fetched ahead (hides the round trip)
 BACKOFF_S = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)  # waits between attempts to reach the coordinator
 
 
@@ -94,11 +96,15 @@ def _error_text(exc: BaseException) -> str:
 
 
 class Worker:
-    """One worker's pull loop over a zenoh client session (run it in a process or a thread)."""
+    """One worker's pull loop over a zenoh client session (run it in a process or a thread).
+
+    A fetch thread keeps up to `capacity` chunks (the one computing included) and reports them in
+    each WorkRequest's `held`; the calling thread computes them in order.
+    """
 
     def __init__(self, settings: Settings, *, worker_id: str | None = None, burst: bool = False,
                  compute_fn: Callable[[ChunkTask], dict[str, np.ndarray]] = compute,
-                 warm: bool = True) -> None:
+                 warm: bool = True, capacity: int = DEFAULT_CAPACITY) -> None:
         self.settings = settings
         self.keys = Keys(settings.namespace)
         self.worker_id = worker_id or new_worker_id()
@@ -109,14 +115,27 @@ class Worker:
         self.dropped = 0  # malformed or unexpected messages logged and dropped
         self._compute = compute_fn
         self._warm = warm
+        if capacity < 1:
+            raise ValueError(f"worker capacity must be at least 1, got {capacity}")
+        self.capacity = capacity
+        self._local: deque[ChunkTask] = deque()
+        self._computing: str | None = None
+        self._local_cond = threading.Condition(threading.RLock())
+        self._fetch_done = False
         self._cancelled: set[str] = set()
         self._cancel_lock = threading.Condition()
         self.control_messages = 0  # messages seen on the cancel key, valid or not
 
     def stop(self) -> None:
-        """Ask the loop to end after the current chunk; a pending work request is interrupted."""
+        """Ask the loop to end after the current chunk; a pending work request is interrupted.
+
+        Chunks fetched but not started are abandoned: the coordinator requeues them when this
+        worker's liveliness token goes.
+        """
         self.stop_event.set()
         self._cancel_get.cancel()
+        with self._local_cond:  # reentrant: safe from a signal handler in the main thread
+            self._local_cond.notify_all()
 
     def run(self) -> int:
         """Pull and solve chunks until stopped (or, in burst mode, until no work is left).
@@ -190,25 +209,69 @@ class Worker:
             return study_id in self._cancelled
 
     def _loop(self, session: zenoh.Session) -> None:
+        """Compute local tasks in order while the fetch thread keeps up to `capacity` of them."""
+        self._fetch_done = False
+        fetcher = threading.Thread(target=self._fetch, args=(session,),
+                                   name=f"worker-fetch-{self.worker_id}", daemon=True)
+        fetcher.start()
+        try:
+            while True:
+                with self._local_cond:
+                    self._local_cond.wait_for(lambda: bool(self._local) or self._fetch_done
+                                              or self.stop_event.is_set())
+                    if self.stop_event.is_set() or not self._local:
+                        return
+                    task = self._local.popleft()
+                    self._computing = task.chunk_id
+                try:
+                    self._run_task(session, task)
+                finally:
+                    with self._local_cond:
+                        self._computing = None
+                        self._local_cond.notify_all()
+        finally:
+            self.stop()
+            fetcher.join(timeout=QUERY_TIMEOUT_S + 5)
+
+    def _held(self) -> list[str]:
+        held = [t.chunk_id for t in self._local]
+        return held + [self._computing] if self._computing is not None else held
+
+    def _fetch(self, session: zenoh.Session) -> None:
+        """Ask for chunks whenever this worker holds fewer than `capacity` (pull, prefetching)."""
         misses = 0
-        request = WorkRequest(worker_id=self.worker_id, capacity=1).to_bytes()
-        while not self.stop_event.is_set():
-            task, idle = self._ask(session, request)
-            if task is not None:
-                misses = 0
-                self._run_task(session, task)
-                continue
-            if idle is not None:
-                misses = 0
-                if self.burst:
+        try:
+            while not self.stop_event.is_set():
+                with self._local_cond:
+                    self._local_cond.wait_for(lambda: len(self._held()) < self.capacity
+                                              or self.stop_event.is_set())
+                    if self.stop_event.is_set():
+                        return
+                    held = self._held()
+                request = WorkRequest(worker_id=self.worker_id, capacity=self.capacity,
+                                      held=held).to_bytes()
+                task, idle = self._ask(session, request)
+                if task is not None:
+                    misses = 0
+                    with self._local_cond:
+                        self._local.append(task)
+                        self._local_cond.notify_all()
+                    continue
+                if idle is not None:
+                    misses = 0
+                    if self.burst:
+                        return
+                    continue
+                # no coordinator answered: back off (bounded) instead of spinning
+                if self.burst and misses >= 5:
                     return
-                continue
-            # no coordinator answered: back off (bounded) instead of spinning
-            if self.burst and misses >= 5:
-                return
-            wait = BACKOFF_S[min(misses, len(BACKOFF_S) - 1)]
-            misses += 1
-            self.stop_event.wait(wait)
+                wait = BACKOFF_S[min(misses, len(BACKOFF_S) - 1)]
+                misses += 1
+                self.stop_event.wait(wait)
+        finally:
+            with self._local_cond:
+                self._fetch_done = True
+                self._local_cond.notify_all()
 
     def _ask(self, session: zenoh.Session,
              request: bytes) -> tuple[ChunkTask | None, IdleReply | None]:

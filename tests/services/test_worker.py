@@ -109,7 +109,8 @@ def test_worker_drops_garbage_replies_and_computes_the_next_real_task(
     for name, arr in expected.arrays().items():
         assert result.arrays[name].tobytes() == arr.tobytes(), name
     assert worker.dropped >= 3  # two undecodable replies and one of the wrong kind
-    assert all(r.worker_id == "w-test" and r.held == [] for r in peer.requests)
+    assert all(r.worker_id == "w-test" and r.capacity == 2 and len(r.held) < 2
+               for r in peer.requests)
 
 
 def test_a_task_the_solver_rejects_comes_back_as_an_error_result(
