@@ -74,6 +74,9 @@ def distributed(req: StudyRequest, workers: int, chunk_size: int,
         wall = time.perf_counter() - t0
         if final.status != "done":
             raise RuntimeError(f"study {final.status}: {final.error}")
+        compute = sum(r.elapsed_s for r in coord.chunk_log(status.id))
+        print(f"  {workers} worker(s): {wall:.2f} s wall, {compute:.2f} s of solver time in the "
+              f"workers ({compute / workers / wall:.0%} busy)", flush=True)
         return wall, first, coord.variant_arrays(status.id, 0) or {}, final.chunks_total
 
 

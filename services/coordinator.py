@@ -100,7 +100,7 @@ class _Worker:
     last_seen: datetime
 
 
-@dataclass
+@dataclass(eq=False)  # compared and hashed by identity
 class _HeldQuery:
     query: zenoh.Query
     request: WorkRequest
@@ -482,26 +482,36 @@ class Coordinator:
         """Answer held queries: chunks while there are some, IdleReply when a hold runs out."""
         now = time.monotonic()
         keep: list[_HeldQuery] = []
-        # idle workers first; a worker asking ahead (it still holds chunks) gets one only while
-        # at least two are pending, so the last chunks go to whoever is idle (balanced tail)
-        for held in sorted(self._held, key=lambda h: len(h.request.held)):
+        # A held query's `held` list ages: chunks whose results came in since are no longer held.
+        holding = {h: self._still_held(h.request) for h in self._held}
+        # Idle workers first; a worker asking ahead (it still holds chunks) gets one only while
+        # at least two are pending, so the last chunks go to whoever is idle (balanced tail).
+        for held in sorted(self._held, key=lambda h: holding[h]):
             if self._draining:
                 self._reply_idle(held, "stopping")
                 continue
             req = held.request
             capacity = min(req.capacity, MAX_CAPACITY)
+            count = holding[held]
             lease = None
-            if self._queue.pending >= (2 if req.held else 1):
-                lease = self._queue.lease(req.worker_id, capacity=capacity, held=len(req.held))
+            if self._queue.pending >= (2 if count else 1):
+                lease = self._queue.lease(req.worker_id, capacity=capacity, held=count)
             if lease is not None:
                 self._reply_task(held, lease)
-            elif len(req.held) >= capacity:
+            elif count >= capacity:
                 self._reply_idle(held, "at-capacity")
             elif held.deadline <= now:
                 self._reply_idle(held, "no-work")
             else:
                 keep.append(held)
         self._held = keep
+
+    def _still_held(self, request: WorkRequest) -> int:
+        """How many of the chunks a request says its worker holds are still leased to it."""
+        if not request.held:
+            return 0
+        leased = set(self._queue.held(request.worker_id))
+        return sum(1 for chunk_id in request.held if chunk_id in leased)
 
     def _reply_task(self, held: _HeldQuery, lease: Any) -> None:
         study = self._studies[lease.study_id]
