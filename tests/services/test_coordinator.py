@@ -268,3 +268,13 @@ def test_a_lost_workers_held_query_gets_no_lease(bus_settings, start_coordinator
     # well within the 60 s lease: nothing was leased to the worker that left
     assert coord.wait(status.id, timeout=20).status == "done"
     assert coord.stats()["tasks_sent"] == status.chunks_total
+
+
+def test_a_worker_carries_on_with_a_restarted_coordinator(bus_settings, thread_workers) -> None:
+    settings = bus_settings()
+    worker = thread_workers(settings)
+    for round_ in range(2):
+        with Coordinator(settings) as coord:
+            status = coord.submit(study(count=256, name=f"round{round_}"))
+            assert coord.wait(status.id, timeout=60).status == "done"
+            assert {r.worker_id for r in coord.chunk_log(status.id)} == {worker.worker_id}

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
 import threading
 from collections.abc import Iterator
 
@@ -160,3 +164,28 @@ def test_worker_waits_for_a_router_that_starts_later(bus_settings, scripted_peer
     peer = scripted_peer(settings, [task.to_bytes()])
     (result,) = peer.wait_results(1)
     assert result.error is None
+
+
+def test_railsweep_worker_command_serves_a_coordinator_and_stops_on_sigterm(
+        bus_settings, start_coordinator) -> None:
+    settings = bus_settings()
+    coord = start_coordinator(settings)
+    env = {**os.environ, "RAILSWEEP_NAMESPACE": settings.namespace}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "services.cli", "worker", "--connect", settings.listen[0]],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        assert coord.wait_for(lambda c: any(w.alive for w in c.workers()), timeout=60)
+        request = StudyRequest.model_validate({
+            "track": {"sleepers_each_side": 30}, "frequencies": {"start": 100, "stop": 2000,
+                                                                 "count": 300}})
+        status = coord.submit(request)
+        assert coord.wait(status.id, timeout=60).status == "done"
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        if proc.stdout is not None:
+            proc.stdout.close()
