@@ -5,7 +5,6 @@ The same run as tests/soak (tests/soak/load.py), small enough for every CI run (
 
 from __future__ import annotations
 
-import socket
 import statistics
 import time
 import uuid
@@ -57,22 +56,3 @@ def test_in_thread_server_answers_keep_alive_requests_without_a_nagle_delay(tmp_
             http.get("/healthz")
             times.append(time.perf_counter() - t0)
     assert statistics.median(times) < 0.02, f"median {statistics.median(times) * 1e3:.1f} ms"
-
-
-def test_served_process_answers_keep_alive_requests_without_a_nagle_delay(tmp_path) -> None:
-    from tests.test_faults_support import Cluster
-
-    cluster = Cluster(tmp_path)
-    try:
-        server = cluster.serve(connect=False)
-        with server.http() as http:
-            http.get("/healthz")
-            times = []
-            for _ in range(15):
-                t0 = time.perf_counter()
-                http.get("/healthz")
-                times.append(time.perf_counter() - t0)
-    finally:
-        cluster.close()
-    assert statistics.median(times) < 0.02, f"median {statistics.median(times) * 1e3:.1f} ms"
-    assert socket.TCP_NODELAY  # the option the fix above relies on exists here

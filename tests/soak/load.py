@@ -14,7 +14,6 @@ import json
 import statistics
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,6 +57,7 @@ class LoadReport:
     rss_peak: int
     rss_end: int
     statuses: dict[str, int] = field(default_factory=dict)
+    rss_after_round: list[int] = field(default_factory=list)
 
     def line(self) -> str:
         mib = 1024 * 1024
@@ -123,40 +123,43 @@ def _client_loop(url: str, docs: list[dict[str, Any]], latencies: list[float],
         errors.append(exc)
 
 
-def run_load(tmp: Path, *, studies: int, clients: int, workers: int = 2,
-             on_started: Callable[[Any], None] | None = None
+def run_load(tmp: Path, *, studies: int, clients: int, workers: int = 2, rounds: int = 1
              ) -> tuple[LoadReport, dict[str, tuple[dict[str, Any], dict[str, Any],
                                                      dict[str, Any]]]]:
-    """Run the load; (report, {study id: (document, final status, served results)})."""
-    docs = mixed_documents(studies)
+    """Run the load `rounds` times over (`studies` each, new documents every round) on one service;
+    (report of all rounds, {study id: (document, final status, served results)})."""
     cluster = Cluster(tmp)
     try:
         server = cluster.serve(connect=False, workers=workers)
         server.wait_workers(workers)
-        if on_started is not None:
-            on_started(server)
         warm = study_doc("warm-up", variants=1)
         with Client(server.url, timeout=60) as client:
             client.wait(client.submit(warm)["id"], timeout=120)
         latencies: list[float] = []
         finished: dict[str, Any] = {}
         errors: list[BaseException] = []
-        barrier = threading.Barrier(clients + 1)
-        shares = [docs[i::clients] for i in range(clients)]
-        threads = [threading.Thread(target=_client_loop,
-                                    args=(server.url, share, latencies, finished, errors,
-                                          barrier), daemon=True) for share in shares]
+        rss_after_round: list[int] = []
         with RssSampler(server.proc.pid) as rss:
-            for t in threads:
-                t.start()
-            barrier.wait()
             t0 = time.perf_counter()
-            for t in threads:
-                t.join(timeout=900)
+            for round_ in range(rounds):
+                docs = mixed_documents(studies, seed=9 + round_)
+                for doc in docs:
+                    doc["name"] = f"r{round_}-{doc['name']}"
+                barrier = threading.Barrier(clients + 1, timeout=120)
+                threads = [threading.Thread(target=_client_loop,
+                                            args=(server.url, docs[i::clients], latencies,
+                                                  finished, errors, barrier), daemon=True)
+                           for i in range(clients)]
+                for t in threads:
+                    t.start()
+                barrier.wait()
+                for t in threads:
+                    t.join(timeout=900)
+                assert not any(t.is_alive() for t in threads), "a client did not finish"
+                rss_after_round.append(rss_bytes(server.proc.pid))
             wall = time.perf_counter() - t0
         if errors:
             raise errors[0]
-        assert not any(t.is_alive() for t in threads), "a client did not finish"
         statuses: dict[str, int] = {}
         for _doc, status, _results in finished.values():
             statuses[status["status"]] = statuses.get(status["status"], 0) + 1
@@ -166,7 +169,7 @@ def run_load(tmp: Path, *, studies: int, clients: int, workers: int = 2,
             studies_per_minute=60.0 * len(finished) / wall,
             submit_p50_s=statistics.median(latencies), submit_p99_s=percentile(latencies, 99),
             submit_max_s=max(latencies), rss_start=rss.samples[0], rss_peak=max(rss.samples),
-            rss_end=rss.samples[-1], statuses=statuses)
+            rss_end=rss.samples[-1], statuses=statuses, rss_after_round=rss_after_round)
         assert server.proc.running(), server.proc.log_text()[-3000:]
         return report, finished
     finally:
