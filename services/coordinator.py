@@ -91,6 +91,10 @@ class CoordinatorNotRunning(RuntimeError):
     """The coordinator was not started, or has stopped."""
 
 
+class ArchiveUnavailable(CoordinatorNotRunning):
+    """The archive directory refuses new files, so no study can be accepted now (503)."""
+
+
 @dataclass
 class _Worker:
     id: str
@@ -118,16 +122,21 @@ class _ArchiveThread:
     """Runs archive writes in order on one thread, so the engine never waits on disk per chunk.
 
     `barrier()` waits until everything submitted so far is written (before finishing an archive).
+    A write that fails (disk full, I/O error) is recorded in `errors` by study id, reported through
+    `on_error(study_id, message)` (which must not take the coordinator's lock), and that study's
+    later writes are skipped.
     """
 
-    def __init__(self) -> None:
-        self._jobs: queue_mod.Queue[tuple[Any, tuple[Any, ...]] | None] = queue_mod.Queue()
+    def __init__(self, on_error: Any) -> None:
+        self._jobs: queue_mod.Queue[tuple[str, Any, tuple[Any, ...]] | None] = queue_mod.Queue()
+        self.errors: dict[str, str] = {}
+        self._on_error = on_error
         self._thread = threading.Thread(target=self._run, name="coordinator-archive",
                                         daemon=True)
         self._thread.start()
 
-    def submit(self, fn: Any, *args: Any) -> None:
-        self._jobs.put((fn, args))
+    def submit(self, study_id: str, fn: Any, *args: Any) -> None:
+        self._jobs.put((study_id, fn, args))
 
     def barrier(self) -> None:
         self._jobs.join()
@@ -142,10 +151,16 @@ class _ArchiveThread:
             try:
                 if job is None:
                     return
-                fn, args = job
-                fn(*args)
-            except (OSError, ValueError) as exc:
-                log.error("archive write failed (%s): %s", type(exc).__name__, exc)
+                study_id, fn, args = job
+                if study_id in self.errors:
+                    continue
+                try:
+                    fn(*args)
+                except (OSError, ValueError) as exc:
+                    message = f"archive write failed: {exc}"
+                    log.error("study %s: %s", study_id, message)
+                    self.errors[study_id] = message
+                    self._on_error(study_id, message)
             finally:
                 self._jobs.task_done()
 
@@ -198,7 +213,8 @@ class Coordinator:
         results = session.declare_subscriber(self.keys.results())
         liveliness = session.liveliness().declare_subscriber(self.keys.workers, history=True)
         self._handlers = [queryable, results, liveliness]
-        self._archive_jobs = _ArchiveThread()
+        self._archive_jobs = _ArchiveThread(
+            lambda study_id, message: self._inbox.put(("archive-error", (study_id, message))))
         self._running = True
         for name, handler in (("query", queryable), ("result", results), ("live", liveliness)):
             t = threading.Thread(target=self._receive, args=(name, handler),
@@ -289,9 +305,15 @@ class Coordinator:
         meta = {"name": study.name, "tags": study.tags, "created": study.created.isoformat(),
                 "idempotency_key": idempotency_key, "fingerprint": fingerprint,
                 "chunk_size": chunk_size}
-        writer = archive_mod.ArchiveWriter.create(
-            self.settings.archive, study_id, request, variants, [c.chunk_id for c in plan],
-            meta=meta)
+        try:
+            writer = archive_mod.ArchiveWriter.create(
+                self.settings.archive, study_id, request, variants, [c.chunk_id for c in plan],
+                meta=meta)
+        except OSError as exc:
+            raise ArchiveUnavailable(
+                f"cannot create the study's archive in {self.settings.archive}: "
+                f"{exc.strerror or exc}; make the directory writable (RAILSWEEP_ARCHIVE)"
+            ) from exc
         with self._lock:
             if idempotency_key is not None and idempotency_key in self._idempotency:
                 writer.close()
@@ -438,6 +460,8 @@ class Coordinator:
                         self._on_result(obj)
                     elif kind == "live":
                         self._on_liveliness(obj)
+                    elif kind == "archive-error":
+                        self._on_archive_error(*obj)
                     self._expire_leases()
                     self._dispatch()
                     self._changed.notify_all()  # wait_for() predicates may look at anything
@@ -588,7 +612,7 @@ class Coordinator:
         if worker is not None:
             worker.chunks_done += 1
         if study.archive is not None:
-            self._archive_write(study.archive.write_chunk, result, chunk.variant_id,
+            self._archive_write(study.id, study.archive.write_chunk, result, chunk.variant_id,
                                 study.frequencies(chunk))
         study.updated = now_utc()
         study.add_event("chunk", chunk_event_data(study, chunk, result))
@@ -597,7 +621,7 @@ class Coordinator:
                                  eta_seconds=study.eta_seconds())
         study.add_event("progress", progress.model_dump(mode="json", exclude={"schema_version"}))
         if study.archive is not None:
-            self._archive_write(study.archive.write_progress, progress)
+            self._archive_write(study.id, study.archive.write_progress, progress)
         log.info("chunk %s/%s accepted from %s (%d/%d, %.3f s)", study.id, chunk.chunk_id,
                  result.worker_id, study.chunks_done, study.chunks_total, result.elapsed_s)
         if study.chunks_done == study.chunks_total:
@@ -630,15 +654,17 @@ class Coordinator:
                     CancelNotice(study_id=study.id).to_bytes())
             except zenoh.ZError as exc:
                 log.warning("cancel notice of %s not sent: %s", study.id, exc)
-        study.set_status(status, error)  # type: ignore[arg-type]
         if study.archive is not None:
             if self._archive_jobs is not None:
                 self._archive_jobs.barrier()  # every accepted chunk is on disk before the summary
-            study.archive.finish(StudySummary(
+                archive_error = self._archive_jobs.errors.get(study.id)
+                if archive_error is not None and status != "cancelled":
+                    status, error = "failed", error or archive_error
+            self._finish_archive(study, StudySummary(
                 study_id=study.id, status=status, chunks_done=study.chunks_done,  # type: ignore[arg-type]
                 chunks_total=study.chunks_total, elapsed_s=study.elapsed(), error=error,
                 workers=sorted(study.workers)))
-            study.archive = None
+        study.set_status(status, error)  # type: ignore[arg-type]
         self._changed.notify_all()
         log.info("study %s %s (%d/%d chunks, %d outstanding dropped)%s", study.id, status,
                  study.chunks_done, study.chunks_total, len(dropped),
@@ -715,11 +741,28 @@ class Coordinator:
 
     # ------------------------------------------------------------------ small helpers
 
-    def _archive_write(self, fn: Any, *args: Any) -> None:
+    def _archive_write(self, study_id: str, fn: Any, *args: Any) -> None:
         if self._archive_jobs is not None:
-            self._archive_jobs.submit(fn, *args)
+            self._archive_jobs.submit(study_id, fn, *args)
         else:
             fn(*args)
+
+    def _finish_archive(self, study: Study, summary: StudySummary) -> None:
+        """Finish the study's archive; if the disk refuses, leave it unfinished (recoverable)."""
+        writer, study.archive = study.archive, None
+        try:
+            writer.finish(summary)
+        except (OSError, ValueError) as exc:
+            log.error("study %s: archive not finished (%s); it stays recoverable", study.id, exc)
+            try:
+                writer.close()
+            except (OSError, ValueError) as close_exc:
+                log.error("study %s: archive not closed: %s", study.id, close_exc)
+
+    def _on_archive_error(self, study_id: str, message: str) -> None:
+        study = self._studies.get(study_id)
+        if study is not None and not study.final:
+            self._end_study(study, "failed", message)
 
     def _count(self, name: str) -> None:
         self._stats[name] += 1

@@ -15,7 +15,9 @@ from schemas.study import StudyRequest
 from services.archive import read_archive
 from services.bus import open_session, put
 from services.coordinator import (
+    ArchiveUnavailable,
     Coordinator,
+    CoordinatorNotRunning,
     IdempotencyConflict,
     StudyLimitExceeded,
     StudyNotFound,
@@ -278,3 +280,15 @@ def test_a_worker_carries_on_with_a_restarted_coordinator(bus_settings, thread_w
             status = coord.submit(study(count=256, name=f"round{round_}"))
             assert coord.wait(status.id, timeout=60).status == "done"
             assert {r.worker_id for r in coord.chunk_log(status.id)} == {worker.worker_id}
+
+
+def test_an_archive_directory_that_refuses_files_refuses_the_study(bus_settings,
+                                                                   start_coordinator) -> None:
+    settings = bus_settings()
+    coord = start_coordinator(settings)
+    settings.archive.rmdir()
+    settings.archive.write_text("not a directory")
+    with pytest.raises(ArchiveUnavailable, match=str(settings.archive)):
+        coord.submit(study())
+    assert coord.list() == ([], 0)
+    assert issubclass(ArchiveUnavailable, CoordinatorNotRunning)
