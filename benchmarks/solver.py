@@ -54,8 +54,11 @@ def peak_rss_mb(ns: int, nf: int) -> float:
         "from core.params import Track, Absorber\nfrom core.solver import solve\n"
         f"solve(Track(sleepers_each_side={ns}, absorber=Absorber()), np.geomspace(40, 3000, {nf}), 0.3)\n"
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    return float(out.stdout.strip())
+    # first run fills numba's on-disk cache (compiling takes ~200 MB of LLVM memory once per
+    # installation); the second measures the solver itself
+    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+            for _ in range(2)]
+    return float(runs[-1].stdout.strip())
 
 
 def main(argv: list[str] | None = None) -> int:
