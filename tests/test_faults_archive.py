@@ -76,10 +76,6 @@ def test_unwritable_archive_dir_refuses_the_study_instead_of_losing_it(
         assert http.get("/healthz").status_code == 200  # and the service still answers
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "services/coordinator.py Coordinator.submit: the OSError of ArchiveWriter.create (here EACCES) "
-    "reaches the catch-all handler of services/api/problems.py and is answered as 500 'internal "
-    "error; see the server log' instead of a 503/507 problem naming the archive directory"))
 def test_unwritable_archive_dir_error_names_the_directory_and_the_reason(
         cluster: Cluster) -> None:
     archive = _read_only_dir(cluster)
@@ -91,11 +87,6 @@ def test_unwritable_archive_dir_error_names_the_directory_and_the_reason(
     assert str(archive) in detail and "Permission denied" in detail
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "services/coordinator.py Coordinator._accept: an OSError from study.archive.write_chunk "
-    "(disk full, EFBIG/ENOSPC) is only logged by _engine; the result is already kept in memory "
-    "and the chunk completed, so the study stays 'running' with chunks_done == chunks_total "
-    "forever, error null, and its archive silently lacks those chunks"))
 def test_full_disk_mid_study_fails_the_study_with_the_reason(cluster: Cluster) -> None:
     server = cluster.serve(connect=False, prefix=["prlimit", f"--fsize={FSIZE_LIMIT}"])
     cluster.worker("worker")  # not under the limit: only the service's disk is full
