@@ -23,6 +23,7 @@ import queue as queue_mod
 import threading
 import time
 import uuid
+from collections import OrderedDict
 from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import datetime
@@ -53,6 +54,7 @@ from services.study_state import (
     Study,
     aligned_chunk_size,
     chunk_event_data,
+    hydrate_events,
     now_utc,
     plan_chunks,
     results_document,
@@ -66,6 +68,7 @@ log = logging.getLogger(__name__)
 HOLD_S = 2.0  # longest a work query is held while there is nothing to hand out
 MAX_CAPACITY = 16  # most chunks one worker may hold, whatever it asks
 MAX_DEAD_WORKERS = 64  # lost workers remembered for GET /v1/workers
+ARCHIVE_CACHE = 4  # finished studies whose arrays are kept after reading them from the archive
 MAX_LOST_IDS = 4096  # lost worker ids remembered to refuse their stale queries
 STAT_NAMES = ("tasks_sent", "results_accepted", "results_duplicate", "results_late",
               "results_foreign", "results_malformed", "results_mismatched", "queries_malformed",
@@ -177,7 +180,9 @@ class Coordinator:
         self._studies: dict[str, Study] = {}
         self._idempotency: dict[str, str] = {}
         self._workers: dict[str, _Worker] = {}
-        self._lost: dict[str, None] = {}  # ids whose liveliness token went away (insertion order)
+        self._lost: dict[str, None] = {}  # ids whose liveliness token went away (in order)
+        self._archive_cache: OrderedDict[str, dict[str, dict[str, np.ndarray]]] = OrderedDict()
+        self._cache_lock = threading.Lock()
         self._held: list[_HeldQuery] = []
         self._inbox: queue_mod.Queue[tuple[str, Any] | None] = queue_mod.Queue()
         self._threads: list[threading.Thread] = []
@@ -357,7 +362,11 @@ class Coordinator:
     def results(self, study_id: str) -> dict[str, Any]:
         """The results document (partial while the study runs)."""
         with self._lock:
-            inputs = results_inputs(self._study(study_id))
+            study = self._study(study_id)
+            if not study.released:
+                inputs = results_inputs(study)
+        if study.released:  # final: its arrays are read back from the finished archive
+            inputs = results_inputs(study, self._archived_arrays(study_id))
         return results_document(inputs)
 
     def events(self, study_id: str, after: int = 0, timeout: float = 15.0) -> list[StudyEvent]:
@@ -370,7 +379,11 @@ class Coordinator:
                 if remaining <= 0:
                     break
                 self._changed.wait(remaining)
-            return list(study.events[max(after, 0):])
+            events = list(study.events[max(after, 0):])
+            released = study.released
+        if released and any(e.kind == "chunk" for e in events):
+            events = hydrate_events(study, events, self._archived_arrays(study_id))
+        return events
 
     def workers(self) -> list[WorkerInfo]:
         """Known workers: alive ones first, with the chunks they hold."""
@@ -424,7 +437,25 @@ class Coordinator:
             study = self._study(study_id)
             if not 0 <= index < len(study.variants):
                 raise IndexError(f"study {study_id} has no variant {index}")
-            return variant_arrays(study, index)
+            if not study.released:
+                return variant_arrays(study, index)
+        return variant_arrays(study, index, self._archived_arrays(study_id))
+
+    def _archived_arrays(self, study_id: str) -> dict[str, dict[str, np.ndarray]]:
+        """Chunk id -> arrays of a finished study, read from its archive (a few kept cached)."""
+        with self._cache_lock:
+            hit = self._archive_cache.get(study_id)
+            if hit is not None:
+                self._archive_cache.move_to_end(study_id)
+                return hit
+        archived = archive_mod.read_archive(archive_mod.archive_path(self.settings.archive,
+                                                                     study_id))
+        arrays = {chunk_id: chunk.arrays for chunk_id, chunk in archived.chunks.items()}
+        with self._cache_lock:
+            self._archive_cache[study_id] = arrays
+            while len(self._archive_cache) > ARCHIVE_CACHE:
+                self._archive_cache.popitem(last=False)
+        return arrays
 
     def chunk_log(self, study_id: str) -> list[ChunkResult]:
         """Accepted results of a study in arrival order (for tests and replay checks)."""
@@ -615,7 +646,7 @@ class Coordinator:
             self._archive_write(study.id, study.archive.write_chunk, result, chunk.variant_id,
                                 study.frequencies(chunk))
         study.updated = now_utc()
-        study.add_event("chunk", chunk_event_data(study, chunk, result))
+        study.add_event("chunk", chunk_event_data(study, chunk, result.arrays))
         progress = ProgressEvent(study_id=study.id, chunks_done=study.chunks_done,
                                  chunks_total=study.chunks_total, elapsed_s=study.elapsed(),
                                  eta_seconds=study.eta_seconds())
@@ -748,10 +779,12 @@ class Coordinator:
             fn(*args)
 
     def _finish_archive(self, study: Study, summary: StudySummary) -> None:
-        """Finish the study's archive; if the disk refuses, leave it unfinished (recoverable)."""
+        """Finish the study's archive and release the study's arrays (the archive has them); if
+        the disk refuses, keep them and leave the archive unfinished (recoverable)."""
         writer, study.archive = study.archive, None
         try:
             writer.finish(summary)
+            study.release()
         except (OSError, ValueError) as exc:
             log.error("study %s: archive not finished (%s); it stays recoverable", study.id, exc)
             try:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any
@@ -106,8 +107,10 @@ class Study:
     error: str | None = None
     created: datetime = field(default_factory=now_utc)
     updated: datetime = field(default_factory=now_utc)
-    results: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    # accepted chunk id -> its arrays (None once released: the finished archive holds them)
+    results: dict[str, dict[str, np.ndarray] | None] = field(default_factory=dict)
     accepted: list[Any] = field(default_factory=list)  # ChunkResult in arrival order
+    released: bool = False
     failures: dict[str, int] = field(default_factory=dict)
     events: list[StudyEvent] = field(default_factory=list)
     workers: set[str] = field(default_factory=set)
@@ -128,6 +131,21 @@ class Study:
     @property
     def chunks_done(self) -> int:
         return len(self.results)
+
+    def release(self) -> None:
+        """Drop the per-chunk arrays (results, accepted results, chunk-event data) of a final
+        study whose archive is finished: they are read back from the archive when asked for."""
+        if self.released:
+            return
+        for chunk_id in self.results:
+            self.results[chunk_id] = None
+        self.accepted = [r.model_copy(update={"arrays": {}}) for r in self.accepted]
+        for i, event in enumerate(self.events):
+            if event.kind == "chunk":
+                self.events[i] = StudyEvent(id=event.id, kind="chunk", data={
+                    "chunk_id": event.data["chunk_id"], "chunks_done": event.data["chunks_done"],
+                    "released": True})
+        self.released = True
 
     def frequencies(self, chunk: ChunkPlan) -> np.ndarray:
         """The chunk's frequencies (Hz)."""
@@ -169,11 +187,16 @@ class Study:
                            updated=self.updated)
 
 
-def chunk_event_data(study: Study, chunk: ChunkPlan, result: Any) -> dict[str, Any]:
+ChunkArrays = Mapping[str, Mapping[str, np.ndarray]]
+
+
+def chunk_event_data(study: Study, chunk: ChunkPlan, arrays: Mapping[str, np.ndarray],
+                     chunks_done: int | None = None) -> dict[str, Any]:
     """JSON data of a "chunk" event: which variants, which frequencies, every output array.
 
     Arrays use the archive's JSON encoding (services.archive_records.encode_array: flat C-order
     values, complex as re/im lists, non-finite values as "NaN"/"Infinity" strings).
+    `chunks_done` (default: the study's count now) is the count once this chunk was accepted.
     """
     from services.archive_records import encode_array
 
@@ -183,25 +206,44 @@ def chunk_event_data(study: Study, chunk: ChunkPlan, result: Any) -> dict[str, A
         "variants": list(chunk.variants),
         "start": chunk.start,
         "stop": chunk.stop,
-        "chunks_done": study.chunks_done,
+        "chunks_done": study.chunks_done if chunks_done is None else chunks_done,
         "chunks_total": study.chunks_total,
         "frequency_hz": study.frequencies(chunk).tolist(),
-        "arrays": {name: encode_array(arr) for name, arr in result.arrays.items()},
+        "arrays": {name: encode_array(arr) for name, arr in arrays.items()},
     }
 
 
-def variant_arrays(study: Study, index: int) -> dict[str, np.ndarray] | None:
+def hydrate_events(study: Study, events: list[StudyEvent],
+                   chunk_arrays: ChunkArrays) -> list[StudyEvent]:
+    """`events` with the array data of released chunk events filled back in from `chunk_arrays`
+    (the study's archived chunks); equal to the events as first emitted."""
+    out = []
+    for event in events:
+        if event.kind == "chunk" and event.data.get("released"):
+            chunk = study.plan[event.data["chunk_id"]]
+            data = chunk_event_data(study, chunk, chunk_arrays[chunk.chunk_id],
+                                    event.data["chunks_done"])
+            event = StudyEvent(id=event.id, kind="chunk", data=data)
+        out.append(event)
+    return out
+
+
+def variant_arrays(study: Study, index: int,
+                   chunk_arrays: ChunkArrays | None = None) -> dict[str, np.ndarray] | None:
     """Variant `index`'s arrays over the frequencies computed so far, in frequency order.
 
     Chunks are joined along the frequency axis (first); `z_force` and `transfer_z` are taken from
-    the first chunk. None when no chunk of the variant is in yet.
+    the first chunk. None when no chunk of the variant is in yet. `chunk_arrays` (chunk id ->
+    arrays) replaces the study's own results once it was released.
     """
+    source = study.results if chunk_arrays is None else chunk_arrays
     vid = study.variants[index].content_hash
     chunks = sorted((c for c in study.plan.values() if c.variant_id == vid and c.chunk_id in
-                     study.results), key=lambda c: c.start)
+                     study.results and source.get(c.chunk_id) is not None),
+                    key=lambda c: c.start)
     if not chunks:
         return None
-    parts = [study.results[c.chunk_id] for c in chunks]
+    parts = [source[c.chunk_id] for c in chunks]
     out: dict[str, np.ndarray] = {}
     for name in parts[0]:
         if name in ("z_force", "transfer_z"):
@@ -211,11 +253,17 @@ def variant_arrays(study: Study, index: int) -> dict[str, np.ndarray] | None:
     return out
 
 
-def results_inputs(study: Study) -> dict[str, Any]:
-    """What `results_document` needs, gathered quickly (under the coordinator's lock)."""
-    by_hash: dict[str, list[dict[str, np.ndarray]]] = {}
-    for chunk_id, arrays in study.results.items():
-        by_hash.setdefault(study.plan[chunk_id].variant_id, []).append(arrays)
+def results_inputs(study: Study, chunk_arrays: ChunkArrays | None = None) -> dict[str, Any]:
+    """What `results_document` needs, gathered quickly (under the coordinator's lock).
+
+    `chunk_arrays` (chunk id -> arrays) replaces the study's own results once it was released.
+    """
+    source = study.results if chunk_arrays is None else chunk_arrays
+    by_hash: dict[str, list[Mapping[str, np.ndarray]]] = {}
+    for chunk_id in study.results:
+        arrays = source.get(chunk_id)
+        if arrays is not None:
+            by_hash.setdefault(study.plan[chunk_id].variant_id, []).append(arrays)
     return {"request": study.request, "arrays": by_hash, "study_id": study.id,
             "status": study.status, "variants": list(study.variants)}
 
@@ -282,7 +330,7 @@ def study_from_archive(archived: Any, chunk_size: int) -> Study:
         study.results[chunk.chunk_id] = dict(result.arrays)
         study.accepted.append(result)
         study.workers.add(chunk.worker_id)
-        study.add_event("chunk", chunk_event_data(study, planned, result))
+        study.add_event("chunk", chunk_event_data(study, planned, result.arrays))
         study.add_event("progress", {"study_id": study.id, "chunks_done": study.chunks_done,
                                      "chunks_total": study.chunks_total, "elapsed_s": 0.0,
                                      "eta_seconds": None})
@@ -291,5 +339,7 @@ def study_from_archive(archived: Any, chunk_size: int) -> Study:
     elif archived.complete:
         study.set_status("done" if not study.missing() else "failed",
                          None if not study.missing() else "archive finished without a summary")
+    if archived.complete:
+        study.release()
     study.updated = now_utc()
     return study

@@ -292,3 +292,30 @@ def test_an_archive_directory_that_refuses_files_refuses_the_study(bus_settings,
         coord.submit(study())
     assert coord.list() == ([], 0)
     assert issubclass(ArchiveUnavailable, CoordinatorNotRunning)
+
+
+def test_a_finished_study_serves_the_same_events_and_results_from_its_archive(
+        bus_settings, start_coordinator, thread_workers) -> None:
+    settings = bus_settings()
+    coord = start_coordinator(settings)
+    request = study(count=768)
+    status = coord.submit(request)
+    thread_workers(settings)
+    live: list = []
+    while not live or live[-1].kind != "status" or live[-1].data["status"] != "done":
+        live += coord.events(status.id, after=len(live), timeout=30)
+    assert sum(e.kind == "chunk" for e in live) == status.chunks_total == 3
+    # the finished study's arrays now come back from its archive, equal to what was served live
+    assert coord.events(status.id) == live
+    assert coord.events(status.id, after=2) == live[2:]
+    restarted = Coordinator(settings)
+    try:
+        coord.stop()
+        restarted.start()
+        chunks = [e.data for e in restarted.events(status.id) if e.kind == "chunk"]
+        assert chunks == [e.data for e in live if e.kind == "chunk"]
+        expected = build_results_document(request, in_process_arrays(request),
+                                          study_id=status.id, status="done")
+        assert restarted.results(status.id) == expected
+    finally:
+        restarted.stop()
