@@ -206,13 +206,19 @@ class Coordinator:
         """Rebuild studies from the archive, open the bus and start the receive/engine threads."""
         if self._running:
             return
+        self._draining = False
+        self._inbox = queue_mod.Queue()
         self.settings.archive.mkdir(parents=True, exist_ok=True)
         self._restore()
         s = self.settings
-        if s.embedded:
-            self._session = open_session("router", listen=s.listen)
-        else:
-            self._session = open_session("client", connect=s.connect)
+        try:
+            if s.embedded:
+                self._session = open_session("router", listen=s.listen)
+            else:
+                self._session = open_session("client", connect=s.connect)
+        except zenoh.ZError:
+            self._close_archives()
+            raise
         session = self._session
         queryable = session.declare_queryable(self.keys.work, complete=True)
         results = session.declare_subscriber(self.keys.results())
@@ -268,15 +274,19 @@ class Coordinator:
         if self._archive_jobs is not None:
             self._archive_jobs.close()
             self._archive_jobs = None
+        self._close_archives()
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+        log.info("coordinator stopped")
+
+    def _close_archives(self) -> None:
+        """Close every open archive without finishing it (each stays resumable)."""
         with self._lock:
             for study in self._studies.values():
                 if study.archive is not None:
                     study.archive.close()
                     study.archive = None
-        if self._session is not None:
-            self._session.close()
-            self._session = None
-        log.info("coordinator stopped")
 
     # ------------------------------------------------------------------ API (docs/contracts.md)
 
