@@ -63,28 +63,20 @@ def test_unwritable_archive_dir_at_start_stops_the_service_naming_the_path(
     assert str(archive) in log and "Permission denied" in log
 
 
-def test_unwritable_archive_dir_refuses_the_study_instead_of_losing_it(
-        cluster: Cluster) -> None:
-    server = cluster.serve(connect=False, prefix=NO_DAC, archive=_read_only_dir(cluster))
-    with server.http() as http:
-        response = http.post("/v1/studies", json=study_doc("nowhere to write"))
-    assert response.status_code >= 500, response.text
-    assert response.headers["content-type"] == "application/problem+json"
-    # a new connection: after an unhandled error uvicorn closes the one that carried it
-    with server.http() as http:
-        assert http.get("/v1/studies").json()["count"] == 0  # nothing half-accepted
-        assert http.get("/healthz").status_code == 200  # and the service still answers
-
-
-def test_unwritable_archive_dir_error_names_the_directory_and_the_reason(
+def test_unwritable_archive_dir_refuses_the_study_naming_the_directory(
         cluster: Cluster) -> None:
     archive = _read_only_dir(cluster)
     server = cluster.serve(connect=False, prefix=NO_DAC, archive=archive)
     with server.http() as http:
         response = http.post("/v1/studies", json=study_doc("nowhere to write"))
     assert response.status_code in (503, 507), response.text
+    assert response.headers["content-type"] == "application/problem+json"
     detail = response.json()["detail"]
     assert str(archive) in detail and "Permission denied" in detail
+    # a new connection, in case the server closed the one that carried an error
+    with server.http() as http:
+        assert http.get("/v1/studies").json()["count"] == 0  # nothing half-accepted
+        assert http.get("/healthz").status_code == 200  # and the service still answers
 
 
 def test_full_disk_mid_study_fails_the_study_with_the_reason(cluster: Cluster) -> None:

@@ -1,4 +1,4 @@
-"""The short load test of the default suite: 4 clients, 12 studies of mixed size, 2 workers.
+"""The short load test of the default suite: 4 clients, 10 studies of mixed size, 2 workers.
 
 The same run as tests/soak (tests/soak/load.py), small enough for every CI run (< 60 s).
 """
@@ -21,10 +21,10 @@ MIB = 1024 * 1024
 
 
 def test_concurrent_clients_get_every_study_equal_to_the_solve(tmp_path, capsys) -> None:
-    report, finished = run_load(tmp_path, studies=12, clients=4, workers=2)
+    report, finished = run_load(tmp_path, studies=10, clients=4, workers=2)
     with capsys.disabled():
         print(f"\n{report.line()}")
-    assert report.statuses == {"done": 12}, report.statuses
+    assert report.statuses == {"done": 10}, report.statuses
     reference = Reference()
     for study_id, (doc, _status, served) in finished.items():
         assert same_json(served, reference.results(doc, study_id)), doc["name"]

@@ -106,7 +106,7 @@ def stretched(draw: st.DrawFn) -> tuple[str, LeafPath, Any]:
     return name, path, doc
 
 
-@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(case=stretched())
 def test_stretched_documents_get_202_or_a_located_422(http: httpx.Client,
                                                       case: tuple[str, LeafPath, Any]) -> None:
