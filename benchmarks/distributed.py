@@ -1,6 +1,6 @@
 """In-process solve against the same sweep through the coordinator with 1 and 2 worker processes.
 
-Run by hand: `python benchmarks/distributed.py [--count 20480] [--sleepers 100] [--chunk-size 512]`.
+Run by hand: `python benchmarks/distributed.py [--count 20480] [--sleepers 100] [--repeat 2]`.
 Prints, side by side: in-process compute time, wall time through the coordinator (router in this
 process, spawned local workers, MCAP archive written as results arrive) with 1 and 2 workers, the
 overhead ratio (1 worker / in-process; target <= 1.15), the 2-worker speed-up (1 worker / 2 workers;
@@ -85,19 +85,29 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--count", type=int, default=20480, help="frequency points (>= 20000)")
     p.add_argument("--sleepers", type=int, default=100, help="sleepers each side of the load")
     p.add_argument("--chunk-size", type=int, default=Settings.model_fields["chunk_size"].default)
+    p.add_argument("--repeat", type=int, default=2,
+                   help="rounds of the three runs, interleaved; the best of each is reported")
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING)
+    logging.basicConfig(level=logging.ERROR)
     req = request(args.count, args.sleepers)
-    t_local, expected = in_process(req)
+    local, one, two = [], [], []
+    equal = True
     with tempfile.TemporaryDirectory() as tmp:
-        t1, first1, got1, chunks = distributed(req, 1, args.chunk_size, Path(tmp))
-        t2, first2, got2, _ = distributed(req, 2, args.chunk_size, Path(tmp))
-    equal = all(got[k].tobytes() == v.tobytes() for got in (got1, got2)
-                for k, v in expected.items())
+        for round_ in range(args.repeat):
+            t_local, expected = in_process(req)
+            local.append(t_local)
+            root = Path(tmp) / f"round{round_}"
+            one.append(distributed(req, 1, args.chunk_size, root))
+            two.append(distributed(req, 2, args.chunk_size, root))
+            equal &= all(run[2][k].tobytes() == v.tobytes() for run in (one[-1], two[-1])
+                         for k, v in expected.items())
+    t_local = min(local)
+    t1, first1, _, chunks = min(one, key=lambda r: r[0])
+    t2, first2, _, _ = min(two, key=lambda r: r[0])
     rows = [("in-process solve", t_local, None), ("coordinator, 1 worker", t1, first1),
             ("coordinator, 2 workers", t2, first2)]
     print(f"sweep: {args.count} frequencies, {args.sleepers} sleepers each side, absorbers; "
-          f"{chunks} chunks of <= {args.chunk_size}")
+          f"{chunks} chunks of <= {args.chunk_size}; best of {args.repeat} interleaved rounds")
     print(f"{'':26s} {'wall s':>8s} {'first chunk s':>14s}")
     for name, wall, first in rows:
         print(f"{name:26s} {wall:8.2f} {'' if first is None else f'{first:14.2f}':>14s}")

@@ -24,7 +24,6 @@ import threading
 import time
 import uuid
 from collections import OrderedDict
-from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -820,10 +819,6 @@ class Coordinator:
     def _require_running(self) -> None:
         if not self._running:
             raise CoordinatorNotRunning("the coordinator is not running: call start() first")
-
-    def __iter__(self) -> Iterator[StudyStatus]:
-        with self._lock:
-            return iter([s.snapshot() for s in self._studies.values()])
 
 
 def _check_arrays(result: ChunkResult, frequency_hz: np.ndarray) -> str | None:
