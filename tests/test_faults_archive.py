@@ -30,8 +30,8 @@ pytestmark = [
 ]
 
 _CAPS = "-dac_override,-dac_read_search"
-# root without these capabilities obeys file modes like any user
-NO_DAC = ["setpriv", "--bounding-set", _CAPS, "--inh-caps", _CAPS]
+# root without these capabilities obeys file modes like any user (others obey them anyway)
+NO_DAC = ["setpriv", "--bounding-set", _CAPS, "--inh-caps", _CAPS] if os.geteuid() == 0 else []
 FSIZE_LIMIT = 100_000  # bytes: the study record and a few chunks fit, the whole study does not
 
 
