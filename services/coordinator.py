@@ -457,8 +457,13 @@ class Coordinator:
             if hit is not None:
                 self._archive_cache.move_to_end(study_id)
                 return hit
-        archived = archive_mod.read_archive(archive_mod.archive_path(self.settings.archive,
-                                                                     study_id))
+        path = archive_mod.archive_path(self.settings.archive, study_id)
+        try:
+            archived = archive_mod.read_archive(path)
+        except (archive_mod.ArchiveError, OSError) as exc:
+            raise ArchiveUnavailable(
+                f"the finished archive of study {study_id} cannot be read ({exc}); restore "
+                f"{path} from a copy") from exc
         arrays = {chunk_id: chunk.arrays for chunk_id, chunk in archived.chunks.items()}
         with self._cache_lock:
             self._archive_cache[study_id] = arrays

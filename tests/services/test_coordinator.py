@@ -319,3 +319,16 @@ def test_a_finished_study_serves_the_same_events_and_results_from_its_archive(
         assert restarted.results(status.id) == expected
     finally:
         restarted.stop()
+
+
+def test_a_finished_study_whose_archive_vanished_says_so(bus_settings, start_coordinator,
+                                                         thread_workers) -> None:
+    settings = bus_settings()
+    coord = start_coordinator(settings)
+    status = coord.submit(study(count=256))
+    thread_workers(settings)
+    assert coord.wait(status.id, timeout=60).status == "done"
+    coord.archive_path(status.id).unlink()
+    with pytest.raises(ArchiveUnavailable, match="cannot be read"):
+        coord.results(status.id)
+    assert coord.get(status.id).status == "done"
