@@ -124,11 +124,14 @@ def test_a_chunk_that_always_raises_fails_the_study_after_the_retry_limit(
     settings = bus_settings(max_retries=2)
     coord = start_coordinator(settings)
     spawn_workers(settings, 2, env={FAULT_ENV: "absorber.k1 exploded (injected)"})
-    status = coord.submit(small_study(count=64))
+    status = coord.submit(StudyRequest.model_validate({
+        "track": {"sleepers_each_side": 30},
+        "frequencies": {"start": 50, "stop": 3000, "count": 64}}))
     final = coord.wait(status.id, timeout=60)
     assert final.status == "failed"
     assert final.error == "absorber.k1 exploded (injected)"
-    assert final.chunks_done == 0
+    assert final.chunks_done == 0 and final.chunks_total == 1
+    assert coord.stats()["chunk_failures"] == 3  # the first attempt and max_retries = 2 retries
     statuses = [e.data["status"] for e in coord.events(status.id) if e.kind == "status"]
     assert statuses[-1] == "failed" and "done" not in statuses
     archived = read_archive(coord.archive_path(status.id))
