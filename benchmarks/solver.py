@@ -1,8 +1,9 @@
 """Speed and memory of the production solver against the naive Eq. 22 solve, side by side.
 
-Run by hand: `python benchmarks/solver.py [--quick]`. Prints frequencies/second, ratios, the growth of
-time per frequency with track length, and peak memory (RSS of a fresh child process) at 400 sleepers
-each side. Timings are best of `--repeat` runs; the machine is shared, so read ratios, not seconds.
+Run by hand: `python benchmarks/solver.py [--quick]`. Prints frequencies/second, ratios, the
+growth of time per frequency with track length, and peak memory (RSS of a fresh child process)
+at 400 sleepers each side. Timings are best of `--repeat` runs; the machine is shared, so read
+ratios, not seconds.
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ def best_time(fn, repeat: int) -> float:
 def batched_support_dense(track: Track, f: np.ndarray, z_force: float) -> np.ndarray:
     """The usual semi-analytical bare-track method: one dense N x N solve per frequency, batched.
 
-    (alpha(z_i, z_n) + delta_in / K_d) F_n = alpha(z_i, z_F); U(z_F) = alpha(0) - sum F_n alpha(z_F, z_n).
+    (alpha(z_i, z_n) + delta_in / K_d) F_n = alpha(z_i, z_F);
+    U(z_F) = alpha(0) - sum F_n alpha(z_F, z_n).
     """
     w = 2 * np.pi * f
     wv = timoshenko.rail_waves(track.rail, w)
@@ -48,16 +50,20 @@ def batched_support_dense(track: Track, f: np.ndarray, z_force: float) -> np.nda
 
 
 def peak_rss_mb(ns: int, nf: int) -> float:
-    """Peak resident memory (MB) of a fresh process solving `nf` frequencies at `ns` sleepers each side."""
+    """Peak resident memory (MB) of a fresh process: `nf` frequencies, `ns` sleepers each side."""
     code = (
         "import resource, numpy as np\n"
         "from core.params import Track, Absorber\nfrom core.solver import solve\n"
-        f"solve(Track(sleepers_each_side={ns}, absorber=Absorber()), np.geomspace(40, 3000, {nf}), 0.3)\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
+        f"track = Track(sleepers_each_side={ns}, absorber=Absorber())\n"
+        f"solve(track, np.geomspace(40, 3000, {nf}), 0.3)\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n"
+    )
     # first run fills numba's on-disk cache (compiling takes ~200 MB of LLVM memory once per
     # installation); the second measures the solver itself
-    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-            for _ in range(2)]
+    runs = [
+        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        for _ in range(2)
+    ]
     return float(runs[-1].stdout.strip())
 
 
@@ -98,14 +104,20 @@ def main(argv: list[str] | None = None) -> int:
         fig[f"prod_ms_{ns}"] = tp * 1e3
         if tn is not None:
             fig[f"naive_ms_{ns}"] = tn * 1e3
-    print("(naive skipped beyond 100 sleepers each side: its dense matrix grows as (N+3M)^2 and its "
-          "solve as (N+3M)^3)")
+    print(
+        "(naive skipped beyond 100 sleepers each side: its dense matrix grows as (N+3M)^2 and its "
+        "solve as (N+3M)^3)"
+    )
     rss = peak_rss_mb(400, nf_fast)
     fig["peak_rss_mb_400"] = rss
-    print(f"peak RSS, fresh process, 400 sleepers each side, {nf_fast} frequencies: {rss:.0f} MB "
-          "(target < 500 MB)")
+    print(
+        f"peak RSS, fresh process, 400 sleepers each side, {nf_fast} frequencies: {rss:.0f} MB "
+        "(target < 500 MB)"
+    )
 
-    print("\n== Bare track, 120 sleepers each side: batched dense support-force solve vs production")
+    print(
+        "\n== Bare track, 120 sleepers each side: batched dense support-force solve vs production"
+    )
     bare = Track(sleepers_each_side=120)
     f_b = f_fast[:200]
     t_dense = best_time(lambda: batched_support_dense(bare, f_b, 0.3), args.repeat) / f_b.size
@@ -114,8 +126,11 @@ def main(argv: list[str] | None = None) -> int:
     u_prod = solve(bare, f_b, 0.3).point_receptance
     err = np.max(np.abs(u_prod / u_dense - 1))
     fig.update(bare_dense_ms=t_dense * 1e3, bare_prod_ms=t_prod * 1e3, bare_ratio=t_dense / t_prod)
-    print(f"batched dense: {t_dense * 1e3:.3f} ms/frequency; production: {t_prod * 1e3:.3f} ms/frequency; "
-          f"ratio {t_dense / t_prod:.0f}x (target >= 50x); max relative difference {err:.1e}")
+    print(
+        f"batched dense: {t_dense * 1e3:.3f} ms/frequency; "
+        f"production: {t_prod * 1e3:.3f} ms/frequency; "
+        f"ratio {t_dense / t_prod:.0f}x (target >= 50x); max relative difference {err:.1e}"
+    )
     print(f"\n(self peak RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB)")
     if args.json:
         print(json.dumps(fig))

@@ -1,1 +1,1 @@
-"""railsweep core: pure numerics of the Liu-Wu-Li (2009) compound track-absorber model (SI units, no I/O)."""
+"""railsweep core: pure numerics of the Liu-Wu-Li (2009) track-absorber model (SI, no I/O)."""

@@ -46,7 +46,7 @@ class CondensedAbsorber:
 
 
 def _bar_quadrature(length: float, stations: np.ndarray, per_interval: int = 6):
-    """Composite Gauss-Legendre nodes/weights on [0, L], split at the stations (kinks of the field)."""
+    """Composite Gauss-Legendre nodes/weights on [0, L], split at the stations (field kinks)."""
     edges = np.unique(np.concatenate([[0.0], stations, [length]]))
     edges = edges[(edges >= 0) & (edges <= length)]
     x, w = leggauss(per_interval)
@@ -83,7 +83,9 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
     f1 = bars.receptance(absorber.bottom, length, w, qz, xs, absorber.model)
     f2 = bars.receptance(absorber.upper, length, w, qz, xs, absorber.model)
     rig = np.stack([bars.mode_shapes(b, length, 2, qz) for b in (absorber.bottom, absorber.upper)])
-    rig_s = np.stack([bars.mode_shapes(b, length, 2, xs) for b in (absorber.bottom, absorber.upper)])
+    rig_s = np.stack(
+        [bars.mode_shapes(b, length, 2, xs) for b in (absorber.bottom, absorber.upper)]
+    )
     field = np.stack([f1, f2])
     # bending part of the field: remove the rigid-body modal part, sum_n W_n(z) W_n(z_j) / (0 - w^2)
     rigid_part = -np.einsum("bnq,bnj->bqj", rig, rig_s)[:, None] / (w**2)[None, :, None, None]
@@ -91,11 +93,22 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
     gram = np.conj(np.swapaxes(field, -1, -2)) @ (field * qw[:, None])
     gram_b = np.conj(np.swapaxes(bend, -1, -2)) @ (bend * qw[:, None])
     return CondensedAbsorber(
-        omega=w, stations=xs, k1=k1, k2=k2, k3=k3, stiffness=stiff,
-        transfer=np.stack([t1, t2], axis=1), quad_z=qz, quad_w=qw, field=field,
-        rigid=rig, rigid_at_stations=rig_s,
+        omega=w,
+        stations=xs,
+        k1=k1,
+        k2=k2,
+        k3=k3,
+        stiffness=stiff,
+        transfer=np.stack([t1, t2], axis=1),
+        quad_z=qz,
+        quad_w=qw,
+        field=field,
+        rigid=rig,
+        rigid_at_stations=rig_s,
         mass_per_length=(absorber.bottom.mass_per_length, absorber.upper.mass_per_length),
-        gram=gram, gram_bending=gram_b)
+        gram=gram,
+        gram_bending=gram_b,
+    )
 
 
 @dataclass(frozen=True)
@@ -133,9 +146,13 @@ def bar_response(ca: CondensedAbsorber, u_rail: np.ndarray) -> BarResponse:
         e_rig.append(w2 * np.sum(np.abs(q) ** 2, axis=(1, 2)) / ca.mass_per_length[b])
         energy.append(w2 * _hermitian_sum(ca.gram[b], p))
         e_bend.append(w2 * _hermitian_sum(ca.gram_bending[b], p))
-    return BarResponse(u_bars=np.stack([u1, u2]), forces=np.stack([f1, f2, f3], axis=-1),
-                       energy=np.stack(energy), energy_rigid=np.stack(e_rig),
-                       energy_bending=np.stack(e_bend))
+    return BarResponse(
+        u_bars=np.stack([u1, u2]),
+        forces=np.stack([f1, f2, f3], axis=-1),
+        energy=np.stack(energy),
+        energy_rigid=np.stack(e_rig),
+        energy_bending=np.stack(e_bend),
+    )
 
 
 def _hermitian_sum(g: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""Free-free Euler-Bernoulli mass-bar: modes (Appendix A, corrected sign), modal and exact receptance.
+"""Free-free Euler-Bernoulli mass-bar: modes (Appendix A, corrected sign), modal and exact
+receptance.
 
 The bar occupies 0 <= z <= L; EI* = EI (1 + i eta). A receptance beta(z, z1) is the displacement (m)
 at z due to a unit harmonic force (N) at z1. Functions are vectorised over angular frequency
@@ -14,7 +15,7 @@ from core.params import Bar
 
 
 def free_free_roots(n_bending: int) -> np.ndarray:
-    """First `n_bending` positive roots k_n L of cos(x) cosh(x) = 1 (4.7300, 7.8532, 10.9956, ...)."""
+    """First `n_bending` positive roots k_n L of cos(x) cosh(x) = 1 (4.7300, 7.8532, ...)."""
     roots = np.empty(n_bending)
     for m in range(n_bending):
         guess = (2 * m + 3) * np.pi / 2
@@ -53,7 +54,7 @@ def mode_shapes(bar: Bar, length: float, n_modes: int, z: np.ndarray) -> np.ndar
         sg, one_minus = sigma(kl)
         for i, (k_l, s, om) in enumerate(zip(kl, sg, one_minus, strict=True)):
             x = k_l * z / length
-            # (1 - sigma) sinh x: sinh would overflow where 1 - sigma underflows; combine in log form
+            # (1 - sigma) sinh x: sinh overflows where 1 - sigma underflows; combine in log form
             big = np.sign(om) * 0.5 * np.exp(np.log(abs(om)) + x) if om != 0 else 0.0
             sinh_part = big - 0.5 * om * np.exp(-x)
             out[2 + i] = norm * (np.exp(-x) + np.cos(x) - s * np.sin(x) + sinh_part)
@@ -77,8 +78,14 @@ def modes_needed(bar: Bar, length: float, omega_max: float, factor: float = 10.0
     return max(12, n_bend + 2)
 
 
-def modal_receptance(bar: Bar, length: float, omega: np.ndarray, z: np.ndarray, z1: np.ndarray,
-                     n_modes: int | None = None) -> np.ndarray:
+def modal_receptance(
+    bar: Bar,
+    length: float,
+    omega: np.ndarray,
+    z: np.ndarray,
+    z1: np.ndarray,
+    n_modes: int | None = None,
+) -> np.ndarray:
     """Receptance by the modal sum (A.9), truncated at `n_modes` (default: omega_n > 10 omega_max).
 
     `n_modes=2` gives exactly the rigid-body (mass-spring) bar.
@@ -93,14 +100,16 @@ def modal_receptance(bar: Bar, length: float, omega: np.ndarray, z: np.ndarray, 
     return np.einsum("ni,nj,fn->fij", wz, wz1, 1.0 / den)
 
 
-def rigid_receptance(bar: Bar, length: float, omega: np.ndarray, z: np.ndarray,
-                     z1: np.ndarray) -> np.ndarray:
+def rigid_receptance(
+    bar: Bar, length: float, omega: np.ndarray, z: np.ndarray, z1: np.ndarray
+) -> np.ndarray:
     """Receptance of the rigid bar (translation and rotation only): the mass-spring model."""
     return modal_receptance(bar, length, omega, z, z1, n_modes=2)
 
 
-def exact_receptance(bar: Bar, length: float, omega: np.ndarray, z: np.ndarray,
-                     z1: np.ndarray) -> np.ndarray:
+def exact_receptance(
+    bar: Bar, length: float, omega: np.ndarray, z: np.ndarray, z1: np.ndarray
+) -> np.ndarray:
     """Closed-form receptance of the damped free-free bar (all modes, no truncation).
 
     Infinite-beam Green's function plus the four free waves exp(-kz), exp(-k(L-z)), exp(-ikz),
@@ -114,6 +123,7 @@ def exact_receptance(bar: Bar, length: float, omega: np.ndarray, z: np.ndarray,
     k = (bar.mass_per_length * w**2 / ei) ** 0.25  # principal root: Re k > 0, Im k < 0
     amp = -1.0 / (4 * ei * k**3)
     kk = k[:, None]
+
     # Green's function derivatives wrt distance d, scaled by k^2 and k^3 (rows scaled alike below).
     def g2(d: np.ndarray) -> np.ndarray:
         return amp[:, None] * (np.exp(-kk * d) - 1j * np.exp(-1j * kk * d))
@@ -135,17 +145,26 @@ def exact_receptance(bar: Bar, length: float, omega: np.ndarray, z: np.ndarray,
     m[:, 3] = np.stack([-e, one, 1j * ei_, -1j * one], axis=-1)  # u'''/k^3 at L
     coef = np.linalg.solve(m, rhs)  # (nf, 4, n1)
     zz = z[None, :, None]
-    psi = np.stack([np.exp(-kk[..., None] * zz), np.exp(-kk[..., None] * (length - zz)),
-                    np.exp(-1j * kk[..., None] * zz), np.exp(-1j * kk[..., None] * (length - zz))],
-                   axis=1)  # (nf, 4, nz, 1)
+    psi = np.stack(
+        [
+            np.exp(-kk[..., None] * zz),
+            np.exp(-kk[..., None] * (length - zz)),
+            np.exp(-1j * kk[..., None] * zz),
+            np.exp(-1j * kk[..., None] * (length - zz)),
+        ],
+        axis=1,
+    )  # (nf, 4, nz, 1)
     hom = np.einsum("fpz,fpj->fzj", psi[..., 0], coef)
     d = np.abs(z[:, None] - z1[None, :])[None]
-    green = amp[:, None, None] * (np.exp(-k[:, None, None] * d) + 1j * np.exp(-1j * k[:, None, None] * d))
+    green = amp[:, None, None] * (
+        np.exp(-k[:, None, None] * d) + 1j * np.exp(-1j * k[:, None, None] * d)
+    )
     return green + hom
 
 
-def receptance(bar: Bar, length: float, omega: np.ndarray, z: np.ndarray, z1: np.ndarray,
-               model: str = "beam") -> np.ndarray:
+def receptance(
+    bar: Bar, length: float, omega: np.ndarray, z: np.ndarray, z1: np.ndarray, model: str = "beam"
+) -> np.ndarray:
     """Bar receptance for the absorber model: 'beam' (exact, all modes) or 'rigid' (modes 1-2)."""
     if model == "beam":
         return exact_receptance(bar, length, omega, z, z1)

@@ -26,9 +26,9 @@ def tiling_pitch(track: Track) -> float:
 def absorber_centres(track: Track) -> np.ndarray:
     """Absorber centres (m), sorted.
 
-    Default (absorber.centres is None): centred on sleepers, one every `tiling_pitch` (for the paper's
-    1.2 m absorber: every even sleeper z = 0, +-2D, ...), out to the outermost support. Explicit
-    centres must keep the bars from overlapping (centres at least one length apart).
+    Default (absorber.centres is None): centred on sleepers, one every `tiling_pitch` (for the
+    paper's 1.2 m absorber: every even sleeper z = 0, +-2D, ...), out to the outermost support.
+    Explicit centres must keep the bars from overlapping (centres at least one length apart).
     """
     ab = track.absorber
     if ab is None:
@@ -41,7 +41,8 @@ def absorber_centres(track: Track) -> np.ndarray:
     if c.size and np.any(np.diff(c) < ab.length * (1 - 1e-9)):
         raise ValueError(
             f"absorber.centres: absorbers of length {ab.length} m overlap; centres must be at "
-            f"least {ab.length} m apart")
+            f"least {ab.length} m apart"
+        )
     return c
 
 
@@ -62,8 +63,9 @@ def force_position(track: Track, z: float | None = None, position: str | None = 
         raise ValueError("excitation: give exactly one of z or position")
     if position is not None:
         if position not in NAMED_POSITIONS:
-            raise ValueError(f"excitation.position must be one of {sorted(NAMED_POSITIONS)}, "
-                             f"got {position!r}")
+            raise ValueError(
+                f"excitation.position must be one of {sorted(NAMED_POSITIONS)}, got {position!r}"
+            )
         return NAMED_POSITIONS[position] * track.sleeper_spacing
     if not math.isfinite(z):
         raise ValueError(f"excitation.z must be finite, got {z!r}")

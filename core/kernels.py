@@ -18,7 +18,12 @@ def _thomas(diag, upper, lower, rhs, out):  # pragma: no cover - compiled
     for f in range(nf):
         a, b, c, d = diag[0, f, 0, 0], diag[0, f, 0, 1], diag[0, f, 1, 0], diag[0, f, 1, 1]
         det = a * d - b * c
-        inv[0, 0, 0], inv[0, 0, 1], inv[0, 1, 0], inv[0, 1, 1] = d / det, -b / det, -c / det, a / det
+        inv[0, 0, 0], inv[0, 0, 1], inv[0, 1, 0], inv[0, 1, 1] = (
+            d / det,
+            -b / det,
+            -c / det,
+            a / det,
+        )
         g[0, 0], g[0, 1] = rhs[0, f, 0], rhs[0, f, 1]
         for i in range(1, n):
             l00, l01 = lower[i - 1, f, 0, 0], lower[i - 1, f, 0, 1]
@@ -49,8 +54,9 @@ def _thomas(diag, upper, lower, rhs, out):  # pragma: no cover - compiled
             out[i, f, 0], out[i, f, 1] = x0, x1
 
 
-def solve_chain(diag: np.ndarray, upper: np.ndarray, lower: np.ndarray,
-                rhs: np.ndarray) -> np.ndarray:
+def solve_chain(
+    diag: np.ndarray, upper: np.ndarray, lower: np.ndarray, rhs: np.ndarray
+) -> np.ndarray:
     """Solve sum of lower[i-1] x[i-1] + diag[i] x[i] + upper[i] x[i+1] = rhs[i] for every frequency.
 
     diag (n, nf, 2, 2); upper, lower (n-1, nf, 2, 2): row i / column i+1 and row i+1 / column i;
@@ -58,10 +64,13 @@ def solve_chain(diag: np.ndarray, upper: np.ndarray, lower: np.ndarray,
     structure (-i K accretive), so every pivot, a Schur complement, is invertible.
     """
     out = np.empty(rhs.shape, dtype=np.complex128)
-    _thomas(np.ascontiguousarray(diag, dtype=np.complex128),
-            np.ascontiguousarray(upper, dtype=np.complex128),
-            np.ascontiguousarray(lower, dtype=np.complex128),
-            np.ascontiguousarray(rhs, dtype=np.complex128), out)
+    _thomas(
+        np.ascontiguousarray(diag, dtype=np.complex128),
+        np.ascontiguousarray(upper, dtype=np.complex128),
+        np.ascontiguousarray(lower, dtype=np.complex128),
+        np.ascontiguousarray(rhs, dtype=np.complex128),
+        out,
+    )
     return out
 
 
@@ -72,7 +81,12 @@ def _energy(dofs, segs, q, out):  # pragma: no cover - compiled
     for f in range(nf):
         acc = 0.0
         for s in segs:
-            d[0], d[1], d[2], d[3] = dofs[s, f, 0], dofs[s, f, 1], dofs[s + 1, f, 0], dofs[s + 1, f, 1]
+            d[0], d[1], d[2], d[3] = (
+                dofs[s, f, 0],
+                dofs[s, f, 1],
+                dofs[s + 1, f, 0],
+                dofs[s + 1, f, 1],
+            )
             for i in range(4):
                 qd = q[f, i, 0] * d[0] + q[f, i, 1] * d[1] + q[f, i, 2] * d[2] + q[f, i, 3] * d[3]
                 acc += (d[i].conjugate() * qd).real
@@ -82,7 +96,12 @@ def _energy(dofs, segs, q, out):  # pragma: no cover - compiled
 def add_quadratic_forms(dofs: np.ndarray, segs: np.ndarray, q: np.ndarray, out: np.ndarray) -> None:
     """out[f] += sum over segments s of d^H q[f] d, d = [dofs[s, f], dofs[s + 1, f]] (u, phi pairs).
 
-    dofs (nnodes, nf, 2) complex, segs (ns,) int (left node of each segment), q (nf, 4, 4), out (nf,).
+    dofs (nnodes, nf, 2) complex, segs (ns,) int (left node of each segment), q (nf, 4, 4),
+    out (nf,).
     """
-    _energy(np.ascontiguousarray(dofs, dtype=np.complex128), np.ascontiguousarray(segs, dtype=np.int64),
-            np.ascontiguousarray(q, dtype=np.complex128), out)
+    _energy(
+        np.ascontiguousarray(dofs, dtype=np.complex128),
+        np.ascontiguousarray(segs, dtype=np.int64),
+        np.ascontiguousarray(q, dtype=np.complex128),
+        out,
+    )

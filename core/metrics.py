@@ -13,23 +13,104 @@ DIP_FACTOR = 2.0
 
 # EN 15461 measurement positions, in sleeper bays from the load.
 EN15461_POSITIONS_BAYS = np.array(
-    [0, 0.25, 0.5, 0.75, 1, 1.25, 1.5, 1.75, 2, 2.25, 2.5, 3, 3.5, 4, 5, 6, 7, 8, 10, 12, 16, 20,
-     24, 30, 36, 42, 48, 54, 66], dtype=float)
+    [
+        0,
+        0.25,
+        0.5,
+        0.75,
+        1,
+        1.25,
+        1.5,
+        1.75,
+        2,
+        2.25,
+        2.5,
+        3,
+        3.5,
+        4,
+        5,
+        6,
+        7,
+        8,
+        10,
+        12,
+        16,
+        20,
+        24,
+        30,
+        36,
+        42,
+        48,
+        54,
+        66,
+    ],
+    dtype=float,
+)
 
 # ISO 3095:2013 minimum vertical decay rate of the reference track (dB/m) by 1/3-octave band (Hz).
-ISO3095_LIMIT = {250: 2.0, 315: 2.0, 400: 6.0, 500: 6.0, 630: 6.0, 800: 2.19, 1000: 0.8,
-                 1250: 0.8, 1600: 0.8, 2000: 0.8, 2500: 0.8, 3150: 0.8, 4000: 0.8, 5000: 0.8}
+ISO3095_LIMIT = {
+    250: 2.0,
+    315: 2.0,
+    400: 6.0,
+    500: 6.0,
+    630: 6.0,
+    800: 2.19,
+    1000: 0.8,
+    1250: 0.8,
+    1600: 0.8,
+    2000: 0.8,
+    2500: 0.8,
+    3150: 0.8,
+    4000: 0.8,
+    5000: 0.8,
+}
 
 VELOCITY_REFERENCE = 1e-9  # m/s (ISO 1683)
 ENERGY_REFERENCE = VELOCITY_REFERENCE**2  # m^3/s^2 (per metre of rail, unit force): dB re 1e-18
 
 NOMINAL_THIRD_OCTAVES = np.array(
-    [10, 12.5, 16, 20, 25, 31.5, 40, 50, 63, 80, 100, 125, 160, 200, 250, 315, 400, 500, 630, 800,
-     1000, 1250, 1600, 2000, 2500, 3150, 4000, 5000, 6300, 8000, 10000, 12500, 16000, 20000])
+    [
+        10,
+        12.5,
+        16,
+        20,
+        25,
+        31.5,
+        40,
+        50,
+        63,
+        80,
+        100,
+        125,
+        160,
+        200,
+        250,
+        315,
+        400,
+        500,
+        630,
+        800,
+        1000,
+        1250,
+        1600,
+        2000,
+        2500,
+        3150,
+        4000,
+        5000,
+        6300,
+        8000,
+        10000,
+        12500,
+        16000,
+        20000,
+    ]
+)
 
 
-def en15461_points(track: Track, z_force: float,
-                   bays: np.ndarray = EN15461_POSITIONS_BAYS) -> np.ndarray:
+def en15461_points(
+    track: Track, z_force: float, bays: np.ndarray = EN15461_POSITIONS_BAYS
+) -> np.ndarray:
     """Distances (m) from the load of the EN 15461 points that lie on the supported track."""
     x = np.asarray(bays, dtype=float) * track.sleeper_spacing
     return x[z_force + x <= track.supported_half_length + 1e-9]
@@ -60,8 +141,9 @@ def en15461_reliability_limit(x: np.ndarray) -> float:
     return 2 * 4.343 / float(np.max(x))
 
 
-def decay_rate_unreliable(u: np.ndarray, x: np.ndarray, dr_en: np.ndarray,
-                          dr5: np.ndarray) -> np.ndarray:
+def decay_rate_unreliable(
+    u: np.ndarray, x: np.ndarray, dr_en: np.ndarray, dr5: np.ndarray
+) -> np.ndarray:
     """Flag frequencies where decay rates lose meaning.
 
     True where the point receptance dips (some measured point moves more than DIP_FACTOR times the
@@ -92,8 +174,7 @@ def exact_third_octave(nominal: np.ndarray) -> np.ndarray:
     return 1000.0 * 10 ** (n / 10)
 
 
-def band_average(frequency_hz: np.ndarray, values: np.ndarray,
-                 centres: np.ndarray) -> np.ndarray:
+def band_average(frequency_hz: np.ndarray, values: np.ndarray, centres: np.ndarray) -> np.ndarray:
     """Mean of `values` over the frequencies inside each one-third-octave band (nan if none).
 
     Bands run from fc 10^-0.05 to fc 10^0.05 around the exact centre fc; `values` (nf, ...) are
@@ -111,5 +192,5 @@ def band_average(frequency_hz: np.ndarray, values: np.ndarray,
 
 
 def noise_reduction_db(energy_without: np.ndarray, energy_with: np.ndarray) -> np.ndarray:
-    """Estimated drop (dB) of rail-radiated noise: rail radiation scales with rail mean-square velocity."""
+    """Estimated drop (dB) of rail-radiated noise (it scales with rail mean-square velocity)."""
     return 10 * np.log10(np.asarray(energy_without) / np.asarray(energy_with))

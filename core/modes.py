@@ -1,4 +1,4 @@
-"""Absorber natural frequencies and mode shapes with the rail held fixed (the paper's Table 1 setup).
+"""Absorber natural frequencies and mode shapes with the rail held fixed (the paper's Table 1).
 
 The two free-free bars are expanded in their own mass-normalised modes (rigid translation, rigid
 rotation, bending 1, 2, ...); the springs K1, K3 to the (fixed) rail and K2 between the bars couple
@@ -41,8 +41,9 @@ def _kind(index: int) -> str:
     return ("translation", "rotation")[index] if index < 2 else f"bending-{index - 1}"
 
 
-def absorber_modes(absorber: Absorber, n_bar_modes: int = 40, max_hz: float | None = None,
-                   nz: int = 121) -> AbsorberModes:
+def absorber_modes(
+    absorber: Absorber, n_bar_modes: int = 40, max_hz: float | None = None, nz: int = 121
+) -> AbsorberModes:
     """Rail-fixed modes of one absorber, from `n_bar_modes` free-free modes per bar.
 
     `absorber.model == 'rigid'` keeps only the rigid-body modes (four modes in all).
@@ -66,17 +67,26 @@ def absorber_modes(absorber: Absorber, n_bar_modes: int = 40, max_hz: float | No
     freq, vec = freq[keep], vec[:, keep]
     frac = np.stack([np.sum(vec[:n] ** 2, axis=0), np.sum(vec[n:] ** 2, axis=0)], axis=1)
     which = np.argmax(frac, axis=1)
-    dominant = [int(np.argmax(np.abs(vec[b * n:(b + 1) * n, i]))) for i, b in enumerate(which)]
+    dominant = [int(np.argmax(np.abs(vec[b * n : (b + 1) * n, i]))) for i, b in enumerate(which)]
     z = np.linspace(0, length, nz)
     shp = [bars.mode_shapes(b, length, n, z) for b in (absorber.bottom, absorber.upper)]
-    shapes = np.stack([np.stack([vec[:n, i] @ shp[0], vec[n:, i] @ shp[1]])
-                       for i in range(freq.size)]) if freq.size else np.zeros((0, 2, nz))
+    shapes = (
+        np.stack([np.stack([vec[:n, i] @ shp[0], vec[n:, i] @ shp[1]]) for i in range(freq.size)])
+        if freq.size
+        else np.zeros((0, 2, nz))
+    )
     return AbsorberModes(
-        frequency_hz=freq, bar=tuple(BAR_NAMES[b] for b in which),
-        kind=tuple(_kind(d) for d in dominant), rigid=np.array([d < 2 for d in dominant]),
-        bar_fraction=frac, z=z, shapes=shapes)
+        frequency_hz=freq,
+        bar=tuple(BAR_NAMES[b] for b in which),
+        kind=tuple(_kind(d) for d in dominant),
+        rigid=np.array([d < 2 for d in dominant]),
+        bar_fraction=frac,
+        z=z,
+        shapes=shapes,
+    )
 
 
 # Table 1 of the paper (ANSYS, 1.2 m absorber, rail fixed), Hz; modes 1 and 5 are rigid-body.
-PAPER_TABLE1_HZ = np.array([247, 342, 472, 656, 697, 734, 881, 887, 1155, 1166, 1507, 1580, 1859,
-                            2106], dtype=float)
+PAPER_TABLE1_HZ = np.array(
+    [247, 342, 472, 656, 697, 734, 881, 887, 1155, 1166, 1507, 1580, 1859, 2106], dtype=float
+)

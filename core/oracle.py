@@ -1,4 +1,4 @@
-"""The naive dense solve of Eq. (22), exactly as printed: the test oracle (tests and benchmarks only).
+"""The naive dense solve of Eq. (22), exactly as printed: the oracle (tests and benchmarks only).
 
 Unknowns: pad forces F_p (N), and per absorber station F_1 (rail-bottom), F_3 (rail-upper),
 F_2 (bottom-upper); one dense system of size N + 3M per frequency built from the receptances alpha
@@ -14,7 +14,9 @@ from core.params import Track
 from core.solver import pad_stiffness
 
 
-def solve_dense(track: Track, frequency_hz, z_force: float = 0.0, z_out=()) -> dict[str, np.ndarray]:
+def solve_dense(
+    track: Track, frequency_hz, z_force: float = 0.0, z_out=()
+) -> dict[str, np.ndarray]:
     """Rail displacement (m/N) at `z_out` and the restoring forces, by Eqs. (18)-(22) and (7).
 
     Returns {"u": (nf, n_out), "u_bottom", "u_upper": (nf, Ma, Mp) at the stations,
@@ -36,13 +38,21 @@ def solve_dense(track: Track, frequency_hz, z_force: float = 0.0, z_out=()) -> d
     zall = np.concatenate([zp, zm])
     for i, wi in enumerate(w):
         wv = timoshenko.rail_waves(rail, np.array([wi]))
-        alpha = lambda a, b: timoshenko.receptance_from_waves(wv, a[:, None] - b[None, :])[0]  # noqa: E731
+
+        def alpha(a: np.ndarray, b: np.ndarray, wv=wv) -> np.ndarray:
+            return timoshenko.receptance_from_waves(wv, a[:, None] - b[None, :])[0]
+
         a_all = alpha(zall, zall)  # rail receptance between every pad/station pair
         kd = pad_stiffness(track.support, wi)
         size = n + 3 * m
         a = np.zeros((size, size), complex)
         b = np.zeros(size, complex)
-        p, s1, s3, s2 = slice(0, n), slice(n, n + m), slice(n + m, n + 2 * m), slice(n + 2 * m, size)
+        p, s1, s3, s2 = (
+            slice(0, n),
+            slice(n, n + m),
+            slice(n + m, n + 2 * m),
+            slice(n + 2 * m, size),
+        )
         rhs_rail = alpha(zall, np.array([z_force]))[:, 0]
         # Eq. (18): pads
         a[p, p] = a_all[:n, :n] + np.eye(n) / kd
@@ -77,8 +87,11 @@ def solve_dense(track: Track, frequency_hz, z_force: float = 0.0, z_out=()) -> d
         x = np.linalg.solve(a, b)
         fp, f1, f3, f2 = x[p], x[s1], x[s3], x[s2]
         # Eq. (7): rail displacement at the output points
-        out["u"][i] = (alpha(zo, np.array([z_force]))[:, 0] - alpha(zo, zp) @ fp
-                       - (alpha(zo, zm) @ (f1 + f3) if m else 0))
+        out["u"][i] = (
+            alpha(zo, np.array([z_force]))[:, 0]
+            - alpha(zo, zp) @ fp
+            - (alpha(zo, zm) @ (f1 + f3) if m else 0)
+        )
         out["pad_forces"][i] = fp
         if m:
             out["f1"][i], out["f2"][i], out["f3"][i] = (v.reshape(ma, mp) for v in (f1, f2, f3))

@@ -1,8 +1,8 @@
 """Physical parameters of the track and absorber (SI units); the paper's values are the defaults.
 
 These frozen dataclasses are the single source of truth for every default value: `schemas/` reads
-its defaults from here. Each class validates itself on construction and raises `ValueError` naming the
-offending parameter.
+its defaults from here. Each class validates itself on construction and raises `ValueError`
+naming the offending parameter.
 """
 
 from __future__ import annotations
@@ -40,8 +40,14 @@ class Rail:
     second_moment: float = 30.55e-6  # m^4
 
     def __post_init__(self) -> None:
-        for name in ("youngs_modulus", "shear_modulus", "shear_coefficient", "density", "area",
-                     "second_moment"):
+        for name in (
+            "youngs_modulus",
+            "shear_modulus",
+            "shear_coefficient",
+            "density",
+            "area",
+            "second_moment",
+        ):
             _positive(f"rail.{name}", getattr(self, name))
         _non_negative("rail.loss_factor", self.loss_factor)
 
@@ -77,9 +83,16 @@ class Bar:
         _non_negative("bar.loss_factor", self.loss_factor)
 
     @classmethod
-    def from_section(cls, width: float, height: float, *, youngs_modulus: float = STEEL_YOUNGS_MODULUS,
-                     density: float = STEEL_DENSITY, loss_factor: float = 0.01,
-                     sides: int = 2) -> Bar:
+    def from_section(
+        cls,
+        width: float,
+        height: float,
+        *,
+        youngs_modulus: float = STEEL_YOUNGS_MODULUS,
+        density: float = STEEL_DENSITY,
+        loss_factor: float = 0.01,
+        sides: int = 2,
+    ) -> Bar:
         """Bar from a rectangular cross-section (m) on each of `sides` sides of the rail web.
 
         Table 2 of the paper lists one side; the model's EI and rho*A cover both (sides=2).
@@ -89,8 +102,11 @@ class Bar:
         if sides not in (1, 2):
             raise ValueError(f"bar.sides must be 1 or 2, got {sides!r}")
         second_moment = width * height**3 / 12.0
-        return cls(bending_stiffness=sides * youngs_modulus * second_moment,
-                   mass_per_length=sides * density * width * height, loss_factor=loss_factor)
+        return cls(
+            bending_stiffness=sides * youngs_modulus * second_moment,
+            mass_per_length=sides * density * width * height,
+            loss_factor=loss_factor,
+        )
 
 
 def _default_bottom() -> Bar:
@@ -135,15 +151,18 @@ class Absorber:
         _non_negative("absorber.loss_factor", self.loss_factor)
         if self.stations is None and self.length / self.station_spacing > 10_000:
             raise ValueError(
-                f"absorber.station_spacing: {self.station_spacing} m on a {self.length} m bar gives "
-                "more than 10000 stations")
+                f"absorber.station_spacing: {self.station_spacing} m on a {self.length} m bar "
+                "gives "
+                "more than 10000 stations"
+            )
         n = self.n_stations
         if n < 1:
             raise ValueError(f"absorber.stations must be at least 1, got {n}")
         if (n - 1) * self.station_spacing > self.length * (1 + 1e-12):
             raise ValueError(
                 f"absorber.stations: {n} stations spaced {self.station_spacing} m span "
-                f"{(n - 1) * self.station_spacing:.4g} m, more than the bar length {self.length} m")
+                f"{(n - 1) * self.station_spacing:.4g} m, more than the bar length {self.length} m"
+            )
         if self.centres is not None:
             object.__setattr__(self, "centres", tuple(float(c) for c in self.centres))
             for c in self.centres:
@@ -169,7 +188,7 @@ class Absorber:
 
 @dataclass(frozen=True)
 class Track:
-    """Half a track: rail on 2*sleepers_each_side+1 discrete supports at z = n D, optional absorbers."""
+    """Half a track: rail on 2 Ns + 1 discrete supports at z = n D (Ns each side), absorbers."""
 
     rail: Rail = field(default_factory=Rail)
     support: Support = field(default_factory=Support)
@@ -180,7 +199,8 @@ class Track:
     def __post_init__(self) -> None:
         if not isinstance(self.sleepers_each_side, int) or self.sleepers_each_side < 1:
             raise ValueError(
-                f"track.sleepers_each_side must be an integer >= 1, got {self.sleepers_each_side!r}")
+                f"track.sleepers_each_side must be an integer >= 1, got {self.sleepers_each_side!r}"
+            )
         _positive("track.sleeper_spacing", self.sleeper_spacing)
 
     @property

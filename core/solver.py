@@ -2,9 +2,9 @@
 
 The rail is cut at supports that lie outside every absorber's station span (and between absorbers
 where no support does). Each cell between two cuts is assembled from exact segment dynamic
-stiffnesses, pads and condensed absorbers, then condensed onto its two end nodes; identical cells (the
-periodic track) are condensed once per frequency. The cut nodes form a block-tridiagonal chain with
-semi-infinite rail at both ends, solved by block Thomas elimination (`core.kernels`). Every
+stiffnesses, pads and condensed absorbers, then condensed onto its two end nodes; identical cells
+(the periodic track) are condensed once per frequency. The cut nodes form a block-tridiagonal chain
+with semi-infinite rail at both ends, solved by block Thomas elimination (`core.kernels`). Every
 formula agrees with the naive Eq. (22) solve in `core.oracle` to round-off (tested).
 """
 
@@ -22,9 +22,9 @@ from core.params import Support, Track
 
 _KEY = 1e9  # positions are merged on a 1 nm grid
 # Frequencies solved together. Results are grouping-dependent in the last bits (batched kernels), so
-# callers that split a sweep (the coordinator's chunks) use multiples of BLOCK to stay bitwise equal.
-# Long tracks use a smaller power-of-two block (it divides BLOCK, so the same alignment holds) to keep
-# the working set near BLOCK_NODE_FREQUENCIES node-frequencies.
+# callers that split a sweep (the coordinator's chunks) use multiples of BLOCK to stay bitwise
+# equal. Long tracks use a smaller power-of-two block (it divides BLOCK, so the same alignment
+# holds) to keep the working set near BLOCK_NODE_FREQUENCIES node-frequencies.
 BLOCK = 256
 BLOCK_NODE_FREQUENCIES = 1 << 19
 
@@ -39,7 +39,7 @@ def pad_stiffness(support: Support, omega: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Response:
-    """Track response to a unit force (1 N) at `z_force`; frequency axis first. See docs/contracts.md."""
+    """Track response to a unit force (1 N) at `z_force`; frequency axis first (see contracts)."""
 
     frequency_hz: np.ndarray
     z_force: float
@@ -135,8 +135,11 @@ class _Layout:
         self.nodes = [nodes[k] for k in keys]
         self.index = {k: i for i, k in enumerate(keys)}
         tol = 1e-9
-        cuts = {self.index[int(round(z * _KEY))] for z in cand
-                if not any(lo + tol < z < hi - tol for lo, hi in spans)}
+        cuts = {
+            self.index[int(round(z * _KEY))]
+            for z in cand
+            if not any(lo + tol < z < hi - tol for lo, hi in spans)
+        }
         cuts |= {0, len(keys) - 1}
         self.cuts = np.array(sorted(cuts))
         self.force_node = self.idx(z_force)
@@ -153,23 +156,29 @@ class _Layout:
             absorbers = [h for h in range(len(spans)) if home[h] == c]
             slot = {h: s for s, h in enumerate(absorbers)}
             sig = tuple(
-                (int(round((self.z[i] - z0) * _KEY)),
-                 self.nodes[i].pad and a < i < b,
-                 tuple((slot[h], j) for h, j in (self.nodes[i].stations or []) if h in slot),
-                 i == self.force_node and a < i < b)
-                for i in local)
+                (
+                    int(round((self.z[i] - z0) * _KEY)),
+                    self.nodes[i].pad and a < i < b,
+                    tuple((slot[h], j) for h, j in (self.nodes[i].stations or []) if h in slot),
+                    i == self.force_node and a < i < b,
+                )
+                for i in local
+            )
             self.groups[sig].append(c)
             self.cell_absorbers.append(absorbers)
 
         # frequency-independent index arrays used by every frequency block
         self.cut_pads = np.array([self.nodes[gi].pad for gi in self.cuts])
-        self.station_idx = np.array([[self.idx(z) for z in row] for row in self.stations], dtype=int)
+        self.station_idx = np.array(
+            [[self.idx(z) for z in row] for row in self.stations], dtype=int
+        )
         self.support_idx = np.array([self.idx(z) for z in self.supports])
         half = track.supported_half_length
         inside = (self.z[:-1] >= -half - 1e-9) & (self.z[1:] <= half + 1e-9)
         lengths = np.diff(np.array(keys, dtype=np.int64))
-        self.segments_by_length = {int(lk): np.nonzero(inside & (lengths == lk))[0]
-                                   for lk in np.unique(lengths[inside])}
+        self.segments_by_length = {
+            int(lk): np.nonzero(inside & (lengths == lk))[0] for lk in np.unique(lengths[inside])
+        }
 
     def idx(self, z: float) -> int:
         return self.index[int(round(z * _KEY))]
@@ -195,8 +204,15 @@ def _validate(frequency_hz: np.ndarray, transfer_z: np.ndarray, z_force: float) 
         raise ValueError(f"z_force must be finite, got {z_force!r}")
 
 
-def solve(track: Track, frequency_hz, z_force: float = 0.0, transfer_z=(), *,
-          forces: bool = False, block: int = BLOCK) -> Response:
+def solve(
+    track: Track,
+    frequency_hz,
+    z_force: float = 0.0,
+    transfer_z=(),
+    *,
+    forces: bool = False,
+    block: int = BLOCK,
+) -> Response:
     """Response of the track to a unit vertical force at `z_force` (m), per frequency (Hz).
 
     transfer_z: rail positions (m) for transfer receptances. forces: also return pad and absorber
@@ -212,8 +228,10 @@ def solve(track: Track, frequency_hz, z_force: float = 0.0, transfer_z=(), *,
     if block == BLOCK:
         while block > 16 and block * layout.z.size > BLOCK_NODE_FREQUENCIES:
             block //= 2
-    parts = [_solve_block(layout, f[i:i + block], tz, en_z, dr5_z, forces)
-             for i in range(0, f.size, block)]
+    parts = [
+        _solve_block(layout, f[i : i + block], tz, en_z, dr5_z, forces)
+        for i in range(0, f.size, block)
+    ]
     return parts[0] if len(parts) == 1 else Response.concatenate(parts)
 
 
@@ -300,6 +318,7 @@ def _solve_block(lay: _Layout, f: np.ndarray, tz, en_z, dr5_z, forces: bool) -> 
         di = di.reshape(len(cells), nf, nn - 2, 2)
         for a in range(nn - 2):
             dofs[g0 + 1 + a] = di[:, :, a]
+
     def u_at(idx) -> np.ndarray:  # rail displacement (nf, ...) at global node indices
         return np.moveaxis(dofs[idx, :, 0], -1, 0) if np.ndim(idx) else dofs[idx, :, 0]
 
@@ -312,8 +331,9 @@ def _solve_block(lay: _Layout, f: np.ndarray, tz, en_z, dr5_z, forces: bool) -> 
 
     energy_rail = np.zeros(nf)
     for lk, segs in lay.segments_by_length.items():
-        kernels.add_quadratic_forms(dofs, segs, timoshenko.segment_energy_form(wv, lk / _KEY),
-                                    energy_rail)
+        kernels.add_quadratic_forms(
+            dofs, segs, timoshenko.segment_energy_form(wv, lk / _KEY), energy_rail
+        )
     energy_rail *= w**2
     if ca is not None:
         br = absorber_mod.bar_response(ca, u_at(lay.station_idx))
@@ -324,12 +344,24 @@ def _solve_block(lay: _Layout, f: np.ndarray, tz, en_z, dr5_z, forces: bool) -> 
         spring = None
     pad_f = kd[:, None] * u_at(lay.support_idx) if forces else None
     return Response(
-        frequency_hz=f, z_force=float(lay.z[lay.force_node]), transfer_z=tz,
-        point_receptance=u0, transfer_receptance=ut, decay_rate_5span=dr5,
-        decay_rate_en15461=dr_en, decay_rate_unreliable=unreliable, energy_rail=energy_rail,
-        energy_bottom=e[0], energy_upper=e[1], energy_bottom_rigid=er[0],
-        energy_bottom_bending=eb[0], energy_upper_rigid=er[1], energy_upper_bending=eb[1],
-        pad_forces=pad_f, spring_forces=spring)
+        frequency_hz=f,
+        z_force=float(lay.z[lay.force_node]),
+        transfer_z=tz,
+        point_receptance=u0,
+        transfer_receptance=ut,
+        decay_rate_5span=dr5,
+        decay_rate_en15461=dr_en,
+        decay_rate_unreliable=unreliable,
+        energy_rail=energy_rail,
+        energy_bottom=e[0],
+        energy_upper=e[1],
+        energy_bottom_rigid=er[0],
+        energy_bottom_bending=eb[0],
+        energy_upper_rigid=er[1],
+        energy_upper_bending=eb[1],
+        pad_forces=pad_f,
+        spring_forces=spring,
+    )
 
 
 @dataclass(frozen=True)
@@ -358,8 +390,9 @@ class AbsorberField:
         return self.upper - self.upper_rigid
 
 
-def absorber_field(track: Track, frequency_hz, z_force: float = 0.0, absorber: int | None = None,
-                   nz: int = 49) -> AbsorberField:
+def absorber_field(
+    track: Track, frequency_hz, z_force: float = 0.0, absorber: int | None = None, nz: int = 49
+) -> AbsorberField:
     """Bars' displacement along one absorber (default: the one nearest the load), per frequency."""
     from core import bars
 
@@ -387,5 +420,12 @@ def absorber_field(track: Track, frequency_hz, z_force: float = 0.0, absorber: i
         shapes = bars.mode_shapes(bar, ab.length, 2, np.concatenate([z, xs]))
         q = -(p @ shapes[:, nz:].T) / w2[:, None]  # rigid modal coordinates
         out.append((total, q @ shapes[:, :nz]))
-    return AbsorberField(frequency_hz=f, centre=float(centres[h]), z=z, bottom=out[0][0],
-                         upper=out[1][0], bottom_rigid=out[0][1], upper_rigid=out[1][1])
+    return AbsorberField(
+        frequency_hz=f,
+        centre=float(centres[h]),
+        z=z,
+        bottom=out[0][0],
+        upper=out[1][0],
+        bottom_rigid=out[0][1],
+        upper_rigid=out[1][1],
+    )

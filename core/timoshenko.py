@@ -102,10 +102,13 @@ def segment_basis(wv: RailWaves, length: float) -> tuple[np.ndarray, np.ndarray]
     qb, mb = _end_forces(wv, lam, -r)  # right-decaying: s = +lam, rotation -r
     for j in range(2):
         h[:, :, j] = np.stack([np.ones(nf), r[:, j], e[:, j], r[:, j] * e[:, j]], axis=-1)
-        p[:, :, j] = np.stack([-qa[:, j], -ma[:, j], qa[:, j] * e[:, j], ma[:, j] * e[:, j]], axis=-1)
+        p[:, :, j] = np.stack(
+            [-qa[:, j], -ma[:, j], qa[:, j] * e[:, j], ma[:, j] * e[:, j]], axis=-1
+        )
         h[:, :, 2 + j] = np.stack([e[:, j], -r[:, j] * e[:, j], np.ones(nf), -r[:, j]], axis=-1)
-        p[:, :, 2 + j] = np.stack([-qb[:, j] * e[:, j], -mb[:, j] * e[:, j], qb[:, j], mb[:, j]],
-                                  axis=-1)
+        p[:, :, 2 + j] = np.stack(
+            [-qb[:, j] * e[:, j], -mb[:, j] * e[:, j], qb[:, j], mb[:, j]], axis=-1
+        )
     return h, p
 
 
@@ -161,6 +164,7 @@ def segment_energy_form(wv: RailWaves, length: float) -> np.ndarray:
     tau = np.conj(t)[:, :, None] + t[:, None, :]
     small = np.abs(sig * length) < 1e-8
     sig_safe = np.where(small, 1.0, sig)
-    integ = np.where(small, length * np.exp(tau),
-                     (np.exp(sig_safe * length + tau) - np.exp(tau)) / sig_safe)
+    integ = np.where(
+        small, length * np.exp(tau), (np.exp(sig_safe * length + tau) - np.exp(tau)) / sig_safe
+    )
     return np.conj(np.swapaxes(hinv, 1, 2)) @ integ @ hinv

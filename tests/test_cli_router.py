@@ -6,9 +6,12 @@ import sys
 
 
 def test_railsweep_router_announces_its_endpoint_and_stops_on_sigterm():
-    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "router", "--listen",
-                             "tcp/127.0.0.1:0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "services.cli", "router", "--listen", "tcp/127.0.0.1:0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = proc.stdout.readline()
         assert "listening on tcp/127.0.0.1:" in line

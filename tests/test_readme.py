@@ -31,7 +31,7 @@ def test_readme_example_study_exists():
 
 
 def test_readme_first_command_runs_the_main_job(tmp_path):
-    """`railsweep run examples/fig3.json --out out`, on an ephemeral router port and a scratch dir."""
+    """`railsweep run examples/fig3.json --out out`, on an ephemeral router port, scratch dir."""
     import json
     import os
     import shlex
@@ -45,8 +45,12 @@ def test_readme_first_command_runs_the_main_job(tmp_path):
     argv = shlex.split(run)
     argv[argv.index("--out") + 1] = str(tmp_path / "out")
     argv[2] = str(ROOT / argv[2])
-    env = dict(os.environ, RAILSWEEP_LISTEN=f"tcp/127.0.0.1:{port}", RAILSWEEP_WORKERS="2",
-               RAILSWEEP_ARCHIVE=str(tmp_path / "archive"))
+    env = dict(
+        os.environ,
+        RAILSWEEP_LISTEN=f"tcp/127.0.0.1:{port}",
+        RAILSWEEP_WORKERS="2",
+        RAILSWEEP_ARCHIVE=str(tmp_path / "archive"),
+    )
     done = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     out = tmp_path / "out"

@@ -52,8 +52,10 @@ def test_modal_sum_converges_to_exact_receptance(f_hz):
     w = np.array([2 * np.pi * f_hz])
     z = np.array([0.075, 0.5, 1.125])
     exact = bars.exact_receptance(BOTTOM, L, w, z, z)
-    errors = [np.abs(bars.modal_receptance(BOTTOM, L, w, z, z, n) - exact).max() / np.abs(exact).max()
-              for n in (10, 40, 160, 640)]
+    errors = [
+        np.abs(bars.modal_receptance(BOTTOM, L, w, z, z, n) - exact).max() / np.abs(exact).max()
+        for n in (10, 40, 160, 640)
+    ]
     assert errors[0] > errors[1] > errors[2] > errors[3]
     assert errors[3] < 1e-6
 

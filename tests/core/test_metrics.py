@@ -34,4 +34,6 @@ def test_third_octave_bands_and_average():
 
 def test_levels_and_noise_reduction():
     assert_allclose(metrics.level_db(np.array([1e-18, 1e-16])), [0.0, 20.0])
-    assert_allclose(metrics.noise_reduction_db(np.array([4.0]), np.array([1.0])), [6.0206], rtol=1e-4)
+    assert_allclose(
+        metrics.noise_reduction_db(np.array([4.0]), np.array([1.0])), [6.0206], rtol=1e-4
+    )

@@ -16,10 +16,31 @@ def finite_element_frequencies(ab: Absorber, n_el: int = 96) -> np.ndarray:
     ndof = 2 * nodes
 
     def bar_matrices(ei, m):
-        k = ei / le**3 * np.array([[12, 6 * le, -12, 6 * le], [6 * le, 4 * le**2, -6 * le, 2 * le**2],
-                                   [-12, -6 * le, 12, -6 * le], [6 * le, 2 * le**2, -6 * le, 4 * le**2]])
-        mm = m * le / 420 * np.array([[156, 22 * le, 54, -13 * le], [22 * le, 4 * le**2, 13 * le, -3 * le**2],
-                                      [54, 13 * le, 156, -22 * le], [-13 * le, -3 * le**2, -22 * le, 4 * le**2]])
+        k = (
+            ei
+            / le**3
+            * np.array(
+                [
+                    [12, 6 * le, -12, 6 * le],
+                    [6 * le, 4 * le**2, -6 * le, 2 * le**2],
+                    [-12, -6 * le, 12, -6 * le],
+                    [6 * le, 2 * le**2, -6 * le, 4 * le**2],
+                ]
+            )
+        )
+        mm = (
+            m
+            * le
+            / 420
+            * np.array(
+                [
+                    [156, 22 * le, 54, -13 * le],
+                    [22 * le, 4 * le**2, 13 * le, -3 * le**2],
+                    [54, 13 * le, 156, -22 * le],
+                    [-13 * le, -3 * le**2, -22 * le, 4 * le**2],
+                ]
+            )
+        )
         kg, mg = np.zeros((ndof, ndof)), np.zeros((ndof, ndof))
         for e in range(n_el):
             s = slice(2 * e, 2 * e + 4)
@@ -59,8 +80,16 @@ def test_table1_rigid_body_bounce_modes_within_5_percent(capsys):
         for f in PAPER_TABLE1_HZ:
             i = int(np.argmin(np.abs(m.frequency_hz - f)))
             print(f"  {f:6.0f} Hz  ->  {m.frequency_hz[i]:7.1f} Hz  {m.bar[i]:6s} {m.kind[i]}")
-    upper = [i for i, (b, k) in enumerate(zip(m.bar, m.kind)) if (b, k) == ("upper", "translation")]
-    bottom = [i for i, (b, k) in enumerate(zip(m.bar, m.kind)) if (b, k) == ("bottom", "translation")]
+    upper = [
+        i
+        for i, (b, k) in enumerate(zip(m.bar, m.kind, strict=True))
+        if (b, k) == ("upper", "translation")
+    ]
+    bottom = [
+        i
+        for i, (b, k) in enumerate(zip(m.bar, m.kind, strict=True))
+        if (b, k) == ("bottom", "translation")
+    ]
     assert len(upper) == 1 and len(bottom) == 1
     assert abs(m.frequency_hz[upper[0]] / 247 - 1) < 0.05
     assert abs(m.frequency_hz[bottom[0]] / 697 - 1) < 0.05

@@ -18,10 +18,18 @@ MIDSPAN, SLEEPER = 0.3, 0.0
 
 @pytest.fixture(scope="module")
 def runs():
-    cases = {"bare": None, "beam": Absorber(), "rigid": Absorber(model="rigid"),
-             "0.6 m": Absorber(length=0.6), "2.4 m": Absorber(length=2.4)}
-    return {(name, z): solve(Track(absorber=ab), F, z) for name, ab in cases.items()
-            for z in (MIDSPAN, SLEEPER)}
+    cases = {
+        "bare": None,
+        "beam": Absorber(),
+        "rigid": Absorber(model="rigid"),
+        "0.6 m": Absorber(length=0.6),
+        "2.4 m": Absorber(length=2.4),
+    }
+    return {
+        (name, z): solve(Track(absorber=ab), F, z)
+        for name, ab in cases.items()
+        for z in (MIDSPAN, SLEEPER)
+    }
 
 
 def band(lo, hi):
@@ -33,8 +41,11 @@ def peak_frequency(values, lo, hi):
     return F[s][np.argmax(values[s])]
 
 
-@pytest.mark.parametrize(("lo", "hi", "expected"), [(50, 150, 80), (300, 800, 500), (800, 1300, 1100)],
-                         ids=["ballast", "pad", "pinned-pinned"])
+@pytest.mark.parametrize(
+    ("lo", "hi", "expected"),
+    [(50, 150, 80), (300, 800, 500), (800, 1300, 1100)],
+    ids=["ballast", "pad", "pinned-pinned"],
+)
 def test_bare_track_resonances_near_80_500_1100_hz(runs, lo, hi, expected):
     f_peak = peak_frequency(np.abs(runs["bare", MIDSPAN].point_receptance), lo, hi)
     assert abs(f_peak / expected - 1) < 0.12
@@ -68,7 +79,9 @@ def test_absorber_raises_decay_rate_and_cuts_rail_energy_over_600_1100_hz(runs, 
     for key in ("decay_rate_5span", "decay_rate_en15461"):
         ratio = getattr(runs["beam", z], key)[s].mean() / getattr(runs["bare", z], key)[s].mean()
         assert ratio > 2.5, key  # 3.4-4.7x computed
-    drop = 10 * np.log10(runs["bare", z].energy_rail[s].sum() / runs["beam", z].energy_rail[s].sum())
+    drop = 10 * np.log10(
+        runs["bare", z].energy_rail[s].sum() / runs["beam", z].energy_rail[s].sum()
+    )
     assert drop > 4.0  # 6.4 (sleeper) and 8.0 dB (midspan) computed
 
 
@@ -114,9 +127,12 @@ def test_length_and_bar_model_barely_change_decay_and_rail_energy(runs, case, z)
 
 
 TABLE2 = {  # width x height (m) per side of the web: bottom, upper
-    1: ((0.033, 0.027), (0.03, 0.0127)), 2: ((0.03, 0.03), (0.03, 0.0127)),
-    3: ((0.0225, 0.04), (0.03, 0.0127)), 4: ((0.03, 0.03), (0.033, 0.012)),
-    5: ((0.03, 0.03), (0.03, 0.0127)), 6: ((0.03, 0.03), (0.017, 0.023)),
+    1: ((0.033, 0.027), (0.03, 0.0127)),
+    2: ((0.03, 0.03), (0.03, 0.0127)),
+    3: ((0.0225, 0.04), (0.03, 0.0127)),
+    4: ((0.03, 0.03), (0.033, 0.012)),
+    5: ((0.03, 0.03), (0.03, 0.0127)),
+    6: ((0.03, 0.03), (0.017, 0.023)),
 }
 
 
@@ -125,7 +141,9 @@ def test_cross_section_barely_changes_decay_and_rail_energy():
     base = Absorber()
     results = []
     for bottom, upper in TABLE2.values():
-        ab = dataclasses.replace(base, bottom=Bar.from_section(*bottom), upper=Bar.from_section(*upper))
+        ab = dataclasses.replace(
+            base, bottom=Bar.from_section(*bottom), upper=Bar.from_section(*upper)
+        )
         results.append(solve(Track(absorber=ab), f, MIDSPAN))
     energy = np.array([10 * np.log10(r.energy_rail) for r in results])
     dr = np.array([r.decay_rate_5span for r in results])

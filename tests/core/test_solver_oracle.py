@@ -16,8 +16,9 @@ ABSORBERS = {
     "rigid": Absorber(model="rigid"),
     "short-beam": Absorber(length=0.6),
     "long-beam": Absorber(length=2.4),
-    "explicit-centres": Absorber(centres=(-1.9, 0.13, 1.4), stations=5, station_spacing=0.2,
-                                 bottom=Bar(4e4, 12.0, 0.02)),
+    "explicit-centres": Absorber(
+        centres=(-1.9, 0.13, 1.4), stations=5, station_spacing=0.2, bottom=Bar(4e4, 12.0, 0.02)
+    ),
 }
 
 

@@ -37,7 +37,8 @@ def test_very_stiff_bars_converge_to_rigid_model():
     stiff = dataclasses.replace(
         base,
         bottom=Bar(base.bottom.bending_stiffness * 1e6, base.bottom.mass_per_length),
-        upper=Bar(base.upper.bending_stiffness * 1e6, base.upper.mass_per_length))
+        upper=Bar(base.upper.bending_stiffness * 1e6, base.upper.mass_per_length),
+    )
     rigid = dataclasses.replace(base, model="rigid")
     a = solve(small_track(stiff), F, 0.3)
     b = solve(small_track(rigid), F, 0.3)

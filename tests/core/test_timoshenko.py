@@ -11,7 +11,7 @@ RAIL = Rail()
 
 
 def wavenumber_receptance(rail: Rail, omega: float, dz: np.ndarray) -> np.ndarray:
-    """Inverse Fourier transform, done numerically, of the wavenumber-domain solution of Eqs. (1-2)."""
+    """Numerical inverse Fourier transform of the wavenumber-domain solution of Eqs. (1-2)."""
     e = rail.youngs_modulus * (1 + 1j * rail.loss_factor)
     g = rail.shear_modulus * (1 + 1j * rail.loss_factor)
     a = rail.shear_coefficient * g * rail.area
@@ -26,8 +26,12 @@ def wavenumber_receptance(rail: Rail, omega: float, dz: np.ndarray) -> np.ndarra
     q = 1.0
     rest = num / det - 1 / (a * (xi**2 + q**2))
     dxi = xi[1] - xi[0]
-    return np.array([np.sum(rest * np.cos(xi * d)) * dxi / (2 * np.pi) + np.exp(-q * abs(d)) / (2 * q * a)
-                     for d in dz])
+    return np.array(
+        [
+            np.sum(rest * np.cos(xi * d)) * dxi / (2 * np.pi) + np.exp(-q * abs(d)) / (2 * q * a)
+            for d in dz
+        ]
+    )
 
 
 @pytest.mark.parametrize("f_hz", [100.0, 800.0, 2500.0])
@@ -53,8 +57,9 @@ def test_receptance_tends_to_euler_bernoulli_at_low_frequency():
 def test_receptance_is_symmetric_in_distance():
     w = 2 * np.pi * np.array([300.0, 1700.0])
     dz = np.array([0.2, 0.9, 2.4])
-    assert_allclose(timoshenko.receptance(RAIL, w, dz), timoshenko.receptance(RAIL, w, -dz),
-                    rtol=0, atol=0)
+    assert_allclose(
+        timoshenko.receptance(RAIL, w, dz), timoshenko.receptance(RAIL, w, -dz), rtol=0, atol=0
+    )
 
 
 def test_both_waves_decay_with_damping():
