@@ -518,7 +518,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--publish", action="store_true",
                    help="re-publish the chunk results on the zenoh results keys")
     p.add_argument("--speed", type=float, default=None,
-                   help="pace of --publish relative to the original (default 1: original pace; inf: back to back)")
+                   help="pace of --publish relative to the original (default 1: original pace; "
+                        "inf: back to back)")
     _add_bus_flags(p, connect=True, workers=False, chunks=False)
     p.set_defaults(func=cmd_replay)
 

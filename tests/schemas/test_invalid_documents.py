@@ -188,7 +188,8 @@ JSON = st.recursive(
     lambda children: st.lists(children, max_size=4)
     | st.dictionaries(st.sampled_from(["values", "start", "stop", "count", "z", "position",
                                        "model", "length", "bottom", "width", "absorber",
-                                       "absorber.length", "name", "third_octave"]) | st.text(max_size=4),
+                                       "absorber.length", "name", "third_octave"])
+                      | st.text(max_size=4),
                       children, max_size=4),
     max_leaves=12)
 GROUPS = ["name", "rail", "pad", "sleeper", "ballast", "track", "absorber", "excitation",
