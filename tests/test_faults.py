@@ -17,6 +17,7 @@ import re
 import signal
 import threading
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -118,38 +119,80 @@ def _chunks_done(rig: Rig, study_id: str, at_least: int) -> None:
     poll_until(reached, 60, f"{at_least} chunks of {study_id} done")
 
 
+@contextmanager
+def frozen(procs: list[Proc]) -> Iterator[None]:
+    """SIGSTOP `procs` for the block (shorter than zenoh's 10 s link lease), SIGCONT after.
+
+    Warm chunks take tenths of a second: freezing the workers is what makes "mid-study" and
+    "while holding a chunk" certain at the moment the fault lands.
+    """
+    for p in procs:
+        os.kill(p.pid, signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        for p in procs:
+            if p.running():
+                os.kill(p.pid, signal.SIGCONT)
+
+
+def _long_study(name: str) -> dict[str, Any]:
+    """16 chunks of a few tenths of a second each: seconds of work for two workers."""
+    doc = study_doc(name, chunks_per_variant=8, sleepers=120)
+    doc["variants"] = [{"name": f"{m} m absorber", "absorber": {"model": "beam", "length": m}}
+                       for m in (1.0, 1.2)]
+    return doc
+
+
+def _held_by(rig: Rig, worker_id: str) -> list[str]:
+    with rig.api.http() as http:
+        data = http.get("/v1/workers").json()["data"]
+    return next(w["chunks_held"] for w in data if w["id"] == worker_id)
+
+
 def test_worker_sigkilled_while_holding_a_chunk(whole: Rig) -> None:
     doc = study_doc("worker killed", chunks_per_variant=3)
     accepted = whole.submit(doc)
-    holder, chunk = next(iter(wait_held(whole.api).items()))
+    holder = next(iter(wait_held(whole.api)))
     victim = whole.worker_by_pid(worker_pid(holder))
-    victim.kill()
+    with frozen([victim]):
+        held = _held_by(whole, holder)  # it cannot finish them now
+        victim.kill()
     assert victim.popen.returncode == -signal.SIGKILL
     whole.check_done(doc, accepted)
     log = whole.api.proc.log_text()
-    assert re.search(rf"worker {holder} lost; [1-9]\d* chunks requeued: .*{chunk}", log), \
-        "the killed worker's chunk was not requeued on the loss of its liveliness token"
+    for chunk in held:
+        assert re.search(rf"worker {holder} lost; [1-9]\d* chunks requeued: .*{chunk}", log), \
+            f"{chunk}, held by the killed worker, was not requeued on the loss of its token"
 
 
 def test_api_sigkilled_mid_study_resumes_from_its_archive(whole: Rig) -> None:
-    doc = study_doc("api killed", chunks_per_variant=4)
+    doc = _long_study("api killed")
     accepted = whole.submit(doc)
     _chunks_done(whole, accepted["id"], 2)
-    whole.api.proc.kill()
-    assert whole.api.proc.popen.returncode == -signal.SIGKILL
-    whole.restart_api()
+    with frozen(whole.workers):
+        with whole.api.http() as http:
+            before = status_of(http, accepted["id"])
+        whole.api.proc.kill()
+        assert whole.api.proc.popen.returncode == -signal.SIGKILL
+        assert before["status"] == "running", before
+        whole.restart_api()
     log = whole.api.proc.log_text()
-    assert re.search(rf"study {accepted['id']} resumed: [1-9]\d* of 8 chunks missing", log), log
+    assert re.search(rf"study {accepted['id']} resumed: [1-9]\d* of "
+                     rf"{accepted['chunks_total']} chunks missing", log), log
     whole.check_done(doc, accepted)
     whole.api.wait_workers(2)  # the running workers found the new coordinator by themselves
 
 
 def test_router_restarted_mid_study_everyone_reconnects(whole: Rig) -> None:
-    doc = study_doc("router restarted", chunks_per_variant=4)
+    doc = _long_study("router restarted")
     accepted = whole.submit(doc)
     _chunks_done(whole, accepted["id"], 2)
-    whole.router.kill()
-    whole.router = whole.cluster.router(name=f"router{len(whole.cluster.procs)}")
+    with frozen(whole.workers):
+        with whole.api.http() as http:
+            assert status_of(http, accepted["id"])["status"] == "running"
+        whole.router.kill()
+        whole.router = whole.cluster.router(name=f"router{len(whole.cluster.procs)}")
     # nobody was restarted but the router: API and workers reconnect on their own
     whole.check_done(doc, accepted, timeout=90)
     whole.api.wait_workers(2, timeout=30)
@@ -184,10 +227,7 @@ class DutyCycle:
 
 
 def test_straggler_worker_does_not_hold_the_study_hostage(whole: Rig) -> None:
-    doc = study_doc("straggler", chunks_per_variant=3, sleepers=120)
-    # two absorber variants: chunks of a few tenths of a second, so a straggler needs many seconds
-    doc["variants"] = [{"name": f"{m} m absorber", "absorber": {"model": "beam", "length": m}}
-                       for m in (1.0, 1.2)]
+    doc = _long_study("straggler")  # chunks of tenths of a second: a straggler needs seconds
     straggler = whole.workers[0]
     holder = next(w["id"] for w in whole.api.wait_workers(2)
                   if worker_pid(w["id"]) == straggler.pid)
