@@ -56,3 +56,28 @@ def test_in_thread_server_answers_keep_alive_requests_without_a_nagle_delay(tmp_
             http.get("/healthz")
             times.append(time.perf_counter() - t0)
     assert statistics.median(times) < 0.02, f"median {statistics.median(times) * 1e3:.1f} ms"
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "services/archive.py _json_schema: ArchiveWriter.create regenerates the four channel JSON "
+    "schemas with pydantic's model_json_schema for every new archive, ~50 ms of the ~53 ms a "
+    "submission takes (cProfile), which under 10 concurrent clients becomes a p50 of 300-470 ms. "
+    "Fix: cache it (functools.cache on _json_schema: the models are fixed)"))
+def test_a_submission_takes_milliseconds_not_tens_of_them(tmp_path) -> None:
+    from schemas.study import StudyRequest
+    from services.coordinator import Coordinator
+    from services.settings import Settings
+    from tests.test_faults_support import free_port, study_doc
+
+    settings = Settings(listen=[f"tcp/127.0.0.1:{free_port()}"], connect=[], workers=0,
+                        namespace=f"n{uuid.uuid4().hex[:10]}", archive=tmp_path / "archive")
+    docs = [StudyRequest.model_validate(study_doc(f"s{i}", chunks_per_variant=2))
+            for i in range(12)]
+    with Coordinator(settings) as coord:
+        coord.submit(docs[0])
+        times = []
+        for doc in docs[1:]:
+            t0 = time.perf_counter()
+            coord.submit(doc)
+            times.append(time.perf_counter() - t0)
+    assert statistics.median(times) < 0.02, f"median {statistics.median(times) * 1e3:.1f} ms"
