@@ -14,11 +14,9 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 import uuid
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -278,16 +276,6 @@ class Server:
         return list(poll_until(enough, timeout, f"{count} workers alive", interval=0.05))
 
 
-@contextmanager
-def cluster(tmp: Path) -> Iterator[Cluster]:
-    """A Cluster whose processes are all stopped on exit."""
-    c = Cluster(tmp)
-    try:
-        yield c
-    finally:
-        c.close()
-
-
 def status_of(http: httpx.Client, study_id: str) -> dict[str, Any]:
     response = http.get(f"/v1/studies/{study_id}")
     response.raise_for_status()
@@ -315,23 +303,3 @@ def wait_held(server: Server, timeout: float = 30.0) -> dict[str, str]:
 def worker_pid(worker_id: str) -> int:
     """The pid inside a worker id (services.worker.new_worker_id: host-pid-random)."""
     return int(worker_id.rsplit("-", 2)[-2])
-
-
-class LogTail:
-    """Collects a pipe's lines in a thread (for processes whose output we read as it comes)."""
-
-    def __init__(self, stream: Any) -> None:
-        self.lines: list[str] = []
-        self._cond = threading.Condition()
-        self._thread = threading.Thread(target=self._read, args=(stream,), daemon=True)
-        self._thread.start()
-
-    def _read(self, stream: Any) -> None:
-        for raw in stream:
-            with self._cond:
-                self.lines.append(raw.decode(errors="replace") if isinstance(raw, bytes) else raw)
-                self._cond.notify_all()
-
-    def wait_for(self, text: str, timeout: float) -> bool:
-        with self._cond:
-            return self._cond.wait_for(lambda: any(text in line for line in self.lines), timeout)
