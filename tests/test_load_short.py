@@ -60,9 +60,10 @@ def test_in_thread_server_answers_keep_alive_requests_without_a_nagle_delay(tmp_
 
 @pytest.mark.xfail(strict=True, reason=(
     "services/archive.py _json_schema: ArchiveWriter.create regenerates the four channel JSON "
-    "schemas with pydantic's model_json_schema for every new archive, ~50 ms of the ~53 ms a "
-    "submission takes (cProfile), which under 10 concurrent clients becomes a p50 of 300-470 ms. "
-    "Fix: cache it (functools.cache on _json_schema: the models are fixed)"))
+    "schemas with pydantic's model_json_schema for every new archive: ~12 of the ~13 ms a "
+    "submission takes (0.9 ms with the schemas cached), and it runs under the API's worker "
+    "threads for every POST (p50 300-470 ms with 10 concurrent clients in the soak). Fix: cache "
+    "it (functools.cache on _json_schema: the models are fixed)"))
 def test_a_submission_takes_milliseconds_not_tens_of_them(tmp_path) -> None:
     from schemas.study import StudyRequest
     from services.coordinator import Coordinator
@@ -80,4 +81,4 @@ def test_a_submission_takes_milliseconds_not_tens_of_them(tmp_path) -> None:
             t0 = time.perf_counter()
             coord.submit(doc)
             times.append(time.perf_counter() - t0)
-    assert statistics.median(times) < 0.02, f"median {statistics.median(times) * 1e3:.1f} ms"
+    assert statistics.median(times) < 0.005, f"median {statistics.median(times) * 1e3:.1f} ms"
