@@ -53,20 +53,3 @@ def station_positions(track: Track) -> np.ndarray:
         return np.zeros((0, 0))
     local = np.asarray(ab.station_positions()) - 0.5 * ab.length
     return absorber_centres(track)[:, None] + local[None, :]
-
-
-def force_position(track: Track, z: float | None = None, position: str | None = None) -> float:
-    """Load position (m) from an explicit z or a named position ('sleeper' = 0, 'midspan' = D/2)."""
-    from core.params import NAMED_POSITIONS
-
-    if (z is None) == (position is None):
-        raise ValueError("excitation: give exactly one of z or position")
-    if position is not None:
-        if position not in NAMED_POSITIONS:
-            raise ValueError(
-                f"excitation.position must be one of {sorted(NAMED_POSITIONS)}, got {position!r}"
-            )
-        return NAMED_POSITIONS[position] * track.sleeper_spacing
-    if not math.isfinite(z):
-        raise ValueError(f"excitation.z must be finite, got {z!r}")
-    return float(z)

@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections import defaultdict
 from dataclasses import dataclass, fields
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -73,7 +74,7 @@ class Response:
     @classmethod
     def from_arrays(cls, d: dict[str, np.ndarray]) -> Response:
         """Inverse of `arrays()`."""
-        kw = {f.name: d.get(f.name) for f in fields(cls)}
+        kw: dict[str, Any] = {f.name: d.get(f.name) for f in fields(cls)}
         kw["z_force"] = float(np.asarray(d["z_force"]).ravel()[0])
         return cls(**kw)
 

@@ -7,7 +7,7 @@ Public field names are the contract other tools script against: `rail`, `pad`, `
 from __future__ import annotations
 
 import inspect
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BeforeValidator, Field, model_validator
 
@@ -16,6 +16,7 @@ from schemas.base import (
     MAX_CENTRES,
     Coordinate,
     Count,
+    Loc,
     Model,
     Real,
     dispatch_form,
@@ -155,7 +156,7 @@ class AbsorberParams(Model):
     upper: Bar = Field(default_factory=lambda: _bar_default(_ABSORBER.upper),
                        description="upper bar")
     centres: list[Coordinate] | None = Field(
-        _ABSORBER.centres, max_length=MAX_CENTRES,
+        None, max_length=MAX_CENTRES,
         description="absorber centres on the rail, m; default: tile the rail")
 
     @property
@@ -165,7 +166,7 @@ class AbsorberParams(Model):
 
     @model_validator(mode="after")
     def _geometry(self) -> AbsorberParams:
-        errors = []
+        errors: list[tuple[Loc, str, str, Any]] = []
         n = self.n_stations
         if self.stations is None and n > MAX_STATIONS:
             errors.append((("station_spacing",), "geometry",

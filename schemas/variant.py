@@ -40,8 +40,8 @@ class ResolvedAbsorber(AbsorberParams):
 
     stations: Count = Field(ge=1, le=MAX_STATIONS, description="number of attachment stations")
     k3: Real = Field(gt=0, le=1e12, description="rail-upper bar, N/m")
-    bottom: BarProperties = Field(description="bottom bar")  # type: ignore[assignment]
-    upper: BarProperties = Field(description="upper bar")  # type: ignore[assignment]
+    bottom: BarProperties = Field(description="bottom bar")
+    upper: BarProperties = Field(description="upper bar")
 
     @classmethod
     def from_params(cls, absorber: AbsorberParams) -> ResolvedAbsorber:
@@ -186,7 +186,7 @@ class Variant(Model):
     def _check_geometry(self) -> None:
         p = self.parameters
         half = p.track.supported_half_length
-        errors = []
+        errors: list[tuple[Loc, str, str, Any]] = []
         where = (f"inside the supported track |z| <= {half:.6g} m "
                  f"(sleepers_each_side * sleeper_spacing)")
         if abs(p.excitation.z) > half:

@@ -16,6 +16,7 @@ archive directory and resumes unfinished ones with only their missing chunks.
 
 from __future__ import annotations
 
+import builtins
 import hashlib
 import json
 import logging
@@ -378,7 +379,8 @@ class Coordinator:
             inputs = results_inputs(study, self._archived_arrays(study_id))
         return results_document(inputs)
 
-    def events(self, study_id: str, after: int = 0, timeout: float = 15.0) -> list[StudyEvent]:
+    def events(self, study_id: str, after: int = 0,
+               timeout: float = 15.0) -> builtins.list[StudyEvent]:
         """Events with id > `after`; blocks until one exists, the study is final, or `timeout`."""
         deadline = time.monotonic() + max(timeout, 0.0)
         with self._lock:
@@ -394,7 +396,7 @@ class Coordinator:
             events = hydrate_events(study, events, self._archived_arrays(study_id))
         return events
 
-    def workers(self) -> list[WorkerInfo]:
+    def workers(self) -> builtins.list[WorkerInfo]:
         """Known workers: alive ones first, with the chunks they hold."""
         with self._lock:
             holders = self._queue.holders()
@@ -471,7 +473,7 @@ class Coordinator:
                 self._archive_cache.popitem(last=False)
         return arrays
 
-    def chunk_log(self, study_id: str) -> list[ChunkResult]:
+    def chunk_log(self, study_id: str) -> builtins.list[ChunkResult]:
         """Accepted results of a study in arrival order (for tests and replay checks)."""
         with self._lock:
             return list(self._study(study_id).accepted)
@@ -605,7 +607,7 @@ class Coordinator:
         try:
             with held.query as query:
                 query.reply(self.keys.work, IdleReply(waited_s=time.monotonic() - held.since,
-                                                      reason=reason).to_bytes())  # type: ignore[arg-type]
+                                                      reason=reason).to_bytes())
         except zenoh.ZError as exc:
             log.debug("idle reply to %s failed: %s", held.request.worker_id, exc)
 
@@ -706,7 +708,7 @@ class Coordinator:
                 if archive_error is not None and status != "cancelled":
                     status, error = "failed", error or archive_error
             self._finish_archive(study, StudySummary(
-                study_id=study.id, status=status, chunks_done=study.chunks_done,  # type: ignore[arg-type]
+                study_id=study.id, status=status, chunks_done=study.chunks_done,
                 chunks_total=study.chunks_total, elapsed_s=study.elapsed(), error=error,
                 workers=sorted(study.workers)))
         study.set_status(status, error)  # type: ignore[arg-type]

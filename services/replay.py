@@ -81,9 +81,9 @@ def schedule(study: ArchivedStudy, speed: float | None = 1.0) -> list[Scheduled]
     if not chunks:
         return []
     t0 = chunks[0].log_time_ns
-    fast = speed is None or speed == float("inf")
-    return [Scheduled(0.0 if fast else (c.log_time_ns - t0) / 1e9 / float(speed), c)
-            for c in chunks]
+    if speed is None or speed == float("inf"):
+        return [Scheduled(0.0, c) for c in chunks]
+    return [Scheduled((c.log_time_ns - t0) / 1e9 / float(speed), c) for c in chunks]
 
 
 def publish(study: ArchivedStudy, session: Any, keys: Keys, speed: float | None = 1.0, *,

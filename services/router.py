@@ -164,7 +164,7 @@ def run_from_args(args: argparse.Namespace) -> int:
              ("connect", _endpoints(getattr(args, "connect", None))))
     overrides = {k: v for k, v in pairs if v is not None}
     try:
-        settings = Settings(**overrides)
+        settings = Settings.model_validate(overrides)
     except ValidationError as exc:
         msgs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
                          for e in exc.errors(include_url=False))

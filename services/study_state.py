@@ -168,7 +168,7 @@ class Study:
         return self.elapsed() / done_here * (self.chunks_total - self.chunks_done)
 
     def add_event(self, kind: str, data: dict[str, Any]) -> StudyEvent:
-        event = StudyEvent(id=len(self.events) + 1, kind=kind, data=data)  # type: ignore[arg-type]
+        event = StudyEvent(id=len(self.events) + 1, kind=kind, data=data)
         self.events.append(event)
         return event
 
@@ -243,7 +243,7 @@ def variant_arrays(study: Study, index: int,
                     key=lambda c: c.start)
     if not chunks:
         return None
-    parts = [source[c.chunk_id] for c in chunks]
+    parts = [a for c in chunks if (a := source.get(c.chunk_id)) is not None]
     out: dict[str, np.ndarray] = {}
     for name in parts[0]:
         if name in ("z_force", "transfer_z"):
