@@ -28,6 +28,7 @@ Restart recipe for the coordinator::
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import os
@@ -333,7 +334,9 @@ def _schema_name(model: type[BaseModel]) -> str:
     return str(model.model_config.get("title") or model.__name__)
 
 
+@functools.cache
 def _json_schema(model: type[BaseModel]) -> bytes:
+    """The channel schema of a (fixed) model; cached: building it is most of a submission's cost."""
     return json.dumps(model.model_json_schema(mode="serialization"),
                       separators=(",", ":")).encode()
 

@@ -60,6 +60,18 @@ def serve(settings: Settings) -> None:
         _Server(uvicorn_config(app, settings.host, settings.port)).run()
 
 
+def listening_socket(host: str, port: int) -> socket.socket:
+    """A bound TCP socket for uvicorn.
+
+    Made with proto IPPROTO_TCP: asyncio sets TCP_NODELAY on accepted connections only then, and
+    without it every keep-alive response waits ~40 ms for the client's delayed ACK (Nagle).
+    """
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM, socket.IPPROTO_TCP)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind((host, port))
+    return sock
+
+
 @contextmanager
 def running(app: FastAPI, host: str = "127.0.0.1", port: int = 0, ready_timeout: float = 20.0,
             graceful_shutdown_s: int = GRACEFUL_SHUTDOWN_S) -> Iterator[str]:
@@ -68,9 +80,7 @@ def running(app: FastAPI, host: str = "127.0.0.1", port: int = 0, ready_timeout:
     ``port=0`` takes an ephemeral port. On exit the server shuts down (lifespan included) and
     the thread is joined.
     """
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind((host, port))
+    sock = listening_socket(host, port)
     base_url = f"http://{host}:{sock.getsockname()[1]}"
     server = uvicorn.Server(uvicorn_config(app, host, port, log_level="warning",
                                            graceful_shutdown_s=graceful_shutdown_s))
