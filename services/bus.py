@@ -11,6 +11,7 @@ import json
 import logging
 import threading
 from collections.abc import Iterable
+from pathlib import Path
 
 import zenoh
 
@@ -28,9 +29,13 @@ def _init_zenoh_log() -> None:
             _log_initialised = True
 
 
-def zenoh_config(mode: str, *, listen: Iterable[str] = (),
-                 connect: Iterable[str] = ()) -> zenoh.Config:
-    """A zenoh config: `mode` is "router", "client" or "peer"; multicast scouting off."""
+def zenoh_config(mode: str, *, listen: Iterable[str] = (), connect: Iterable[str] = (),
+                 base: Path | None = None) -> zenoh.Config:
+    """A zenoh config: `mode` is "router", "client" or "peer"; multicast scouting off.
+
+    `base`: a zenoh json5 config file read first (TLS, usrpwd, access control, ...; see
+    SECURITY.md); mode, scouting and endpoints are then set on top of it.
+    """
     if mode not in ("router", "client", "peer"):
         raise ValueError(f"zenoh mode must be router, client or peer, got {mode!r}")
     listen, connect = list(listen), list(connect)
@@ -38,7 +43,9 @@ def zenoh_config(mode: str, *, listen: Iterable[str] = (),
         raise ValueError("a zenoh router needs at least one listen endpoint")
     if mode == "client" and not connect:
         raise ValueError("a zenoh client needs at least one connect endpoint (tcp/HOST:7447)")
-    conf = zenoh.Config()
+    if base is not None and not Path(base).is_file():
+        raise ValueError(f"zenoh config file {str(base)!r} (RAILSWEEP_ZENOH_CONFIG) does not exist")
+    conf = zenoh.Config() if base is None else zenoh.Config.from_file(str(base))
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps(listen))
@@ -46,11 +53,11 @@ def zenoh_config(mode: str, *, listen: Iterable[str] = (),
     return conf
 
 
-def open_session(mode: str, *, listen: Iterable[str] = (),
-                 connect: Iterable[str] = ()) -> zenoh.Session:
-    """Open a zenoh session (close it, or use it in a `with` block)."""
+def open_session(mode: str, *, listen: Iterable[str] = (), connect: Iterable[str] = (),
+                 base: Path | None = None) -> zenoh.Session:
+    """Open a zenoh session (close it, or use it in a `with` block); `base` as in zenoh_config."""
     _init_zenoh_log()
-    conf = zenoh_config(mode, listen=listen, connect=connect)
+    conf = zenoh_config(mode, listen=listen, connect=connect, base=base)
     session = zenoh.open(conf)
     log.info("zenoh %s session %s open (listen=%s connect=%s)", mode, session.zid(),
              list(listen), list(connect))

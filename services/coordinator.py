@@ -213,9 +213,9 @@ class Coordinator:
         s = self.settings
         try:
             if s.embedded:
-                self._session = open_session("router", listen=s.listen)
+                self._session = open_session("router", listen=s.listen, base=s.zenoh_config)
             else:
-                self._session = open_session("client", connect=s.connect)
+                self._session = open_session("client", connect=s.connect, base=s.zenoh_config)
         except zenoh.ZError:
             self._close_archives()
             raise

@@ -158,7 +158,7 @@ def _publish_from_args(study: ArchivedStudy, args: argparse.Namespace) -> int:
     # a replay is a client of the running service's router (or of the routers named)
     endpoints = settings.connect or settings.listen
     speed = 1.0 if getattr(args, "speed", None) is None else float(args.speed)
-    with open_session("client", connect=endpoints) as session:
+    with open_session("client", connect=endpoints, base=settings.zenoh_config) as session:
         return publish(study, session, Keys(settings.namespace), speed)
 
 

@@ -23,6 +23,7 @@ import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from pathlib import Path
 from types import FrameType
 from typing import Any
 
@@ -41,14 +42,15 @@ class RouterStartError(RuntimeError):
 
 
 @contextmanager
-def open_router(listen: Sequence[str], connect: Sequence[str] = ()) -> Iterator[zenoh.Session]:
+def open_router(listen: Sequence[str], connect: Sequence[str] = (),
+                base: Path | None = None) -> Iterator[zenoh.Session]:
     """A zenoh router session listening on `listen` (and linked to other routers in `connect`).
 
     The admin space is enabled read-only so that bound locators can be read back (`locators`).
     Raises RouterStartError when zenoh cannot open the session.
     """
     _init_zenoh_log()
-    conf = zenoh_config("router", listen=listen, connect=connect)
+    conf = zenoh_config("router", listen=listen, connect=connect, base=base)
     conf.insert_json5("adminspace/enabled", "true")
     conf.insert_json5("adminspace/permissions", json.dumps({"read": True, "write": False}))
     try:
@@ -70,12 +72,12 @@ def locators(session: zenoh.Session) -> list[str]:
     raise RouterStartError(f"the router's admin space did not answer {key}")
 
 
-def run(listen: Sequence[str], connect: Sequence[str] = (), *,
+def run(listen: Sequence[str], connect: Sequence[str] = (), *, base: Path | None = None,
         wait: Callable[[], object] | None = None,
         on_ready: Callable[[str, list[str]], None] | None = None) -> None:
     """Run a router until `wait()` returns (default: forever); `on_ready(zid, locators)` once
     it listens."""
-    with open_router(listen, connect) as session:
+    with open_router(listen, connect, base) as session:
         zid, bound = str(session.zid()), locators(session)
         log.info("zenoh router %s listening on %s (connect=%s)", zid, bound, list(connect))
         if on_ready is not None:
@@ -181,7 +183,8 @@ def run_from_args(args: argparse.Namespace) -> int:
 
     try:
         with SignalWaiter() as waiter:
-            run(settings.listen, settings.connect, wait=waiter.wait, on_ready=_announce)
+            run(settings.listen, settings.connect, base=settings.zenoh_config, wait=waiter.wait,
+                on_ready=_announce)
     except RouterStartError as exc:
         sys.stderr.write(f"railsweep router: {exc}\n")
         return EXIT_FAILED

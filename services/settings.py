@@ -14,6 +14,7 @@
 | RAILSWEEP_MAX_WORK | 1000000 | most variant x frequency points one study may ask for |
 | RAILSWEEP_LEASE_SECONDS | 120 | a chunk not returned within this is handed out again |
 | RAILSWEEP_MAX_RETRIES | 2 | retries of a chunk whose computation raised, before the study fails |
+| RAILSWEEP_ZENOH_CONFIG | (unset) | zenoh json5 file every session reads first (TLS, usrpwd, ACL) |
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ class Settings(BaseSettings):
     max_work: int = Field(1_000_000, ge=1)
     lease_seconds: float = Field(120.0, gt=0)
     max_retries: int = Field(2, ge=0, le=100)
+    zenoh_config: Path | None = None
 
     @field_validator("listen", "connect", mode="before")
     @classmethod
@@ -90,6 +92,13 @@ class Settings(BaseSettings):
     def _token(cls, value: SecretStr | None) -> SecretStr | None:
         if value is not None and not value.get_secret_value():
             return None
+        return value
+
+    @field_validator("zenoh_config")
+    @classmethod
+    def _zenoh_config(cls, value: Path | None) -> Path | None:
+        if value is not None and not value.is_file():
+            raise ValueError(f"zenoh config file {str(value)!r} does not exist")
         return value
 
     @property

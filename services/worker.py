@@ -173,7 +173,7 @@ class Worker:
         endpoints = self.settings.worker_endpoints()
         for attempt in range(10_000):
             try:
-                return open_session("client", connect=endpoints)
+                return open_session("client", connect=endpoints, base=self.settings.zenoh_config)
             except zenoh.ZError as exc:
                 if self.burst and attempt >= 5:
                     log.error("worker %s: cannot reach %s: %s", self.worker_id, endpoints, exc)
