@@ -52,11 +52,13 @@ def batched_support_dense(track: Track, f: np.ndarray, z_force: float) -> np.nda
 def peak_rss_mb(ns: int, nf: int) -> float:
     """Peak resident memory (MB) of a fresh process: `nf` frequencies, `ns` sleepers each side."""
     code = (
-        "import resource, numpy as np\n"
+        "import numpy as np\n"
         "from core.params import Track, Absorber\nfrom core.solver import solve\n"
         f"track = Track(sleepers_each_side={ns}, absorber=Absorber())\n"
         f"solve(track, np.geomspace(40, 3000, {nf}), 0.3)\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n"
+        # VmHWM, not ru_maxrss: Linux carries ru_maxrss over exec from the (large) parent
+        "print([int(x.split()[1]) for x in open('/proc/self/status') if x.startswith('VmHWM')][0]"
+        " / 1024)\n"
     )
     # first run fills numba's on-disk cache (compiling takes ~200 MB of LLVM memory once per
     # installation); the second measures the solver itself
