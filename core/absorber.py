@@ -128,15 +128,24 @@ class BarResponse:
     energy_bending: np.ndarray
 
 
-def bar_response(ca: CondensedAbsorber, u_rail: np.ndarray) -> BarResponse:
-    """Bars' response for rail displacements `u_rail` (nf, Ma, Mp) at every absorber's stations."""
+def station_response(ca: CondensedAbsorber, u_rail: np.ndarray):
+    """Bar displacements and spring forces at the stations for rail displacements there.
+
+    u_rail (nf, Ma, Mp) -> u1, u2 (bottom, upper bar), f1, f2, f3 (springs K1, K2, K3) and the net
+    loads (on bottom, on upper bar), each (nf, Ma, Mp).
+    """
     # (nf, Ma, Mp) @ (nf, Mp, Mp)^T: batched matmul is far faster than einsum here
     u1 = u_rail @ np.swapaxes(ca.transfer[:, 0], 1, 2)
     u2 = u_rail @ np.swapaxes(ca.transfer[:, 1], 1, 2)
     f1 = ca.k1 * (u_rail - u1)  # spring K1 force: pushes the bottom bar up
     f2 = ca.k2 * (u2 - u1)  # spring K2 force: pulls the bottom bar up, the upper bar down
     f3 = ca.k3 * (u_rail - u2)
-    loads = (f1 + f2, f3 - f2)  # net force on bottom, upper bar at each station
+    return u1, u2, f1, f2, f3, (f1 + f2, f3 - f2)
+
+
+def bar_response(ca: CondensedAbsorber, u_rail: np.ndarray) -> BarResponse:
+    """Bars' response for rail displacements `u_rail` (nf, Ma, Mp) at every absorber's stations."""
+    u1, u2, f1, f2, f3, loads = station_response(ca, u_rail)
     w2 = ca.omega**2
     energy, e_rig, e_bend = [], [], []
     for b, p in enumerate(loads):

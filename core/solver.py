@@ -408,9 +408,7 @@ def absorber_field(
     stations = geometry.station_positions(track)[h]
     u_rail = solve(track, f, z_force, stations).transfer_receptance  # (nf, Mp)
     ca = absorber_mod.condense(ab, 2 * np.pi * f)
-    u1 = (ca.transfer[:, 0] @ u_rail[..., None])[..., 0]
-    u2 = (ca.transfer[:, 1] @ u_rail[..., None])[..., 0]
-    loads = (ca.k1 * (u_rail - u1) + ca.k2 * (u2 - u1), ca.k3 * (u_rail - u2) - ca.k2 * (u2 - u1))
+    loads = [p[:, 0] for p in absorber_mod.station_response(ca, u_rail[:, None])[-1]]
     z = np.linspace(0, ab.length, nz)
     xs = np.asarray(ab.station_positions())
     w2 = (2 * np.pi * f) ** 2

@@ -59,7 +59,8 @@ def _pad(n: int) -> int:
     return (-n) % 8
 
 
-def _dtype_name(arr: np.ndarray) -> str:
+def dtype_name(arr: np.ndarray) -> str:
+    """The wire/archive dtype of an array: <f8, <c16, <i8 or |b1 (TypeError for anything else)."""
     kind = arr.dtype.kind
     if kind == "f":
         return "<f8"
@@ -69,7 +70,7 @@ def _dtype_name(arr: np.ndarray) -> str:
         return "<i8"
     if kind == "b":
         return "|b1"
-    raise TypeError(f"cannot frame an array of dtype {arr.dtype}")
+    raise TypeError(f"cannot encode an array of dtype {arr.dtype}")
 
 
 def encode_frame(kind: int, header: Mapping[str, Any],
@@ -83,7 +84,7 @@ def encode_frame(kind: int, header: Mapping[str, Any],
     buffers: list[bytes] = []
     for name, value in (arrays or {}).items():
         arr = np.asarray(value)
-        dtype = _dtype_name(arr)
+        dtype = dtype_name(arr)
         data = np.ascontiguousarray(arr, dtype=DTYPES[dtype]).tobytes()
         specs.append([str(name), dtype, [int(n) for n in arr.shape]])
         buffers.append(data + b"\0" * _pad(len(data)))

@@ -26,6 +26,7 @@ from pydantic import (
     model_validator,
 )
 
+from schemas.arrays import dtype_name
 from schemas.study import StudyRequest
 from schemas.variant import Variant
 
@@ -91,17 +92,6 @@ class ArrayRecord(_Record):
         return self
 
 
-def _dtype_name(arr: np.ndarray) -> str:
-    kind = arr.dtype.kind
-    if kind == "f":
-        return "<f8"
-    if kind == "c":
-        return "<c16"
-    if kind in "iu":
-        return "<i8"
-    if kind == "b":
-        return "|b1"
-    raise TypeError(f"cannot archive an array of dtype {arr.dtype}")
 
 
 def _float_list(values: np.ndarray) -> list[Any]:
@@ -116,7 +106,7 @@ def _float_list(values: np.ndarray) -> list[Any]:
 def encode_array(value: Any) -> dict[str, Any]:
     """`value` as an ArrayRecord-shaped dict (plain JSON types; see the module docstring)."""
     arr = np.asarray(value)
-    name = _dtype_name(arr)
+    name = dtype_name(arr)
     flat = np.ascontiguousarray(arr, dtype=_DTYPES[name]).reshape(-1)
     record: dict[str, Any] = {"dtype": name, "shape": [int(n) for n in arr.shape]}
     if name == "<c16":

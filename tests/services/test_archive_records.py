@@ -57,7 +57,7 @@ def test_non_finite_values_become_strings_and_negative_zero_keeps_its_sign() -> 
 def test_other_integer_and_float_widths_are_widened() -> None:
     assert through_json(np.arange(4, dtype=np.int16)).dtype == np.dtype("<i8")
     assert through_json(np.ones(3, dtype=np.float32)).dtype == np.dtype("<f8")
-    with pytest.raises(TypeError, match="cannot archive"):
+    with pytest.raises(TypeError, match="cannot encode"):
         encode_array(np.array(["text"]))
 
 
