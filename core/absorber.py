@@ -21,6 +21,8 @@ class CondensedAbsorber:
 
     stiffness (nf, Mp, Mp): rail forces at the stations per unit rail displacement there, N/m.
     transfer (nf, 2, Mp, Mp): bottom/upper bar displacement at the stations per rail displacement.
+    loads (nf, 2, Mp, Mp): net spring force on the bottom/upper bar at the stations per rail
+    displacement (solved for directly: forming it from spring elongations cancels at low frequency).
     k1, k2, k3: complex spring stiffnesses (N/m). quad_z, quad_w: quadrature nodes/weights (m) along
     the bar; field (2, nf, nq, Mp): bar displacement at quad_z per unit force at each station.
     rigid (2, 2, nq): the two rigid-body mode shapes (mass-normalised) of each bar at quad_z;
@@ -35,6 +37,7 @@ class CondensedAbsorber:
     k3: complex
     stiffness: np.ndarray
     transfer: np.ndarray
+    loads: np.ndarray
     quad_z: np.ndarray
     quad_w: np.ndarray
     field: np.ndarray
@@ -43,6 +46,19 @@ class CondensedAbsorber:
     mass_per_length: tuple[float, float]
     gram: np.ndarray
     gram_bending: np.ndarray
+
+
+def _points_per_interval(absorber: Absorber, stations: np.ndarray, omega_max: float) -> int:
+    """Gauss points per interval: 6, plus 2 per radian of bending wave across the longest one."""
+    if absorber.model == "rigid":
+        return 6
+    edges = np.unique(np.concatenate([[0.0], stations, [absorber.length]]))
+    widest = float(np.max(np.diff(edges)))
+    k = max(
+        (b.mass_per_length * omega_max**2 / b.bending_stiffness) ** 0.25
+        for b in (absorber.bottom, absorber.upper)
+    )
+    return 6 + int(np.ceil(2 * k * widest))
 
 
 def _bar_quadrature(length: float, stations: np.ndarray, per_interval: int = 6):
@@ -70,16 +86,21 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
     b1 = bars.receptance(absorber.bottom, length, w, xs, xs, absorber.model)
     b2 = bars.receptance(absorber.upper, length, w, xs, xs, absorber.model)
     eye = np.eye(mp)
+    # Net bar loads P (on bottom, upper bar) for rail displacement u at the stations; U = beta P:
+    #   P1 = K1 (u - U1) + K2 (U2 - U1),   P2 = K3 (u - U2) + K2 (U1 - U2)
     s = np.empty((w.size, 2 * mp, 2 * mp), dtype=complex)
-    s[:, :mp, :mp] = eye + b1 * (k1 + k2)
-    s[:, :mp, mp:] = -b1 * k2
-    s[:, mp:, :mp] = -b2 * k2
-    s[:, mp:, mp:] = eye + b2 * (k2 + k3)
-    rhs = np.concatenate([b1 * k1, b2 * k3], axis=1)
-    t = np.linalg.solve(s, rhs)  # (nf, 2Mp, Mp)
-    t1, t2 = t[:, :mp], t[:, mp:]
-    stiff = (k1 + k3) * eye - k1 * t1 - k3 * t2
-    qz, qw = _bar_quadrature(length, xs)
+    s[:, :mp, :mp] = eye + (k1 + k2) * b1
+    s[:, :mp, mp:] = -k2 * b2
+    s[:, mp:, :mp] = -k2 * b1
+    s[:, mp:, mp:] = eye + (k2 + k3) * b2
+    rhs = np.concatenate(
+        [np.broadcast_to(k1 * eye, b1.shape), np.broadcast_to(k3 * eye, b1.shape)], axis=1
+    )
+    lo = np.linalg.solve(s, rhs)  # (nf, 2Mp, Mp)
+    l1, l2 = lo[:, :mp], lo[:, mp:]
+    t1, t2 = b1 @ l1, b2 @ l2
+    stiff = l1 + l2  # the rail carries the sum of the bars' loads
+    qz, qw = _bar_quadrature(length, xs, _points_per_interval(absorber, xs, float(w.max())))
     f1 = bars.receptance(absorber.bottom, length, w, qz, xs, absorber.model)
     f2 = bars.receptance(absorber.upper, length, w, qz, xs, absorber.model)
     rig = np.stack([bars.mode_shapes(b, length, 2, qz) for b in (absorber.bottom, absorber.upper)])
@@ -100,6 +121,7 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
         k3=k3,
         stiffness=stiff,
         transfer=np.stack([t1, t2], axis=1),
+        loads=np.stack([l1, l2], axis=1),
         quad_z=qz,
         quad_w=qw,
         field=field,
@@ -140,7 +162,9 @@ def station_response(ca: CondensedAbsorber, u_rail: np.ndarray):
     f1 = ca.k1 * (u_rail - u1)  # spring K1 force: pushes the bottom bar up
     f2 = ca.k2 * (u2 - u1)  # spring K2 force: pulls the bottom bar up, the upper bar down
     f3 = ca.k3 * (u_rail - u2)
-    return u1, u2, f1, f2, f3, (f1 + f2, f3 - f2)
+    p1 = u_rail @ np.swapaxes(ca.loads[:, 0], 1, 2)  # = f1 + f2, without its cancellation
+    p2 = u_rail @ np.swapaxes(ca.loads[:, 1], 1, 2)  # = f3 - f2
+    return u1, u2, f1, f2, f3, (p1, p2)
 
 
 def bar_response(ca: CondensedAbsorber, u_rail: np.ndarray) -> BarResponse:

@@ -162,12 +162,36 @@ def exact_receptance(
     return green + hom
 
 
+LOW_FREQUENCY_MODES = 80
+
+
+def beam_receptance(
+    bar: Bar, length: float, omega: np.ndarray, z: np.ndarray, z1: np.ndarray
+) -> np.ndarray:
+    """The bending bar's receptance: closed form, or the modal sum far below the first bending mode.
+
+    Below a tenth of the first free-free bending frequency the closed form still gives the total
+    to ~1e-11, but its small bending part (which sets how the springs share the load) is lost to
+    cancellation against the rigid-body part (7e-4 relative at 0.01 Hz for the paper's bottom bar);
+    there the modal sum with LOW_FREQUENCY_MODES modes is accurate to ~1e-7.
+    """
+    w = np.atleast_1d(np.asarray(omega, dtype=float))
+    low = w < 0.1 * natural_frequencies(bar, length, 3)[2]
+    if not np.any(low):
+        return exact_receptance(bar, length, w, z, z1)
+    out = np.empty((w.size, np.atleast_1d(z).size, np.atleast_1d(z1).size), dtype=complex)
+    out[low] = modal_receptance(bar, length, w[low], z, z1, LOW_FREQUENCY_MODES)
+    if np.any(~low):
+        out[~low] = exact_receptance(bar, length, w[~low], z, z1)
+    return out
+
+
 def receptance(
     bar: Bar, length: float, omega: np.ndarray, z: np.ndarray, z1: np.ndarray, model: str = "beam"
 ) -> np.ndarray:
-    """Bar receptance for the absorber model: 'beam' (exact, all modes) or 'rigid' (modes 1-2)."""
+    """Bar receptance for the absorber model: 'beam' (all modes) or 'rigid' (modes 1-2)."""
     if model == "beam":
-        return exact_receptance(bar, length, omega, z, z1)
+        return beam_receptance(bar, length, omega, z, z1)
     if model == "rigid":
         return rigid_receptance(bar, length, omega, z, z1)
     raise ValueError(f"absorber.model must be 'beam' or 'rigid', got {model!r}")

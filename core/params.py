@@ -11,19 +11,29 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numpy as np
+
 AbsorberModel = Literal["beam", "rigid"]
 
 STEEL_YOUNGS_MODULUS = 2.1e11  # Pa
 STEEL_DENSITY = 7850.0  # kg/m^3
 
 
+def _is_int(value: object) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+
+
 def _positive(name: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+    if not (_is_number(value) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a positive finite number, got {value!r}")
 
 
 def _non_negative(name: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+    if not (_is_number(value) and math.isfinite(value) and value >= 0):
         raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
 
 
@@ -149,6 +159,8 @@ class Absorber:
         if self.k3 is not None:
             _positive("absorber.k3", self.k3)
         _non_negative("absorber.loss_factor", self.loss_factor)
+        if self.stations is not None and not _is_int(self.stations):
+            raise ValueError(f"absorber.stations must be a whole number, got {self.stations!r}")
         if self.stations is None and self.length / self.station_spacing > 10_000:
             raise ValueError(
                 f"absorber.station_spacing: {self.station_spacing} m on a {self.length} m bar "
@@ -164,7 +176,18 @@ class Absorber:
                 f"{(n - 1) * self.station_spacing:.4g} m, more than the bar length {self.length} m"
             )
         if self.centres is not None:
-            object.__setattr__(self, "centres", tuple(float(c) for c in self.centres))
+            try:
+                centres = tuple(float(c) for c in self.centres)
+            except TypeError as exc:
+                raise ValueError(
+                    f"absorber.centres must be a list of positions (m), got {self.centres!r}"
+                ) from exc
+            if not centres:
+                raise ValueError(
+                    "absorber.centres: give at least one centre (no absorber at all "
+                    "is the bare track: absorber None)"
+                )
+            object.__setattr__(self, "centres", centres)
             for c in self.centres:
                 if not math.isfinite(c):
                     raise ValueError(f"absorber.centres must be finite, got {c!r}")
@@ -197,7 +220,7 @@ class Track:
     absorber: Absorber | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.sleepers_each_side, int) or self.sleepers_each_side < 1:
+        if not _is_int(self.sleepers_each_side) or self.sleepers_each_side < 1:
             raise ValueError(
                 f"track.sleepers_each_side must be an integer >= 1, got {self.sleepers_each_side!r}"
             )

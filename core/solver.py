@@ -149,7 +149,12 @@ class _Layout:
         self.cell_absorbers: list[list[int]] = []
         # each absorber belongs to the one cell that holds all its stations
         cut_z = self.z[self.cuts]
-        home = [int(np.searchsorted(cut_z, lo + tol, side="right")) - 1 for lo, _ in spans]
+        # (clamped: a one-station absorber on the last node belongs to the last cell)
+        last_cell = len(self.cuts) - 2
+        home = [
+            min(int(np.searchsorted(cut_z, lo + tol, side="right")) - 1, last_cell)
+            for lo, _ in spans
+        ]
         for c in range(len(self.cuts) - 1):
             a, b = self.cuts[c], self.cuts[c + 1]
             local = range(a, b + 1)
@@ -168,11 +173,13 @@ class _Layout:
             self.groups[sig].append(c)
             self.cell_absorbers.append(absorbers)
 
+        # memory per frequency: the node DOFs, or the dense matrix of the largest cell (long bars)
+        self.work_per_frequency = max(self.z.size, max(4 * len(s) ** 2 for s in self.groups))
         # frequency-independent index arrays used by every frequency block
         self.cut_pads = np.array([self.nodes[gi].pad for gi in self.cuts])
         self.station_idx = np.array(
             [[self.idx(z) for z in row] for row in self.stations], dtype=int
-        )
+        ).reshape(self.stations.shape)
         self.support_idx = np.array([self.idx(z) for z in self.supports])
         half = track.supported_half_length
         inside = (self.z[:-1] >= -half - 1e-9) & (self.z[1:] <= half + 1e-9)
@@ -194,7 +201,9 @@ def _layout(track: Track, z_force: float, extra: tuple[float, ...]) -> _Layout:
     return _Layout(track, z_force, np.asarray(extra))
 
 
-def _validate(frequency_hz: np.ndarray, transfer_z: np.ndarray, z_force: float) -> None:
+def _validate(
+    track: Track, frequency_hz: np.ndarray, transfer_z: np.ndarray, z_force: float, block: int
+) -> None:
     if frequency_hz.ndim != 1 or frequency_hz.size == 0:
         raise ValueError("frequency_hz must be a non-empty 1-D array")
     if np.any(~np.isfinite(frequency_hz)) or np.any(frequency_hz <= 0):
@@ -203,6 +212,24 @@ def _validate(frequency_hz: np.ndarray, transfer_z: np.ndarray, z_force: float) 
         raise ValueError("transfer_z must be finite (m)")
     if not np.isfinite(z_force):
         raise ValueError(f"z_force must be finite, got {z_force!r}")
+    check_load_position(track, z_force)
+    if not isinstance(block, int | np.integer) or block < 1:
+        raise ValueError(f"block must be a positive integer, got {block!r}")
+
+
+def check_load_position(track: Track, z_force: float) -> None:
+    """Raise ValueError unless the EN 15461 decay rate has points on the supported track.
+
+    The load must lie on the supported track with at least the first EN 15461 point (a quarter bay
+    further out) on it too.
+    """
+    half = track.supported_half_length
+    if abs(z_force) > half + 1e-9 or metrics.en15461_points(track, z_force).size < 2:
+        raise ValueError(
+            f"z_force = {z_force} m: the load must lie on the supported track, at least a quarter "
+            f"bay inside its end (|z| <= {half - 0.25 * track.sleeper_spacing:.6g} m for "
+            f"{track.sleepers_each_side} sleepers each side)"
+        )
 
 
 def solve(
@@ -217,17 +244,19 @@ def solve(
     """Response of the track to a unit vertical force at `z_force` (m), per frequency (Hz).
 
     transfer_z: rail positions (m) for transfer receptances. forces: also return pad and absorber
-    spring forces. block: frequencies solved together (bounds memory; results do not depend on it).
+    spring forces. Accurate from 0.1 Hz (the schemas' lower bound) up; far below that the bar
+    energies lose digits to cancellation between the bars' rigid and elastic load parts.
+    block: frequencies solved together (bounds memory; results agree to round-off).
     """
     f = np.atleast_1d(np.asarray(frequency_hz, dtype=float))
     tz = np.atleast_1d(np.asarray(transfer_z, dtype=float))
-    _validate(f, tz, z_force)
+    _validate(track, f, tz, z_force, block)
     d = track.sleeper_spacing
     en_z = z_force + metrics.en15461_points(track, z_force)
     dr5_z = z_force + metrics.DR5_SPANS * d
     layout = _layout(track, float(z_force), tuple(np.concatenate([tz, en_z, [dr5_z]]).tolist()))
     if block == BLOCK:
-        while block > 16 and block * layout.z.size > BLOCK_NODE_FREQUENCIES:
+        while block > 16 and block * layout.work_per_frequency > BLOCK_NODE_FREQUENCIES:
             block //= 2
     parts = [
         _solve_block(layout, f[i : i + block], tz, en_z, dr5_z, forces)
@@ -329,6 +358,8 @@ def _solve_block(lay: _Layout, f: np.ndarray, tz, en_z, dr5_z, forces: bool) -> 
     dr5 = metrics.decay_rate_5span(u0, u_at(lay.idx(dr5_z)), track.sleeper_spacing)
     dr_en = metrics.decay_rate_en15461(u_en, en_z - en_z[0])
     unreliable = metrics.decay_rate_unreliable(u_en, en_z - en_z[0], dr_en, dr5)
+    if dr5_z > track.supported_half_length + 1e-9:  # DR5's far point is off the supports
+        unreliable = np.ones_like(unreliable)
 
     energy_rail = np.zeros(nf)
     for lk, segs in lay.segments_by_length.items():

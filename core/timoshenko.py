@@ -48,7 +48,9 @@ def rail_waves(rail: Rail, omega: np.ndarray) -> RailWaves:
     q = -0.5 * (b + np.where(np.real(np.conj(b) * disc) >= 0, disc, -disc))
     s = np.stack([q, c / q], axis=-1)
     lam = np.sqrt(s)
-    lam = np.where(np.real(lam) < 0, -lam, lam)
+    # decaying (Re > 0) or, without damping, outgoing (Re = 0, Im > 0: exp(i(w t - k z)))
+    flip = (np.real(lam) < 0) | ((np.real(lam) == 0) & (np.imag(lam) < 0))
+    lam = np.where(flip, -lam, lam)
     rho_a_w2 = rho * area * w2
     # For u = exp(-lam z): -rho A w^2 - a(lam^2 + lam r) = 0  ->  r = -(rho A w^2 + a lam^2)/(a lam)
     r = -(rho_a_w2[:, None] + a[:, None] * lam**2) / (a[:, None] * lam)
@@ -154,17 +156,19 @@ def segment_field(wv: RailWaves, length: float, dofs: np.ndarray, z: np.ndarray)
 
 
 def segment_energy_form(wv: RailWaves, length: float) -> np.ndarray:
-    """Hermitian Q (nf, 4, 4) with integral over the segment of |u|^2 = d^H Q d for end DOFs d."""
+    """Hermitian Q (nf, 4, 4) with integral over the segment of |u|^2 = d^H Q d for end DOFs d.
+
+    Gauss-Legendre quadrature of the exact shape functions N(z) = psi(z) H^-1, solved for (not
+    formed from an inverse): at low frequency the wave basis is nearly degenerate and the closed-form
+    integral of psi^H psi, sandwiched between two inverses, loses digits to cancellation (1e-3 at
+    0.1 Hz). Points: 8 plus 2 per radian of the fastest wave across the segment.
+    """
     h, _ = segment_basis(wv, length)
-    hinv = np.linalg.inv(h)  # 4x4 change of basis, reused for every segment of this length
-    lam = wv.lam
-    s = np.concatenate([-lam, lam], axis=-1)
-    t = np.concatenate([np.zeros_like(lam), -lam * length], axis=-1)
-    sig = np.conj(s)[:, :, None] + s[:, None, :]
-    tau = np.conj(t)[:, :, None] + t[:, None, :]
-    small = np.abs(sig * length) < 1e-8
-    sig_safe = np.where(small, 1.0, sig)
-    integ = np.where(
-        small, length * np.exp(tau), (np.exp(sig_safe * length + tau) - np.exp(tau)) / sig_safe
-    )
-    return np.conj(np.swapaxes(hinv, 1, 2)) @ integ @ hinv
+    n = 8 + int(np.ceil(2 * float(np.max(np.abs(wv.lam))) * length))
+    x, wq = np.polynomial.legendre.leggauss(n)
+    z = 0.5 * length * (x + 1)
+    lam = wv.lam[:, None, :]
+    zz = z[None, :, None]
+    psi = np.concatenate([np.exp(-lam * zz), np.exp(-lam * (length - zz))], axis=-1)  # (nf, nq, 4)
+    shape = np.swapaxes(np.linalg.solve(np.swapaxes(h, 1, 2), np.swapaxes(psi, 1, 2)), 1, 2)
+    return np.conj(np.swapaxes(shape, 1, 2)) @ (shape * (0.5 * length * wq)[None, :, None])

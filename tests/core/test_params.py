@@ -38,3 +38,37 @@ def test_overlapping_absorbers_are_refused():
 def test_zero_negative_or_infinite_frequency_is_refused(f):
     with pytest.raises(ValueError, match="frequency_hz"):
         solve(Track(sleepers_each_side=5), f)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"centres": ()}, "absorber.centres"),
+        ({"centres": 5.0}, "absorber.centres"),
+        ({"stations": 2.5}, "absorber.stations"),
+        ({"k1": True}, "absorber.k1"),
+    ],
+    ids=["no-centres", "scalar-centres", "fractional-stations", "bool-stiffness"],
+)
+def test_malformed_absorber_values_are_named(kwargs, name):
+    with pytest.raises(ValueError, match=name.replace(".", r"\.")):
+        Absorber(**kwargs)
+
+
+def test_numpy_integers_are_whole_numbers_and_bools_are_not():
+    assert Track(sleepers_each_side=np.int64(5)).sleepers_each_side == 5
+    with pytest.raises(ValueError, match="track.sleepers_each_side"):
+        Track(sleepers_each_side=True)
+
+
+@pytest.mark.parametrize(
+    "z", [3.0, 2.95, 5.0, -5.0], ids=["last-support", "near-end", "off", "off-left"]
+)
+def test_a_load_without_decay_points_on_the_track_is_refused(z):
+    with pytest.raises(ValueError, match="z_force"):
+        solve(Track(sleepers_each_side=5), [100.0], z)
+
+
+def test_non_positive_block_is_refused():
+    with pytest.raises(ValueError, match="block"):
+        solve(Track(sleepers_each_side=5), [100.0], block=0)

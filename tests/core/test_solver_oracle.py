@@ -19,6 +19,10 @@ ABSORBERS = {
     "explicit-centres": Absorber(
         centres=(-1.9, 0.13, 1.4), stations=5, station_spacing=0.2, bottom=Bar(4e4, 12.0, 0.02)
     ),
+    # one station, one of them on the outermost support (the last node of the rail)
+    "one-station-at-end": Absorber(stations=1, centres=(-2.0, 6.0)),
+    # nine stations: on the bar ends, so touching absorbers share nodes
+    "touching-9-stations": Absorber(stations=9, centres=(-1.2, 0.0, 1.2)),
 }
 
 

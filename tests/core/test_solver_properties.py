@@ -99,3 +99,35 @@ def test_response_round_trips_through_arrays_and_concatenates():
     joined = Response.concatenate([a, b])
     for k, v in r.arrays().items():
         assert_allclose(joined.arrays()[k], v, rtol=1e-12, err_msg=k)
+
+
+@pytest.mark.parametrize("f_hz", [300.0, 2500.0, 10000.0])
+@pytest.mark.parametrize("model", ["beam", "rigid"])
+def test_bar_energy_equals_a_fine_trapezoid_along_every_bar(f_hz, model):
+    """Independent of the solver's Gauss rule: integrate |v|^2 of absorber_field on a fine grid."""
+    from core.geometry import absorber_centres
+    from core.solver import absorber_field
+
+    track = small_track(Absorber(model=model), sleepers_each_side=6)
+    r = solve(track, [f_hz], 0.3)
+    w2 = (2 * np.pi * f_hz) ** 2
+    totals = {"bottom": 0.0, "upper": 0.0}
+    for h in range(absorber_centres(track).size):
+        field = absorber_field(track, [f_hz], 0.3, absorber=h, nz=20001)
+        for bar in totals:
+            totals[bar] += w2 * np.trapezoid(np.abs(getattr(field, bar)[0]) ** 2, field.z)
+    assert_allclose(r.energy_bottom[0], totals["bottom"], rtol=1e-6)
+    assert_allclose(r.energy_upper[0], totals["upper"], rtol=1e-6)
+
+
+@pytest.mark.parametrize("model", ["beam", "rigid"])
+def test_quasi_static_energies_scale_with_frequency_squared_down_to_0_1_hz(model):
+    """Far below every resonance the displacements are static, so every energy goes as f^2; a
+    cancellation in the spring loads (as there was) breaks this by orders of magnitude."""
+    track = small_track(Absorber(model=model), sleepers_each_side=6)
+    f = np.array([0.1, 1.0])
+    r = solve(track, f, 0.3)
+    for key in ("energy_rail", "energy_bottom", "energy_upper"):
+        per_f2 = getattr(r, key) / f**2
+        assert np.all(per_f2 > 0), key
+        assert_allclose(per_f2[0], per_f2[1], rtol=1e-3, err_msg=key)

@@ -110,3 +110,11 @@ def test_segment_energy_form_equals_fine_quadrature():
 def test_zero_or_negative_frequency_is_refused():
     with pytest.raises(ValueError, match="frequency"):
         timoshenko.rail_waves(RAIL, np.array([0.0, 10.0]))
+
+
+def test_undamped_rail_takes_the_outgoing_wave_above_the_shear_cut_off():
+    """With eta = 0 a wave is purely propagating above ~5.1 kHz; it must be the eta -> 0+ limit."""
+    w = 2 * np.pi * np.array([6000.0, 10000.0])
+    undamped = timoshenko.receptance(Rail(loss_factor=0.0), w, 0.0)
+    limit = timoshenko.receptance(Rail(loss_factor=1e-12), w, 0.0)
+    assert_allclose(undamped, limit, rtol=1e-8)
