@@ -160,8 +160,8 @@ def segment_energy_form(wv: RailWaves, length: float) -> np.ndarray:
 
     Gauss-Legendre quadrature of the exact shape functions N(z) = psi(z) H^-1, solved for (not
     formed from an inverse): at low frequency the wave basis is nearly degenerate and the closed
-    form integral of psi^H psi, sandwiched between two inverses, loses digits to cancellation (1e-3 at
-    0.1 Hz). Points: 8 plus 2 per radian of the fastest wave across the segment.
+    form integral of psi^H psi, sandwiched between two inverses, loses digits to cancellation
+    (1e-3 at 0.1 Hz). Points: 8 plus 2 per radian of the fastest wave across the segment.
     """
     h, _ = segment_basis(wv, length)
     n = 8 + int(np.ceil(2 * float(np.max(np.abs(wv.lam))) * length))
