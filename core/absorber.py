@@ -49,7 +49,7 @@ class CondensedAbsorber:
 
 
 def _points_per_interval(absorber: Absorber, stations: np.ndarray, omega_max: float) -> int:
-    """Gauss points per interval: 6, plus 2 per radian of bending wave across the longest one."""
+    """Gauss points per interval: 6, plus 1 per radian of bending wave across the longest one."""
     if absorber.model == "rigid":
         return 6
     edges = np.unique(np.concatenate([[0.0], stations, [absorber.length]]))
@@ -58,7 +58,7 @@ def _points_per_interval(absorber: Absorber, stations: np.ndarray, omega_max: fl
         (b.mass_per_length * omega_max**2 / b.bending_stiffness) ** 0.25
         for b in (absorber.bottom, absorber.upper)
     )
-    return 6 + int(np.ceil(2 * k * widest))
+    return 6 + int(np.ceil(k * widest))
 
 
 def _bar_quadrature(length: float, stations: np.ndarray, per_interval: int = 6):
