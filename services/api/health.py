@@ -21,8 +21,8 @@ class Readiness(BaseModel):
 
 
 @router.get("/healthz", response_model=Health)
-def healthz() -> Health:
-    """The process serves HTTP."""
+async def healthz() -> Health:
+    """The process serves HTTP (runs on the event loop: no worker thread needed)."""
     return Health(status="ok")
 
 
@@ -31,9 +31,9 @@ def healthz() -> Health:
     response_model=Readiness,
     responses={503: problem("The coordinator is not running")},
 )
-def readyz(request: Request) -> Readiness | JSONResponse:
+async def readyz(request: Request) -> Readiness | JSONResponse:
     """The coordinator is running and accepts studies; ``workers`` is how many are alive."""
     coordinator = getattr(request.app.state, "coordinator", None)
     if coordinator is None:
         return problem_response(503, "the coordinator is not running", headers={"Retry-After": "1"})
-    return Readiness(status="ready", workers=len(coordinator.workers()))
+    return Readiness(status="ready", workers=sum(w.alive for w in coordinator.workers()))

@@ -9,8 +9,9 @@ from functools import partial
 from pathlib import Path
 from typing import Annotated, Literal
 
+import anyio
 import anyio.to_thread
-from fastapi import APIRouter, Depends, Header, HTTPException, Query, Response
+from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, StreamingResponse
 from fastapi.sse import EventSourceResponse, ServerSentEvent
@@ -32,6 +33,18 @@ router = APIRouter(prefix="/studies", tags=["studies"])
 MCAP_MEDIA_TYPE = "application/x-mcap"
 # How long one blocking coord.events call may wait (s); bounds a worker thread per open stream.
 EVENTS_WAIT_S = 5.0
+# Threads the open event streams may hold at once, apart from anyio's default pool (40), so
+# that open streams never starve /healthz or the other endpoints; further streams queue.
+EVENTS_THREADS = 256
+
+
+def events_limiter(request: Request) -> anyio.CapacityLimiter:
+    """The app's own CapacityLimiter for event-stream waits (made on first use, in the loop)."""
+    limiter: anyio.CapacityLimiter | None = getattr(request.app.state, "events_limiter", None)
+    if limiter is None:
+        limiter = anyio.CapacityLimiter(EVENTS_THREADS)
+        request.app.state.events_limiter = limiter
+    return limiter
 
 
 def existing_study(study_id: StudyId, coord: CoordinatorDep) -> str:
@@ -101,7 +114,7 @@ def list_studies(
     offset: Annotated[int, Query(ge=0, le=1_000_000_000)] = 0,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
 ) -> Page[StudyStatus]:
-    """Studies, newest first, optionally filtered by status and tag."""
+    """Studies, oldest first (submission order), optionally filtered by status and tag."""
     items, count = coord.list(status=status, tag=tag, offset=offset, limit=limit)
     return Page[StudyStatus](data=items, count=count)
 
@@ -139,15 +152,19 @@ def get_results(
 
 
 async def _event_stream(
-    coord: Coordinator, study_id: str, after: int
+    coord: Coordinator, study_id: str, after: int, limiter: anyio.CapacityLimiter
 ) -> AsyncIterator[ServerSentEvent]:
-    """Every event with id > ``after``, in order, until the study is final."""
+    """Every event with id > ``after``, in order, until the study is final.
+
+    The blocking waits run on `limiter`'s threads, not on the default pool.
+    """
     draining = False
     while True:
         wait = 0.0 if draining else EVENTS_WAIT_S
         started = time.monotonic()
         batch = await anyio.to_thread.run_sync(
-            partial(coord.events, study_id, after=after, timeout=wait), abandon_on_cancel=True
+            partial(coord.events, study_id, after=after, timeout=wait), abandon_on_cancel=True,
+            limiter=limiter,
         )
         for event in batch:
             yield ServerSentEvent(id=str(event.id), event=event.kind, data=event.data)
@@ -156,7 +173,7 @@ async def _event_stream(
             continue
         if draining:
             return
-        status = await anyio.to_thread.run_sync(coord.get, study_id)
+        status = await anyio.to_thread.run_sync(coord.get, study_id, limiter=limiter)
         # Final: one more non-blocking read picks up events written just before the state flip.
         draining = status.status in FINAL_STATES
         if not draining and time.monotonic() - started < wait / 2:
@@ -174,6 +191,7 @@ async def _event_stream(
 async def stream_events(
     study_id: ExistingStudy,
     coord: CoordinatorDep,
+    request: Request,
     last_event_id: Annotated[
         int | None,
         Header(ge=0, le=2**53, description="resume after this event id (sent back by EventSource)"),
@@ -184,7 +202,7 @@ async def stream_events(
     The stream ends after the study reaches a final state; reconnecting with ``Last-Event-ID``
     resumes after that event without loss or duplication.
     """
-    async for event in _event_stream(coord, study_id, last_event_id or 0):
+    async for event in _event_stream(coord, study_id, last_event_id or 0, events_limiter(request)):
         yield event
 
 

@@ -1,4 +1,4 @@
-"""Workers resource: the live workers the coordinator sees and what each holds."""
+"""Workers resource: the workers the coordinator knows (alive or lost) and what each holds."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ router = APIRouter(prefix="/workers", tags=["workers"])
 
 @router.get("", response_model=Page[WorkerInfo])
 def list_workers(coord: CoordinatorDep) -> Page[WorkerInfo]:
-    """Workers with a live liveliness token, with the chunks each one holds."""
+    """Known workers, alive ones first (``alive`` false once the liveliness token is gone),
+    with the chunks each one holds."""
     workers = coord.workers()
     return Page[WorkerInfo](data=workers, count=len(workers))

@@ -278,9 +278,11 @@ def test_open_event_streams_do_not_starve_the_other_endpoints(svc: LiveService) 
             response = stack.enter_context(c.stream("GET", f"/v1/studies/{study_id}/events"))
             assert next(response.iter_lines()).startswith("event: status")
         # Every stream now waits in the coordinator for the next event.
-        started = time.monotonic()
-        assert httpx.get(f"{svc.url}/v1/studies/{study_id}", timeout=10).status_code == 200
-        assert time.monotonic() - started < 2.0
+        for path in ("/healthz", "/readyz", f"/v1/studies/{study_id}", "/v1/workers"):
+            for _ in range(3):  # repeated: a free thread by luck must not pass the test
+                started = time.monotonic()
+                assert httpx.get(f"{svc.url}{path}", timeout=10).status_code == 200, path
+                assert time.monotonic() - started < 2.0, path
 
 
 def test_openapi_names_operations_and_documents_errors_as_problem_json(http: httpx.Client) -> None:
