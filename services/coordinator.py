@@ -11,7 +11,10 @@ message.
 Threads: one receive loop per zenoh handler (queries, results, liveliness) forwards items to one
 engine thread, which owns every change of state (under `_lock`, shared with the API's calls). The
 coordinator is the only writer of a study's MCAP archive; on start it rebuilds studies from the
-archive directory and resumes unfinished ones with only their missing chunks.
+archive directory and resumes unfinished ones with only their missing chunks, as background work:
+new studies' chunks are handed out first (so `railsweep run` on an archive dir with leftovers
+computes the user's study first). A resumed study keeps the event ids it served before the restart
+(see `study_from_archive`); one whose every chunk was archived is ended as done at once.
 """
 
 from __future__ import annotations
@@ -209,7 +212,8 @@ class Coordinator:
         self._draining = False
         self._inbox = queue_mod.Queue()
         self.settings.archive.mkdir(parents=True, exist_ok=True)
-        self._restore()
+        with self._lock:
+            self._restore()
         s = self.settings
         try:
             if s.embedded:
@@ -597,7 +601,7 @@ class Coordinator:
         if study.status == "queued":
             study.started = time.monotonic()
             study.done_at_start = study.chunks_done
-            study.set_status("running")
+            study.set_status("running", event=not study.ran)  # a resumed one said so already
             self._changed.notify_all()
         study.workers.add(lease.worker_id)
         log.info("chunk %s/%s (attempt %d, %d freqs) leased to %s", study.id, chunk.chunk_id,
@@ -778,10 +782,15 @@ class Coordinator:
                 except (archive_mod.ArchiveError, OSError) as exc:
                     log.warning("archive %s not resumable: %s", archived.path, exc)
                     continue
-                study.set_status("queued")
-                self._queue.add(study.id, study.missing())
-                log.info("study %s resumed: %d of %d chunks missing", study.id,
-                         len(study.missing()), study.chunks_total)
+                # no new "queued" event: the rebuilt events keep the ids clients already saw
+                study.set_status("queued", event=False)
+                if not study.missing():  # stopped after its last chunk, before finishing
+                    self._end_study(study, "done", None)
+                    log.info("study %s: every chunk was archived; finished as done", study.id)
+                else:
+                    self._queue.add(study.id, study.missing(), background=True)
+                    log.info("study %s resumed: %d of %d chunks missing", study.id,
+                             len(study.missing()), study.chunks_total)
             self._studies[study.id] = study
             if study.idempotency_key:
                 self._idempotency[study.idempotency_key] = study.id

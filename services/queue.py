@@ -2,6 +2,9 @@
 
 Not thread-safe by itself: the coordinator calls it under its lock. Chunks are identified by
 (study_id, chunk_id); chunk ids are content-derived, so enqueueing one twice is harmless.
+
+Two priorities: chunks added with `background=True` (those of studies resumed from the archive on
+restart) are handed out only while no other chunk is pending, so leftovers never delay new work.
 """
 
 from __future__ import annotations
@@ -26,7 +29,8 @@ class Lease:
 
 
 class WorkQueue:
-    """FIFO of pending chunks across studies plus the leases currently out."""
+    """FIFO of pending chunks across studies (new work before background work) plus the leases
+    currently out."""
 
     def __init__(self, lease_seconds: float, clock: Callable[[], float] = time.monotonic) -> None:
         if lease_seconds <= 0:
@@ -34,6 +38,8 @@ class WorkQueue:
         self.lease_seconds = lease_seconds
         self._clock = clock
         self._pending: deque[ChunkKey] = deque()
+        self._background: deque[ChunkKey] = deque()
+        self._low: set[ChunkKey] = set()  # keys added as background work
         self._queued: set[ChunkKey] = set()
         self._leases: dict[ChunkKey, Lease] = {}
         self._by_worker: dict[str, set[ChunkKey]] = {}
@@ -41,14 +47,22 @@ class WorkQueue:
         self._done: set[ChunkKey] = set()
 
     # -- adding and handing out -----------------------------------------------------------------
-    def add(self, study_id: str, chunk_ids: Iterable[str]) -> int:
-        """Queue chunks not already queued, leased or done; returns how many were added."""
+    def add(self, study_id: str, chunk_ids: Iterable[str], *, background: bool = False) -> int:
+        """Queue chunks not already queued, leased or done; returns how many were added.
+
+        `background` chunks (a resumed study's) go out only when no other chunk is pending, and
+        stay background work when requeued.
+        """
         added = 0
         for chunk_id in chunk_ids:
             key = (study_id, chunk_id)
             if key in self._queued or key in self._leases or key in self._done:
                 continue
-            self._pending.append(key)
+            if background:
+                self._low.add(key)
+                self._background.append(key)
+            else:
+                self._pending.append(key)
             self._queued.add(key)
             added += 1
         return added
@@ -62,8 +76,8 @@ class WorkQueue:
         count = len(self._by_worker.get(worker_id, ())) if held is None else held
         if count >= capacity:
             return None
-        while self._pending:
-            key = self._pending.popleft()
+        while self._pending or self._background:
+            key = (self._pending or self._background).popleft()
             self._queued.discard(key)
             if key in self._done or key in self._leases:
                 continue
@@ -84,6 +98,7 @@ class WorkQueue:
         self._release(key)
         self._done.add(key)
         self._queued.discard(key)
+        self._low.discard(key)
         return True
 
     def retry(self, study_id: str, chunk_id: str) -> None:
@@ -118,6 +133,8 @@ class WorkQueue:
     def drop_study(self, study_id: str) -> list[Lease]:
         """Forget a study's pending chunks and leases (cancel, failure); returns its leases."""
         self._pending = deque(k for k in self._pending if k[0] != study_id)
+        self._background = deque(k for k in self._background if k[0] != study_id)
+        self._low = {k for k in self._low if k[0] != study_id}
         self._queued = {k for k in self._queued if k[0] != study_id}
         dropped = [lease for key, lease in self._leases.items() if key[0] == study_id]
         for lease in dropped:
@@ -163,5 +180,5 @@ class WorkQueue:
 
     def _push_front(self, key: ChunkKey) -> None:
         if key not in self._queued:
-            self._pending.appendleft(key)
+            (self._background if key in self._low else self._pending).appendleft(key)
             self._queued.add(key)

@@ -172,13 +172,23 @@ class Study:
         self.events.append(event)
         return event
 
-    def set_status(self, status: StudyState, error: str | None = None) -> StudyEvent:
+    def set_status(self, status: StudyState, error: str | None = None, *,
+                   event: bool = True) -> StudyEvent | None:
+        """Change the status; append a "status" event unless `event` is False (a resumed study
+        returns to "queued", or runs again, without renumbering what clients already saw)."""
         self.status = status
         self.error = error
         self.updated = now_utc()
+        if not event:
+            return None
         return self.add_event("status", {"status": status, "error": error,
                                          "chunks_done": self.chunks_done,
                                          "chunks_total": self.chunks_total})
+
+    @property
+    def ran(self) -> bool:
+        """Whether its events already hold a "running" status event."""
+        return any(e.kind == "status" and e.data.get("status") == "running" for e in self.events)
 
     def snapshot(self) -> StudyStatus:
         return StudyStatus(id=self.id, name=self.name, tags=list(self.tags), status=self.status,
@@ -302,6 +312,11 @@ def _restore_chunk_size(archived: Any, variants: list[Any],
 def study_from_archive(archived: Any, chunk_size: int) -> Study:
     """Rebuild a Study (request, variants, plan, accepted chunks, events) from its archive.
 
+    The events get the ids they had when served live: "queued" (1), "running" (2, when a chunk
+    or a summary's worker shows it was leased), a "chunk" and a "progress" event per archived
+    chunk in archive order (the archived progress record's data when there is one), then the
+    final status of a finished archive. A resumed study appends its new events after these.
+
     ValueError (e.g. pydantic's ValidationError) when the archived request or variants are no
     longer valid documents.
     """
@@ -322,20 +337,29 @@ def study_from_archive(archived: Any, chunk_size: int) -> Study:
                   created=created, idempotency_key=meta.get("idempotency_key"),
                   fingerprint=meta.get("fingerprint"))
     study.set_status("queued")
-    for chunk in sorted(archived.chunks.values(), key=lambda c: c.log_time_ns):
-        planned = study.plan.get(chunk.chunk_id)
-        if planned is None:
-            continue
+    chunks = [c for c in sorted(archived.chunks.values(), key=lambda c: c.log_time_ns)
+              if c.chunk_id in study.plan]
+    summary = archived.summary if archived.complete else None
+    if chunks or (summary is not None and summary.workers):
+        study.set_status("running")
+    progress: dict[int, dict[str, Any]] = {}
+    for record in archived.progress:
+        if record.study_id == study.id:
+            progress.setdefault(record.chunks_done, record.model_dump(
+                mode="json", exclude={"schema_version"}))
+    for chunk in chunks:
+        planned = study.plan[chunk.chunk_id]
         result = chunk.to_result(study.id)
         study.results[chunk.chunk_id] = dict(result.arrays)
         study.accepted.append(result)
         study.workers.add(chunk.worker_id)
         study.add_event("chunk", chunk_event_data(study, planned, result.arrays))
-        study.add_event("progress", {"study_id": study.id, "chunks_done": study.chunks_done,
-                                     "chunks_total": study.chunks_total, "elapsed_s": 0.0,
-                                     "eta_seconds": None})
-    if archived.complete and archived.summary is not None:
-        study.set_status(archived.summary.status, archived.summary.error)
+        study.add_event("progress", progress.get(study.chunks_done) or {
+            "study_id": study.id, "chunks_done": study.chunks_done,
+            "chunks_total": study.chunks_total, "elapsed_s": 0.0, "eta_seconds": None})
+    if summary is not None:
+        study.workers.update(summary.workers)
+        study.set_status(summary.status, summary.error)
     elif archived.complete:
         study.set_status("done" if not study.missing() else "failed",
                          None if not study.missing() else "archive finished without a summary")

@@ -119,3 +119,19 @@ def test_drop_study_forgets_its_chunks(queue: WorkQueue) -> None:
 def test_lease_seconds_must_be_positive() -> None:
     with pytest.raises(ValueError, match="lease_seconds"):
         WorkQueue(lease_seconds=0)
+
+
+def test_background_chunks_go_out_only_when_nothing_else_is_pending(clock: FakeClock) -> None:
+    q = WorkQueue(lease_seconds=10.0, clock=clock)
+    q.add("old", ["b1", "b2"], background=True)
+    q.add("new", ["n1"])
+    first = q.lease("w1")
+    assert (first.study_id, first.chunk_id) == ("new", "n1")
+    b1 = q.lease("w2")
+    assert b1.chunk_id == "b1"
+    q.add("newer", ["m1"])
+    q.requeue_worker("w2")  # a requeued background chunk stays behind new work
+    assert [q.lease(f"x{i}").chunk_id for i in range(3)] == ["m1", "b1", "b2"]
+    assert q.lease("x3") is None
+    q.drop_study("old")
+    assert q.pending == 0 and q.add("old", ["b1"]) == 1
