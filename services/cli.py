@@ -133,6 +133,19 @@ def build_settings(args: argparse.Namespace) -> Any:
         raise UsageError(f"invalid settings: {msgs}") from exc
 
 
+def local_worker_settings(args: argparse.Namespace) -> Any:
+    """build_settings, refusing an embedded router on port 0 when local workers must reach it."""
+    from services.settings import EphemeralPortError
+
+    settings = build_settings(args)
+    if settings.embedded and settings.workers > 0:
+        try:
+            settings.worker_endpoints()
+        except EphemeralPortError as exc:
+            raise UsageError(str(exc)) from exc
+    return settings
+
+
 # --------------------------------------------------------------------------- the embedded run
 
 
@@ -287,10 +300,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if rest:
         raise UsageError(f"{args.study}: `run` takes one study; use `submit` for batches")
     request = validate_study(doc, source)
-    settings = build_settings(args)
+    settings = local_worker_settings(args)
     if settings.workers == 0:
         log.warning("no local workers (--workers 0): the study waits for workers started with "
-                    "`railsweep worker --connect %s`", ",".join(settings.worker_endpoints()))
+                    "`railsweep worker --connect %s`",
+                    ",".join(settings.connect or settings.listen))
     out_dir = Path(args.out)
     outputs = run_study(request, settings, out_dir, plots=not args.no_plots,
                         progress=not args.quiet,
@@ -307,7 +321,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     """Start the HTTP API with the coordinator (embedded router and local workers by default)."""
     from services.server import serve
 
-    serve(build_settings(args))
+    serve(local_worker_settings(args))
     return EXIT_OK
 
 
@@ -391,9 +405,15 @@ def load_results(path: Path) -> dict[str, Any]:
     """A results document from a results JSON file or a study's MCAP archive."""
     path = Path(path)
     if path.suffix == ".mcap":
+        from services.archive import ArchiveError
         from services.replay import results_document
 
-        return results_document(path)
+        try:
+            return results_document(path)
+        except FileNotFoundError as exc:
+            raise UsageError(f"no such archive: {path}") from exc
+        except ArchiveError as exc:
+            raise UsageError(str(exc)) from exc
     (source, doc), *rest = read_study_documents(path)
     if "variants" not in doc:
         raise UsageError(f"{source}: not a results document (no 'variants')")
@@ -422,7 +442,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
     if args.count < 20:
         raise UsageError(f"--count must be at least 20 frequencies, got {args.count}")
-    report = reproduce_paper(build_settings(args), Path(args.out), progress=not args.quiet,
+    report = reproduce_paper(local_worker_settings(args), Path(args.out), progress=not args.quiet,
                              count=args.count)
     _say(f"report: {report}")
     return EXIT_OK

@@ -165,6 +165,11 @@ def _publish_from_args(study: ArchivedStudy, args: argparse.Namespace) -> int:
 def main(args: argparse.Namespace) -> int:
     """Run `railsweep replay` with parsed arguments (see services.cli); an exit code."""
     path = Path(args.archive_file)
+    speed = getattr(args, "speed", None)
+    if getattr(args, "publish", False) and speed is not None and not speed > 0:
+        _out(f"error: --speed must be a positive factor (2 = twice as fast, inf = back to back), "
+             f"got {speed!r}", sys.stderr)
+        return EXIT_USAGE
     try:
         study = read_archive(path)
     except FileNotFoundError:
@@ -181,9 +186,12 @@ def main(args: argparse.Namespace) -> int:
         if want_json:
             _out(json.dumps(doc, separators=(",", ":"), allow_nan=False))
         if getattr(args, "plot", None):
+            from services.cli import safe_name
             from services.plots import write_standard_plots
 
-            paths = write_standard_plots(doc, Path(args.plot), prefix=f"{study.study_id}-")
+            # the archive's study_id is unchecked input: never let it name a path outside DIR
+            prefix = safe_name(study.study_id, path.stem)
+            paths = write_standard_plots(doc, Path(args.plot), prefix=f"{prefix}-")
             _out(f"plots: {', '.join(str(p) for p in paths)}",
                  sys.stderr if want_json else sys.stdout)
     if getattr(args, "publish", False):

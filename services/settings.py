@@ -29,6 +29,11 @@ from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from schemas.keys import check_chunk
 
+
+class EphemeralPortError(ValueError):
+    """A `listen` endpoint has port 0 where local workers need to know the port."""
+
+
 _ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
 
 
@@ -107,13 +112,22 @@ class Settings(BaseSettings):
         return not self.connect
 
     def worker_endpoints(self) -> list[str]:
-        """Endpoints a local worker connects to: `connect`, or the embedded router's `listen`."""
+        """Endpoints a local worker connects to: `connect`, or the embedded router's `listen`.
+
+        EphemeralPortError when a `listen` endpoint has port 0: the port the router gets is not
+        known to the workers (port 0 is for the standalone router only).
+        """
         if self.connect:
             return list(self.connect)
         out = []
         for ep in self.listen:
             proto, _, addr = ep.partition("/")
             host, sep, port = addr.rpartition(":")
+            if sep and port.split("#", 1)[0] == "0":
+                raise EphemeralPortError(
+                    f"listen endpoint {ep!r} has port 0: local workers cannot learn the port the "
+                    "embedded router gets; give a fixed port (e.g. tcp/127.0.0.1:7447), or use "
+                    "--workers 0 and a router/workers started separately")
             if host in ("0.0.0.0", "[::]", ""):
                 host = "127.0.0.1" if host != "[::]" else "[::1]"
             out.append(f"{proto}/{host}{sep}{port}" if sep else ep)
