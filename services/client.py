@@ -16,6 +16,11 @@ import httpx
 log = logging.getLogger(__name__)
 
 FINAL_STATES = frozenset({"done", "failed", "cancelled"})
+# Following a study (events, wait) rides out a service restart: retries back off from
+# RETRY_FIRST_S doubling to RETRY_MAX_S, and give up after RECONNECT_TIMEOUT_S without contact.
+RETRY_FIRST_S, RETRY_MAX_S, RECONNECT_TIMEOUT_S = 0.2, 5.0, 120.0
+# Errors that mean "the service is (re)starting": no connection, a cut stream, or 503.
+_TRANSIENT = (httpx.ConnectError, httpx.RemoteProtocolError, httpx.ReadError)
 
 
 class ApiError(RuntimeError):
@@ -51,6 +56,15 @@ class InvalidRequest(ApiError, ValueError):
 _ERRORS: dict[int, type[ApiError]] = {
     401: Unauthorized, 404: NotFound, 409: Conflict, 422: InvalidRequest,
 }
+
+
+def _status_of(event: SseEvent) -> str | None:
+    """The ``status`` field of a status event's JSON data, else None."""
+    try:
+        data = json.loads(event.data)
+    except ValueError:
+        return None
+    return data.get("status") if isinstance(data, dict) else None
 
 
 @dataclass(frozen=True)
@@ -103,7 +117,9 @@ class Client:
     """
 
     def __init__(self, base_url: str, token: str | None = None, timeout: float = 30.0,
-                 transport: httpx.BaseTransport | None = None) -> None:
+                 transport: httpx.BaseTransport | None = None,
+                 reconnect_timeout: float = RECONNECT_TIMEOUT_S) -> None:
+        self.reconnect_timeout = reconnect_timeout
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self._http = httpx.Client(base_url=base_url.rstrip("/"), headers=headers,
                                   timeout=timeout, transport=transport)
@@ -193,17 +209,46 @@ class Client:
         """A standard plot of the study as PNG bytes (e.g. quantity="receptance")."""
         return self._request("GET", f"/v1/studies/{study_id}/plots/{quantity}.png").content
 
+    def _transient(self, exc: BaseException) -> bool:
+        return isinstance(exc, _TRANSIENT) or (isinstance(exc, ApiError) and exc.status == 503)
+
+    def _backoff(self) -> Iterator[float]:
+        """Delays (s) between retries, doubling to RETRY_MAX_S, for `reconnect_timeout` s."""
+        deadline = time.monotonic() + self.reconnect_timeout
+        delay = RETRY_FIRST_S
+        while time.monotonic() + delay <= deadline:
+            yield delay
+            delay = min(delay * 2, RETRY_MAX_S)
+
+    def _get_riding_restarts(self, study_id: str) -> dict[str, Any]:
+        """get(), retried with backoff while the service is unreachable or answers 503."""
+        delays = self._backoff()
+        while True:
+            try:
+                return self.get(study_id)
+            except (*_TRANSIENT, ApiError) as exc:
+                delay = next(delays, None) if self._transient(exc) else None
+                if delay is None:
+                    raise
+                log.info("service unavailable (%s); retrying in %.1f s", exc, delay)
+                time.sleep(delay)
+
     def events(self, study_id: str, last_event_id: str | int | None = None,
                reconnect: bool = True) -> Iterator[SseEvent]:
         """The study's Server-Sent Events from after ``last_event_id`` until it is final.
 
-        A dropped connection is resumed with Last-Event-ID, so each event arrives exactly once.
+        A dropped connection, or a stream that ends before the study is final (the service
+        stopping), is resumed with Last-Event-ID, so each event arrives exactly once. With
+        ``reconnect``, an unreachable service (restarting) is retried with backoff for up to
+        ``reconnect_timeout`` s without contact; then the last error is raised.
         """
         last = None if last_event_id is None else str(last_event_id)
+        delays = self._backoff()
         while True:
             headers = {"Accept": "text/event-stream"}
             if last is not None:
                 headers["Last-Event-ID"] = last
+            final = False
             try:
                 with self._http.stream("GET", f"/v1/studies/{study_id}/events", headers=headers,
                                        timeout=httpx.Timeout(self._http.timeout.connect,
@@ -211,20 +256,36 @@ class Client:
                     self._raise_for_stream(response)
                     for event in parse_sse(response.iter_lines()):
                         last = event.id if event.id is not None else last
+                        delays = self._backoff()  # contact: a later outage gets the full budget
+                        if event.event == "status":
+                            final = _status_of(event) in FINAL_STATES
                         yield event
-                return
-            except (httpx.RemoteProtocolError, httpx.ReadError) as exc:
-                if not reconnect:
+                if final or not reconnect:
+                    return
+                if self._get_riding_restarts(study_id)["status"] in FINAL_STATES:
+                    return
+                reason = "ended before the study was final"
+            except (*_TRANSIENT, ApiError) as exc:
+                if not reconnect or not self._transient(exc):
                     raise
-                log.info("event stream of %s dropped (%s); resuming after %s", study_id, exc, last)
+                reason = str(exc) or type(exc).__name__
+                delay = next(delays, None)
+                if delay is None:
+                    raise
+                log.info("event stream of %s: %s; resuming after %s in %.1f s", study_id,
+                         reason, last, delay)
+                time.sleep(delay)
+                continue
+            log.info("event stream of %s %s; resuming after %s", study_id, reason, last)
 
     def wait(self, study_id: str, timeout: float | None = None) -> dict[str, Any]:
         """Block until the study is final (following its event stream); returns its status.
 
-        Raises TimeoutError if ``timeout`` seconds pass first.
+        Rides out a service restart as `events` does. Raises TimeoutError if ``timeout``
+        seconds pass first.
         """
         deadline = None if timeout is None else time.monotonic() + timeout
-        status = self.get(study_id)
+        status = self._get_riding_restarts(study_id)
         last: str | None = None
         while status["status"] not in FINAL_STATES:
             # The stream ends when the study is final; a time-bounded read checks the deadline.
@@ -243,9 +304,11 @@ class Client:
                         last = event.id or last
             except httpx.ReadTimeout:
                 pass
-            except (httpx.RemoteProtocolError, httpx.ReadError) as exc:
+            except (*_TRANSIENT, ApiError) as exc:
+                if not self._transient(exc):
+                    raise
                 log.info("event stream of %s dropped (%s); resuming", study_id, exc)
-            status = self.get(study_id)
+            status = self._get_riding_restarts(study_id)
         return status
 
     # -- workers and health
