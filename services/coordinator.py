@@ -14,7 +14,9 @@ coordinator is the only writer of a study's MCAP archive; on start it rebuilds s
 archive directory and resumes unfinished ones with only their missing chunks, as background work:
 new studies' chunks are handed out first (so `railsweep run` on an archive dir with leftovers
 computes the user's study first). A resumed study keeps the event ids it served before the restart
-(see `study_from_archive`); one whose every chunk was archived is ended as done at once.
+(see `study_from_archive`): a chunk's events are served only once its records are on disk, so an
+id a client saw is never given to another event after a crash. A resumed study whose every chunk
+was archived is ended as done at once.
 """
 
 from __future__ import annotations
@@ -389,12 +391,13 @@ class Coordinator:
         deadline = time.monotonic() + max(timeout, 0.0)
         with self._lock:
             study = self._study(study_id)
-            while len(study.events) <= after and not study.final and self._running:
+            # chunk events are served once archived, so their ids survive a crash and restart
+            while study.served_events() <= after and not study.final and self._running:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     break
                 self._changed.wait(remaining)
-            events = list(study.events[max(after, 0):])
+            events = list(study.events[max(after, 0):study.served_events()])
             released = study.released
         if released and any(e.kind == "chunk" for e in events):
             events = hydrate_events(study, events, self._archived_arrays(study_id))
@@ -670,9 +673,13 @@ class Coordinator:
         progress = ProgressEvent(study_id=study.id, chunks_done=study.chunks_done,
                                  chunks_total=study.chunks_total, elapsed_s=study.elapsed(),
                                  eta_seconds=study.eta_seconds())
-        study.add_event("progress", progress.model_dump(mode="json", exclude={"schema_version"}))
+        event = study.add_event("progress",
+                                progress.model_dump(mode="json", exclude={"schema_version"}))
         if study.archive is not None:
             self._archive_write(study.id, study.archive.write_progress, progress)
+            self._archive_write(study.id, self._archived, study, event.id)
+        else:
+            study.archived_id = event.id
         log.info("chunk %s/%s accepted from %s (%d/%d, %.3f s)", study.id, chunk.chunk_id,
                  result.worker_id, study.chunks_done, study.chunks_total, result.elapsed_s)
         if study.chunks_done == study.chunks_total:
@@ -816,6 +823,12 @@ class Coordinator:
                 writer.close()
             except (OSError, ValueError) as close_exc:
                 log.error("study %s: archive not closed: %s", study.id, close_exc)
+
+    def _archived(self, study: Study, event_id: int) -> None:
+        """On the archive thread: the records of events up to `event_id` are written; the engine
+        wakes the event waiters (this must not take the coordinator's lock)."""
+        study.archived_id = max(study.archived_id, event_id)
+        self._inbox.put(("wake", None))
 
     def _on_archive_error(self, study_id: str, message: str) -> None:
         study = self._studies.get(study_id)

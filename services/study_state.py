@@ -119,6 +119,9 @@ class Study:
     archive: Any = None  # services.archive.ArchiveWriter while the study is open
     started: float | None = None  # monotonic s when this process began computing it
     done_at_start: int = 0  # chunks already done when this process began (resume)
+    # id of the last chunk/progress event whose archive records are on disk; later chunk events
+    # are not served yet, so an id a client saw is never given to another event after a crash
+    archived_id: int = 0
 
     @property
     def final(self) -> bool:
@@ -166,6 +169,16 @@ class Study:
         if self.started is None or done_here <= 0:
             return None
         return self.elapsed() / done_here * (self.chunks_total - self.chunks_done)
+
+    def served_events(self) -> int:
+        """How many events may be served: all but the chunk/progress events not yet archived
+        (and what follows them); all once the study is final."""
+        if self.final:
+            return len(self.events)
+        for event in self.events[self.archived_id:]:
+            if event.kind in ("chunk", "progress"):
+                return event.id - 1
+        return len(self.events)
 
     def add_event(self, kind: str, data: dict[str, Any]) -> StudyEvent:
         event = StudyEvent(id=len(self.events) + 1, kind=kind, data=data)
@@ -366,4 +379,5 @@ def study_from_archive(archived: Any, chunk_size: int) -> Study:
     if archived.complete:
         study.release()
     study.updated = now_utc()
+    study.archived_id = len(study.events)
     return study

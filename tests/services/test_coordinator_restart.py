@@ -4,6 +4,7 @@ resumed leftovers do not delay new studies."""
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 import pytest
@@ -42,14 +43,22 @@ def lease(ghost: zenoh.Session, keys: Keys) -> ChunkTask:
     return task
 
 
-def serve_chunk(coord: Coordinator, ghost: zenoh.Session, keys: Keys) -> ChunkTask:
-    """Lease one chunk, compute it with the worker's own function, publish it, await acceptance."""
+def serve_chunk(coord: Coordinator, ghost: zenoh.Session, keys: Keys,
+                await_event: bool = True) -> ChunkTask:
+    """Lease one chunk, compute it with the worker's own function, publish it, await acceptance
+    (and, with `await_event`, its chunk event, served once the chunk is archived)."""
     task = lease(ghost, keys)
     done = coord.get(task.study_id).chunks_done
     result = ChunkResult(study_id=task.study_id, chunk_id=task.chunk_id, worker_id="ghost",
                          attempt=task.attempt, arrays=compute(task))
     put(ghost, keys.result(task.study_id, task.chunk_id), result.to_bytes())
     assert coord.wait_for(lambda c: c.get(task.study_id).chunks_done > done, timeout=30)
+    after = 0
+    while await_event:
+        events = coord.events(task.study_id, after=after, timeout=10)
+        assert events, f"no chunk event for {task.chunk_id}"
+        await_event = task.chunk_id not in chunk_ids(events)
+        after = events[-1].id
     return task
 
 
@@ -182,3 +191,28 @@ def test_resumed_studies_do_not_delay_a_new_study(bus_settings, start_coordinato
     assert order == [new.id] * new.chunks_total + [leftover.id]
     assert second.get(new.id).status == "done"
     assert second.get(leftover.id).status == "running"
+
+
+def test_a_chunk_event_is_served_only_once_its_records_are_archived(
+        bus_settings, start_coordinator) -> None:
+    """Otherwise a crash before the write would give the id a client saw to another chunk."""
+    settings: Settings = bus_settings()
+    keys = Keys(settings.namespace)
+    coord = start_coordinator(settings)
+    status = coord.submit(study(chunks=2))
+    disk_free = threading.Event()
+    coord._archive_jobs.submit(status.id, disk_free.wait, 30.0)  # noqa: SLF001 - a slow disk
+    try:
+        with open_session("client", connect=settings.listen) as ghost:
+            # accepted, its records still queued for the disk: not served yet
+            task = serve_chunk(coord, ghost, keys, await_event=False)
+            assert [e.kind for e in coord.events(status.id, after=0, timeout=0)] == ["status"] * 2
+            assert coord.events(status.id, after=2, timeout=0) == []
+            path = archive_path(settings.archive, status.id)
+            assert task.chunk_id not in read_archive(path).chunks
+    finally:
+        disk_free.set()
+    events = coord.events(status.id, after=2, timeout=10)
+    assert [(e.id, e.kind) for e in events] == [(3, "chunk"), (4, "progress")]
+    assert events[0].data["chunk_id"] == task.chunk_id
+    assert task.chunk_id in read_archive(archive_path(settings.archive, status.id)).chunks
