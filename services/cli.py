@@ -265,7 +265,7 @@ def wait_for_remote(client: Any, ids: Sequence[str], *, progress: bool = True
     Streams are read one study at a time (the others keep computing meanwhile); each progress or
     chunk event updates that study's chunk count.
     """
-    statuses = {i: client.status(i) for i in ids}
+    statuses = {i: client.get_retrying(i) for i in ids}  # rides out a service restart
 
     def total(key: str) -> int:
         return sum(int(s.get(key) or 0) for s in statuses.values())
@@ -282,7 +282,7 @@ def wait_for_remote(client: Any, ids: Sequence[str], *, progress: bool = True
                         statuses[study_id] = {**statuses[study_id], "chunks_done": done}
                     if bar is not None:
                         bar.update(total("chunks_done"), total("chunks_total"))
-            statuses[study_id] = client.status(study_id)
+            statuses[study_id] = client.get_retrying(study_id)
             if bar is not None:
                 bar.update(total("chunks_done"), total("chunks_total"))
         return statuses

@@ -220,8 +220,9 @@ class Client:
             yield delay
             delay = min(delay * 2, RETRY_MAX_S)
 
-    def _get_riding_restarts(self, study_id: str) -> dict[str, Any]:
-        """get(), retried with backoff while the service is unreachable or answers 503."""
+    def get_retrying(self, study_id: str) -> dict[str, Any]:
+        """get(), retried with backoff while the service is unreachable or answers 503
+        (for up to ``reconnect_timeout`` s)."""
         delays = self._backoff()
         while True:
             try:
@@ -262,7 +263,7 @@ class Client:
                         yield event
                 if final or not reconnect:
                     return
-                if self._get_riding_restarts(study_id)["status"] in FINAL_STATES:
+                if self.get_retrying(study_id)["status"] in FINAL_STATES:
                     return
                 reason = "ended before the study was final"
             except (*_TRANSIENT, ApiError) as exc:
@@ -285,7 +286,7 @@ class Client:
         seconds pass first.
         """
         deadline = None if timeout is None else time.monotonic() + timeout
-        status = self._get_riding_restarts(study_id)
+        status = self.get_retrying(study_id)
         last: str | None = None
         while status["status"] not in FINAL_STATES:
             # The stream ends when the study is final; a time-bounded read checks the deadline.
@@ -308,7 +309,7 @@ class Client:
                 if not self._transient(exc):
                     raise
                 log.info("event stream of %s dropped (%s); resuming", study_id, exc)
-            status = self._get_riding_restarts(study_id)
+            status = self.get_retrying(study_id)
         return status
 
     # -- workers and health
