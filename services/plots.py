@@ -425,8 +425,13 @@ def draw_energy(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries]
         _finish(ax, "dB")
         ax.set_title(f"{name}", fontsize="medium", loc="left")
         _legend(ax)
+    _finish_energy_figure(fig, axes, title, "the study has no energy output")
+
+
+def _finish_energy_figure(fig: Figure, axes: list[Axes], title: str, missing: str) -> None:
+    """Title, frequency axis and energy label of a stacked energy figure; refuse an empty one."""
     if not any(ax.lines for ax in axes):
-        raise QuantityUnavailable("the study has no energy output")
+        raise QuantityUnavailable(missing)
     fig.suptitle(title)
     axes[-1].set_xlabel("frequency, Hz")
     fig.supylabel(_energy_label(), fontsize="medium")
@@ -479,11 +484,7 @@ def draw_rigid_bending(fig: Figure, axes: list[Axes], variants: Sequence[Variant
         ax.set_title(f"{bar} mass-bar: rigid body (solid) and bending (dotted)",
                      fontsize="medium", loc="left")
         _legend(ax)
-    if not any(ax.lines for ax in axes):
-        raise QuantityUnavailable("the study has no rigid/bending split (no absorber?)")
-    fig.suptitle(title)
-    axes[-1].set_xlabel("frequency, Hz")
-    fig.supylabel(_energy_label(), fontsize="medium")
+    _finish_energy_figure(fig, axes, title, "the study has no rigid/bending split (no absorber?)")
 
 
 def draw_noise_reduction(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries],
