@@ -13,10 +13,11 @@ ENV PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
 COPY pyproject.toml README.md ./
+COPY requirements ./requirements
 COPY core ./core
 COPY schemas ./schemas
 COPY services ./services
-RUN python -m pip wheel --wheel-dir /wheels . \
+RUN python -m pip wheel --wheel-dir /wheels -c requirements/lock.txt . \
  && python -m venv /opt/venv \
  && /opt/venv/bin/pip install --no-index --find-links /wheels railsweep \
  && /opt/venv/bin/pip uninstall --yes pip setuptools wheel \
