@@ -24,8 +24,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from core.solver import solve  # noqa: E402
 from schemas.study import StudyRequest  # noqa: E402
-from services.coordinator import Coordinator  # noqa: E402
-from services.embedded import LocalWorkers  # noqa: E402
+from services.coordinator.engine import Coordinator  # noqa: E402
+from services.local import LocalWorkers  # noqa: E402
 from services.settings import Settings  # noqa: E402
 from services.worker import warm_up  # noqa: E402
 

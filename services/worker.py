@@ -39,7 +39,7 @@ from schemas.messages import (
     WorkRequest,
     decode_message,
 )
-from services.bus import open_session, put
+from services.bus.sessions import open_session, put
 from services.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -339,7 +339,7 @@ def _watch_parent(conn: Any, worker: Worker) -> None:
 def process_main(settings_json: str, worker_id: str | None = None, burst: bool = False,
                  parent_conn: Any = None, log_level: int = logging.INFO,
                  env: dict[str, str] | None = None) -> None:
-    """Entry of a spawned local worker process (services.embedded starts these)."""
+    """Entry of a spawned local worker process (services.local starts these)."""
     os.environ.update(env or {})
     logging.basicConfig(level=log_level,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")

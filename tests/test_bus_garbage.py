@@ -20,8 +20,8 @@ import zenoh
 
 from schemas.keys import Keys
 from schemas.messages import CancelNotice, ChunkResult, ChunkTask, MalformedMessage, WorkRequest
-from services.bus import open_session, put
-from tests.test_faults_support import (
+from services.bus.sessions import open_session, put
+from tests.support.faults import (
     Cluster,
     Server,
     expected_results,

@@ -1,4 +1,4 @@
-"""`railsweep router` is the standalone router of services.router behind the main command."""
+"""`railsweep router` is the standalone router of services.bus.router behind the main command."""
 
 import signal
 import subprocess

@@ -19,7 +19,7 @@ from typing import Any
 import pytest
 import yaml
 
-from services.cli import build_parser, build_settings
+from services.cli.main import build_parser, build_settings
 from services.settings import Settings
 
 REPO = Path(__file__).resolve().parents[1]

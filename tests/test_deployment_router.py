@@ -1,4 +1,4 @@
-"""The standalone router (`python -m services.router`) as a real process on 127.0.0.1.
+"""The standalone router (`python -m services.bus.router`) as a real process on 127.0.0.1.
 
 It announces the endpoint it bound (port 0 = ephemeral), routes between clients, links to other
 routers with --connect, refuses bad endpoints and taken ports with distinct exit codes, and stops
@@ -17,8 +17,8 @@ from collections.abc import Iterator
 import pytest
 import zenoh
 
-from services.bus import open_session
-from tests.test_deployment_support import REPO, Processes
+from services.bus.sessions import open_session
+from tests.support.deployment import REPO, Processes
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -71,7 +71,7 @@ def test_router_announces_ephemeral_endpoint_and_is_the_clients_router(procs: Pr
 
 def test_router_listens_on_every_endpoint_given_comma_separated_or_repeated(
         procs: Processes) -> None:
-    proc = procs.python("router", "services.router", "--listen",
+    proc = procs.python("router", "services.bus.router", "--listen",
                         "tcp/127.0.0.1:0,tcp/127.0.0.1:0", "--listen", "tcp/127.0.0.1:0")
     bound = proc.wait_for(r"listening on (\S+)").group(1).split(",")
     assert len(set(bound)) == 3
@@ -89,7 +89,7 @@ def test_router_routes_samples_between_two_clients(procs: Processes) -> None:
 
 def test_routers_linked_with_connect_route_between_their_clients(procs: Processes) -> None:
     _, first = procs.router()
-    second_proc = procs.python("router-2", "services.router", "--listen", "tcp/127.0.0.1:0",
+    second_proc = procs.python("router-2", "services.bus.router", "--listen", "tcp/127.0.0.1:0",
                                "--connect", first)
     second = second_proc.wait_for(r"listening on (tcp/127\.0\.0\.1:\d+)").group(1)
     with open_session("client", connect=[first]) as a, \
@@ -110,7 +110,7 @@ def test_router_stops_cleanly_on_signal_with_a_client_connected(procs: Processes
 
 
 def _run_router(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "services.router", *args], cwd=REPO,
+    return subprocess.run([sys.executable, "-m", "services.bus.router", *args], cwd=REPO,
                           capture_output=True, text=True, timeout=30)
 
 

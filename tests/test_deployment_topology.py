@@ -1,6 +1,6 @@
 """The compose topology as separate real processes on 127.0.0.1 (no Docker engine here).
 
-A standalone router (`python -m services.router`), the API as its client (`railsweep serve
+A standalone router (`python -m services.bus.router`), the API as its client (`railsweep serve
 --workers 0 --connect ...`, token and namespace from the environment as in docker-compose.yml) and
 two workers (`railsweep worker --connect ...`) each in its own process; a study goes in over HTTP
 and its results must equal the in-process solver's.
@@ -28,8 +28,8 @@ from numpy.testing import assert_allclose
 from core.solver import solve
 from schemas.study import StudyRequest
 from services.client import Client, Unauthorized
-from services.study_state import solver_block
-from tests.test_deployment_support import REPO, Proc, Processes
+from services.coordinator.planning import solver_block
+from tests.support.deployment import REPO, Proc, Processes
 
 pytestmark = pytest.mark.timeout(180)
 

@@ -23,7 +23,7 @@ from typing import Any
 
 import pytest
 
-from tests.test_faults_support import (
+from tests.support.faults import (
     Cluster,
     Proc,
     Server,

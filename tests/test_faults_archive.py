@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.test_faults_support import (
+from tests.support.faults import (
     FINAL,
     Cluster,
     poll_until,

@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 
 from tests.soak.load import Reference, run_load
-from tests.test_faults_support import same_json
+from tests.support.faults import same_json
 
 pytestmark = pytest.mark.slow
 
@@ -32,7 +32,7 @@ def test_the_in_thread_server_socket_lets_asyncio_disable_nagle() -> None:
     every keep-alive response waited ~40 ms for the delayed ACK (measured 44 ms vs 1 ms)."""
     import socket
 
-    from services.server import listening_socket
+    from services.api.server import listening_socket
 
     with listening_socket("127.0.0.1", 0) as sock:
         assert sock.proto == socket.IPPROTO_TCP
@@ -41,6 +41,6 @@ def test_the_in_thread_server_socket_lets_asyncio_disable_nagle() -> None:
 def test_archive_channel_schemas_are_built_once() -> None:
     """Building the four channel JSON schemas was ~12 of the ~13 ms a submission took."""
     from schemas.messages import ProgressEvent
-    from services.archive import _json_schema
+    from services.archive.writer import _json_schema
 
     assert _json_schema(ProgressEvent) is _json_schema(ProgressEvent)

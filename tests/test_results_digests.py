@@ -52,8 +52,9 @@ def _free_port() -> int:
 def compute_digests(work_dir: Path) -> dict[str, str]:
     """Every pinned digest, computed now through coordinator, zenoh and in-process workers."""
     from schemas.study import StudyRequest
-    from services.coordinator import Coordinator
-    from services.paper import analyse, paper_studies
+    from services.coordinator.engine import Coordinator
+    from services.paper.report import analyse
+    from services.paper.studies import paper_studies
     from services.settings import Settings
     from services.worker import Worker
 

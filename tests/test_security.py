@@ -21,7 +21,7 @@ import httpx
 import pytest
 
 from services.settings import Settings
-from tests.test_faults_support import Cluster, study_doc
+from tests.support.faults import Cluster, study_doc
 
 TOKEN = "tok-" + secrets.token_urlsafe(32)
 MAX_BODY = 64 * 1024

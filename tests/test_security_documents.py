@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.schemas.test_invalid_documents import BASES
-from tests.test_faults_support import Cluster
+from tests.support.faults import Cluster
 
 PROBLEM = "application/problem+json"
 MAX_BODY = 256 * 1024

@@ -15,7 +15,7 @@ import schemathesis
 from hypothesis import HealthCheck, settings
 from schemathesis.specs.openapi.checks import negative_data_rejection, positive_data_acceptance
 
-from tests.test_faults_support import Cluster, Server
+from tests.support.faults import Cluster, Server
 
 TOKEN = "fuzz-" + secrets.token_hex(16)
 AUTH = {"right": f"Bearer {TOKEN}", "none": None}

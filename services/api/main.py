@@ -10,14 +10,14 @@ from fastapi import Depends, FastAPI
 from services.api import health, problems, studies, workers
 from services.api.deps import documented_bearer
 from services.api.middleware import BearerAuthMiddleware, BodyLimitMiddleware
-from services.coordinator import Coordinator
+from services.coordinator.engine import Coordinator
 from services.settings import Settings
 
 API_PREFIX = "/v1"
 
 
 def create_app(settings: Settings, coordinator: Coordinator) -> FastAPI:
-    """The HTTP API over a started ``coordinator``, which its owner stops (see services.server).
+    """The HTTP API over a started ``coordinator``, which its owner stops (see services.api.server).
 
     The app only reaches the coordinator between lifespan startup and shutdown.
     """

@@ -14,7 +14,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from services.coordinator import (
+from services.coordinator.engine import (
     CoordinatorNotRunning,
     IdempotencyConflict,
     StudyLimitExceeded,

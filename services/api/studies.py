@@ -19,12 +19,13 @@ from pydantic import ValidationError
 
 from schemas.status import FINAL_STATES, StudyState, StudyStatus
 from schemas.study import StudyRequest
-from services import plots
 from services.api.deps import CoordinatorDep, StudyId
 from services.api.models import Page
 from services.api.problems import NOT_FOUND_RESPONSE, problem
-from services.api.tables import results_csv
-from services.coordinator import Coordinator, IdempotencyConflict, StudyLimitExceeded
+from services.coordinator.engine import Coordinator, IdempotencyConflict, StudyLimitExceeded
+from services.results.plots import QUANTITIES, plot_quantity
+from services.results.series import QuantityUnavailable
+from services.results.tables import results_csv
 
 log = logging.getLogger(__name__)
 
@@ -252,14 +253,14 @@ def download_archive(study_id: StudyId, coord: CoordinatorDep) -> Response:
 def get_plot(study_id: StudyId, quantity: str, coord: CoordinatorDep) -> Response:
     """One standard plot (receptance, transfer_receptance, decay_rate, decay_rate_bands, energy,
     rigid_bending, noise_reduction) of every variant, as PNG; 404 if the study lacks its data."""
-    if quantity not in plots.QUANTITIES:
+    if quantity not in QUANTITIES:
         raise HTTPException(404, f"unknown plot {quantity!r}; choose one of "
-                                 f"{', '.join(plots.QUANTITIES)}")
+                                 f"{', '.join(QUANTITIES)}")
     if coord.get(study_id).chunks_done == 0:
         raise HTTPException(404, f"study {study_id} has no results to plot yet")
     document = coord.results(study_id)
     try:
-        png = plots.plot_quantity(document, quantity)
-    except plots.QuantityUnavailable as exc:
+        png = plot_quantity(document, quantity)
+    except QuantityUnavailable as exc:
         raise HTTPException(404, str(exc)) from exc
     return Response(png, media_type="image/png")

@@ -11,8 +11,8 @@ from typing import Any
 
 import pytest
 
-from services.coordinator import Coordinator
-from services.embedded import LocalWorkers
+from services.coordinator.engine import Coordinator
+from services.local import LocalWorkers
 from services.settings import Settings
 from services.worker import Worker
 

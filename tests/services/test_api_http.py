@@ -18,8 +18,8 @@ import pytest
 from pydantic import SecretStr
 
 from services.api.main import create_app
-from services.server import running
-from tests.services.test_api_support import (
+from services.api.server import running
+from tests.support.api import (
     PROBLEM_JSON,
     LiveService,
     live_service,

@@ -9,8 +9,8 @@ from typing import Any
 import httpx
 
 from services.api.main import create_app
-from services.coordinator import Coordinator
-from services.server import running
+from services.api.server import running
+from services.coordinator.engine import Coordinator
 from services.settings import Settings
 from services.worker import Worker
 

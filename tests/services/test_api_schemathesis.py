@@ -12,7 +12,7 @@ import schemathesis
 from hypothesis import HealthCheck, settings
 from schemathesis.specs.openapi.checks import positive_data_acceptance
 
-from tests.services.test_api_support import LiveService, live_service, service_settings
+from tests.support.api import LiveService, live_service, service_settings
 
 MAX_EXAMPLES = 15
 

@@ -16,7 +16,7 @@ import httpx
 import pytest
 
 from services.client import Client, Unauthorized
-from tests.services.test_api_support import free_port, small_study
+from tests.support.api import free_port, small_study
 
 TOKEN = "serve-test-" + uuid.uuid4().hex
 

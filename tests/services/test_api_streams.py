@@ -18,7 +18,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.services.test_api_support import small_study
+from tests.support.api import small_study
 
 ROOT = Path(__file__).resolve().parents[2]
 STREAMS = 60  # more than anyio's default thread pool (40)

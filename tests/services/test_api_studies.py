@@ -23,8 +23,8 @@ from mcap.reader import NonSeekingReader, make_reader
 from core.solver import Response, solve
 from schemas.study import StudyRequest
 from services.client import Client, Conflict, SseEvent
-from services.study_state import aligned_chunk_size
-from tests.services.test_api_support import (
+from services.coordinator.planning import aligned_chunk_size
+from tests.support.api import (
     PROBLEM_JSON,
     LiveService,
     live_service,

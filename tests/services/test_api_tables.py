@@ -5,7 +5,7 @@ from __future__ import annotations
 import csv
 import io
 
-from services.api.tables import results_csv
+from services.results.tables import results_csv
 
 
 def _rows(text: str) -> list[dict[str, str]]:

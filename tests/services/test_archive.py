@@ -20,17 +20,17 @@ from mcap.reader import make_reader
 
 from schemas.messages import ChunkResult, ProgressEvent, StudySummary
 from schemas.study import StudyRequest
-from services.archive import (
+from services.archive.reader import (
     CHANNEL_MODELS,
     ArchiveError,
     ArchiveFinished,
-    ArchiveWriter,
     archive_path,
     missing_chunks,
     read_archive,
     scan_archive_dir,
 )
-from services.archive_records import InvalidStudyId, check_study_id
+from services.archive.records import InvalidStudyId, check_study_id
+from services.archive.writer import ArchiveWriter
 
 REPO = Path(__file__).resolve().parents[2]
 REQUEST = StudyRequest.model_validate(
@@ -370,7 +370,7 @@ def test_scan_archive_dir_lists_studies_and_skips_other_files(tmp_path: Path) ->
 _CHILD = """
 import sys, numpy as np
 from schemas.messages import ChunkResult, ProgressEvent
-from services.archive import ArchiveWriter
+from services.archive.writer import ArchiveWriter
 archive_dir, sid = sys.argv[1], sys.argv[2]
 writer = ArchiveWriter.create(archive_dir, sid, {"name": "crash"}, [{"id": "v0"}])
 rng = np.random.default_rng(7)

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from pydantic import ValidationError
 
-from services.archive_records import ArrayRecord, decode_array, encode_array
+from services.archive.records import ArrayRecord, decode_array, encode_array
 
 DTYPES = [np.dtype("<f8"), np.dtype("<c16"), np.dtype("<i8"), np.dtype("|b1")]
 

@@ -23,8 +23,8 @@ from mcap.reader import make_reader
 from schemas.messages import ChunkResult, ChunkTask, StudySummary
 from schemas.results import build_results_document
 from schemas.study import StudyRequest
-from services.archive import archive_path, read_archive
-from services.study_state import aligned_chunk_size, plan_chunks
+from services.archive.reader import archive_path, read_archive
+from services.coordinator.planning import aligned_chunk_size, plan_chunks
 from services.worker import compute
 from tests.services.conftest import free_port
 
@@ -74,7 +74,7 @@ def serving(archive: Path, namespace: str,
             log_path: Path) -> Iterator[tuple[subprocess.Popen[bytes], str]]:
     """`railsweep serve` as a real process with one local worker; yields (process, base URL)."""
     http_port, bus_port = free_port(), free_port()
-    cmd = [sys.executable, "-c", "import sys; from services.cli import main; sys.exit(main())",
+    cmd = [sys.executable, "-c", "import sys; from services.cli.main import main; sys.exit(main())",
            "-v", "serve", "--host", "127.0.0.1", "--port", str(http_port),
            "--listen", f"tcp/127.0.0.1:{bus_port}", "--archive", str(archive),
            "--workers", "1", "--namespace", namespace, "--chunk-size", str(CHUNK_SIZE)]
@@ -199,9 +199,9 @@ def test_archive_copied_in_is_served_like_a_live_study(tmp_path: Path, bus_setti
                                                        start_coordinator) -> None:
     """A finished archive from elsewhere, dropped into the archive dir, is served on restart."""
     from services.api.main import create_app
-    from services.archive import ArchiveWriter
-    from services.replay import results_document
-    from services.server import running
+    from services.api.server import running
+    from services.archive.results import results_document
+    from services.archive.writer import ArchiveWriter
     from tests.services.test_archive import REQUEST, VARIANTS
 
     elsewhere = tmp_path / "elsewhere"

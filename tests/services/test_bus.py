@@ -7,7 +7,7 @@ import json
 import pytest
 from pydantic import ValidationError
 
-from services.bus import open_session, put, zenoh_config
+from services.bus.sessions import open_session, put, zenoh_config
 from services.settings import Settings
 from tests.services.conftest import free_port
 

@@ -3,7 +3,7 @@
 import pytest
 from pydantic import ValidationError
 
-from services.bus import open_session
+from services.bus.sessions import open_session
 from services.settings import Settings
 
 from .conftest import free_port

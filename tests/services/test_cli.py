@@ -17,7 +17,10 @@ from matplotlib.image import imread
 from mcap.reader import make_reader
 
 from schemas.results import ResultsDocument
-from services import cli, plots
+from services.cli.documents import read_study_documents
+from services.cli.errors import UsageError
+from services.ids import idempotency_key
+from services.results.plots import PNG_SIZE, QUANTITIES
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
@@ -31,7 +34,7 @@ def free_port() -> int:
 
 def railsweep(*args: str, env: dict[str, str] | None = None, timeout: float = 180,
               cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    """Run the `railsweep` entry point (services.cli:main) as a subprocess."""
+    """Run the `railsweep` entry point (services.cli.main:main) as a subprocess."""
     full_env = {**os.environ, "PYTHONPATH": str(ROOT), **(env or {})}
     return subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True,
                           text=True, timeout=timeout, env=full_env, cwd=cwd or ROOT,
@@ -91,12 +94,12 @@ def test_run_writes_every_standard_plot_at_the_stated_size(small_run: tuple[Path
     out, proc = small_run
     assert proc.returncode == 0, proc.stderr
     pngs = sorted(out.glob("small-*.png"))
-    assert {p.name for p in pngs} == {f"small-{q}.png" for q in plots.QUANTITIES}
+    assert {p.name for p in pngs} == {f"small-{q}.png" for q in QUANTITIES}
     for p in pngs:
         data = p.read_bytes()
         assert len(data) > 10_000
         h, w = imread(io.BytesIO(data), format="png").shape[:2]
-        assert (w, h) == plots.PNG_SIZE
+        assert (w, h) == PNG_SIZE
 
 
 def test_plot_command_redraws_from_the_results_and_from_the_archive(
@@ -109,7 +112,7 @@ def test_plot_command_redraws_from_the_results_and_from_the_archive(
     assert (tmp_path / "a" / "small-energy.png").stat().st_size > 10_000
     from_mcap = railsweep("plot", str(out / "small.mcap"), "--out", str(tmp_path / "b"))
     assert from_mcap.returncode == 0, from_mcap.stderr
-    assert len(list((tmp_path / "b").glob("*.png"))) == len(plots.QUANTITIES)
+    assert len(list((tmp_path / "b").glob("*.png"))) == len(QUANTITIES)
 
 
 @pytest.mark.parametrize(("document", "field"), [
@@ -140,19 +143,19 @@ def test_unreadable_or_malformed_file_exits_2(tmp_path: Path) -> None:
 def test_idempotency_key_is_the_content_not_the_formatting() -> None:
     a = {"name": "x", "absorber": {"length": 1.2, "model": "beam"}}
     b = json.loads('{"absorber": {"model": "beam", "length": 1.2}, "name": "x"}')
-    assert cli.idempotency_key(a) == cli.idempotency_key(b)
-    assert cli.idempotency_key(a) != cli.idempotency_key({**a, "name": "y"})
-    assert len(cli.idempotency_key(a)) == 64
+    assert idempotency_key(a) == idempotency_key(b)
+    assert idempotency_key(a) != idempotency_key({**a, "name": "y"})
+    assert len(idempotency_key(a)) == 64
 
 
 def test_json_lines_files_hold_one_study_per_line(tmp_path: Path) -> None:
     path = tmp_path / "batch.jsonl"
     path.write_text('{"name": "a"}\n\n{"name": "b"}\n')
-    docs = cli.read_study_documents(path)
+    docs = read_study_documents(path)
     assert [(src, d["name"]) for src, d in docs] == [(f"{path}:1", "a"), (f"{path}:3", "b")]
     path.write_text('{"name": "a"}\n[1]\n')
-    with pytest.raises(cli.UsageError, match=r"batch.jsonl:2: a study document must be"):
-        cli.read_study_documents(path)
+    with pytest.raises(UsageError, match=r"batch.jsonl:2: a study document must be"):
+        read_study_documents(path)
 
 
 def test_console_script_lists_every_subcommand() -> None:

@@ -6,7 +6,7 @@ import io
 
 import pytest
 
-from services.progress import ProgressBar, format_seconds
+from services.cli.terminal import ProgressBar, format_seconds
 
 
 class FakeClock:

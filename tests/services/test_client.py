@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from services.api.main import create_app
+from services.api.server import running
 from services.client import ApiError, Client, InvalidRequest, NotFound
-from services.server import running
-from tests.services.test_api_support import (
+from tests.support.api import (
     LiveService,
     free_port,
     live_service,

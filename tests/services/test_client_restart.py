@@ -13,12 +13,12 @@ import httpx
 import pytest
 
 from services.api.main import create_app
+from services.api.server import running
 from services.client import FINAL_STATES, Client, SseEvent
-from services.coordinator import Coordinator
-from services.server import running
+from services.coordinator.engine import Coordinator
 from services.settings import Settings
 from services.worker import Worker
-from tests.services.test_api_support import small_study
+from tests.support.api import small_study
 
 
 def free_port() -> int:

@@ -12,9 +12,9 @@ from schemas.keys import Keys
 from schemas.messages import ChunkResult, ChunkTask, WorkRequest, decode_message
 from schemas.results import build_results_document
 from schemas.study import StudyRequest
-from services.archive import read_archive
-from services.bus import open_session, put
-from services.coordinator import (
+from services.archive.reader import read_archive
+from services.bus.sessions import open_session, put
+from services.coordinator.engine import (
     ArchiveUnavailable,
     Coordinator,
     CoordinatorNotRunning,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from services.queue import WorkQueue
+from services.coordinator.work_queue import WorkQueue
 
 
 class FakeClock:

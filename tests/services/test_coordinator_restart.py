@@ -14,11 +14,12 @@ from schemas.keys import Keys
 from schemas.messages import ChunkResult, ChunkTask, WorkRequest, decode_message
 from schemas.status import StudyEvent
 from schemas.study import StudyRequest
-from services.archive import ArchiveWriter, archive_path, read_archive
-from services.bus import open_session, put
-from services.coordinator import Coordinator
+from services.archive.reader import archive_path, read_archive
+from services.archive.writer import ArchiveWriter
+from services.bus.sessions import open_session, put
+from services.coordinator.engine import Coordinator
+from services.coordinator.planning import aligned_chunk_size
 from services.settings import Settings
-from services.study_state import aligned_chunk_size
 from services.worker import compute
 
 pytestmark = pytest.mark.timeout(90)

@@ -9,9 +9,9 @@ import pytest
 
 from core.solver import solve
 from schemas.study import StudyRequest
-from services.archive import read_archive
-from services.coordinator import Coordinator
-from services.study_state import aligned_chunk_size
+from services.archive.reader import read_archive
+from services.coordinator.engine import Coordinator
+from services.coordinator.planning import aligned_chunk_size
 from services.worker import FAULT_ENV
 from tests.services.conftest import alive_workers
 
@@ -140,7 +140,7 @@ def test_a_chunk_that_always_raises_fails_the_study_after_the_retry_limit(
 
 
 def test_embedded_service_starts_and_stops_its_local_workers(bus_settings) -> None:
-    from services.embedded import EmbeddedService
+    from services.local import EmbeddedService
 
     settings = bus_settings(workers=2)
     with EmbeddedService(settings) as service:

@@ -14,7 +14,11 @@ from pathlib import Path
 import pytest
 from matplotlib.image import imread
 
-from services import paper
+from services.paper.figures import PAPER_DPI, PAPER_FIGSIZE_IN
+from services.paper.findings import decay_findings, noise_findings, receptance_findings
+from services.paper.report import table2_rows
+from services.paper.studies import labelled_variants, paper_studies
+from services.results.series import VariantSeries
 
 ROOT = Path(__file__).resolve().parents[2]
 COUNT = 400  # frequencies per variant: enough to resolve the bending peaks near 1.6-1.9 kHz
@@ -45,8 +49,8 @@ def paper_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_each_figure_has_a_png_and_its_data(paper_dir: Path, figure: str) -> None:
     png = (paper_dir / f"{figure}.png").read_bytes()
     height, width = imread(io.BytesIO(png), format="png").shape[:2]
-    assert (width, height) == (paper.PAPER_FIGSIZE_IN[0] * paper.PAPER_DPI,
-                               paper.PAPER_FIGSIZE_IN[1] * paper.PAPER_DPI)
+    assert (width, height) == (PAPER_FIGSIZE_IN[0] * PAPER_DPI,
+                               PAPER_FIGSIZE_IN[1] * PAPER_DPI)
     assert len(png) > 50_000
     with (paper_dir / f"{figure}.csv").open() as f:
         rows = list(csv.reader(f))
@@ -87,7 +91,7 @@ def test_report_states_every_finding_and_they_hold(paper_dir: Path) -> None:
 @pytest.mark.slow
 def test_every_study_went_through_the_archive(paper_dir: Path) -> None:
     studies = paper_dir / "studies"
-    for study in paper.paper_studies(COUNT):
+    for study in paper_studies(COUNT):
         name = study.document["name"]
         assert (studies / f"{name}.json").stat().st_size > 0
         assert (studies / f"{name}.mcap").stat().st_size > 0
@@ -96,54 +100,54 @@ def test_every_study_went_through_the_archive(paper_dir: Path) -> None:
 def test_paper_studies_validate_and_name_their_variants() -> None:
     from schemas.study import StudyRequest
 
-    for study in paper.paper_studies(50):
+    for study in paper_studies(50):
         variants = StudyRequest.model_validate(study.document).resolve()
         assert tuple(v.label for v in variants) == study.labels
 
 
 def test_table2_sections_reproduce_the_paper_moments() -> None:
-    for row in paper.table2_rows():
+    for row in table2_rows():
         assert row[3] == pytest.approx(row[2], rel=0.2)  # I1 computed vs the paper's rounding
         assert row[8] == pytest.approx(row[7], rel=0.2)
 
 
 @pytest.fixture(scope="module")
-def fig3_fig4() -> tuple[list[paper.VariantSeries], list[paper.VariantSeries]]:
+def fig3_fig4() -> tuple[list[VariantSeries], list[VariantSeries]]:
     """Figs. 3 and 4 solved in process (core.solver) into real results documents."""
     from core.solver import solve
     from schemas.results import build_results_document
     from schemas.study import StudyRequest
 
     out = []
-    for study in paper.paper_studies(240)[:2]:
+    for study in paper_studies(240)[:2]:
         request = StudyRequest.model_validate(study.document)
         arrays = {}
         for v in request.resolve():
             track, z_force, transfer_z = v.to_core()
             arrays[v.index] = solve(track, v.frequency_hz, z_force=z_force,
                                     transfer_z=transfer_z).arrays()
-        out.append(paper.labelled_variants(study, build_results_document(request, arrays)))
+        out.append(labelled_variants(study, build_results_document(request, arrays)))
     return out[0], out[1]
 
 
 def test_findings_hold_for_the_model_and_fail_when_the_absorber_is_removed(
-        fig3_fig4: tuple[list[paper.VariantSeries], list[paper.VariantSeries]]) -> None:
+        fig3_fig4: tuple[list[VariantSeries], list[VariantSeries]]) -> None:
     fig3, fig4 = fig3_fig4
-    assert all(f.holds for f in paper.decay_findings(fig3, fig4))
-    assert all(f.holds for f in paper.receptance_findings(fig3, fig4))
+    assert all(f.holds for f in decay_findings(fig3, fig4))
+    assert all(f.holds for f in receptance_findings(fig3, fig4))
     # "with absorber" replaced by the bare track: the absorber's effects must not be found
     no_effect3, no_effect4 = [fig3[0], fig3[0]], [fig4[0], fig4[0]]
-    rises = [f for f in paper.decay_findings(no_effect3, no_effect4) if "rises" in f.claim
+    rises = [f for f in decay_findings(no_effect3, no_effect4) if "rises" in f.claim
              or "falls" in f.claim]
     assert len(rises) == 4 and not any(f.holds for f in rises)
-    suppressed = [f for f in paper.receptance_findings(no_effect3, no_effect4)
+    suppressed = [f for f in receptance_findings(no_effect3, no_effect4)
                   if "suppresses" in f.claim]
     assert len(suppressed) == 1 and not suppressed[0].holds
 
 
 def test_noise_reduction_finding_reports_the_pinned_pinned_bands(
-        fig3_fig4: tuple[list[paper.VariantSeries], list[paper.VariantSeries]]) -> None:
-    findings, rows = paper.noise_findings(*fig3_fig4)
+        fig3_fig4: tuple[list[VariantSeries], list[VariantSeries]]) -> None:
+    findings, rows = noise_findings(*fig3_fig4)
     assert all(f.holds for f in findings)
     assert rows[-1][0] == "overall" and rows[-1][1] > 0 and rows[-1][2] > 0
     bands = {row[0]: row[1] for row in rows[:-1]}

@@ -15,7 +15,15 @@ from matplotlib.image import imread
 from core.solver import solve
 from schemas.results import ResultsDocument, build_results_document
 from schemas.study import StudyRequest
-from services import plots
+from services.results.analysis import iso3095_curve, noise_reductions
+from services.results.plots import (
+    PNG_SIZE,
+    QUANTITIES,
+    available_quantities,
+    plot_quantity,
+    write_standard_plots,
+)
+from services.results.series import QuantityUnavailable, read_variants, variant_labels
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -46,22 +54,22 @@ def test_fixture_is_a_valid_results_document(small_results: dict[str, Any]) -> N
     ResultsDocument.model_validate(small_results)
 
 
-@pytest.mark.parametrize("quantity", list(plots.QUANTITIES))
+@pytest.mark.parametrize("quantity", list(QUANTITIES))
 def test_every_quantity_renders_a_png_of_the_stated_size(small_results: dict[str, Any],
                                                           quantity: str) -> None:
-    data = plots.plot_quantity(small_results, quantity)
-    assert png_shape(data) == plots.PNG_SIZE
+    data = plot_quantity(small_results, quantity)
+    assert png_shape(data) == PNG_SIZE
     assert len(data) > 10_000  # axes, lines and text, not a blank canvas
 
 
 def test_unknown_quantity_is_a_key_error_naming_the_choices(small_results: dict[str, Any]
                                                             ) -> None:
     with pytest.raises(KeyError, match="receptance"):
-        plots.plot_quantity(small_results, "nonsense")
+        plot_quantity(small_results, "nonsense")
 
 
 def test_legend_names_come_from_the_variant_names(small_results: dict[str, Any]) -> None:
-    labels = [v.label for v in plots.read_variants(small_results)]
+    labels = [v.label for v in read_variants(small_results)]
     assert labels == ["without absorber", "with 1.2 m absorber"]
 
 
@@ -69,23 +77,23 @@ def test_unnamed_variants_are_labelled_by_what_differs() -> None:
     variants = [{"overrides": {"absorber": None}},
                 {"overrides": {"absorber.length": 0.6, "absorber.model": "beam"}},
                 {"overrides": {"absorber.length": 2.4, "absorber.model": "beam"}}]
-    assert plots.variant_labels(variants) == [
+    assert variant_labels(variants) == [
         "no absorber", "absorber.length=0.6", "absorber.length=2.4"]
 
 
 def test_noise_reduction_needs_a_bare_variant(small_results: dict[str, Any]) -> None:
     treated_only = copy.deepcopy(small_results)
     treated_only["variants"] = treated_only["variants"][1:]
-    assert "noise_reduction" not in plots.available_quantities(treated_only)
-    with pytest.raises(plots.QuantityUnavailable, match="without absorber"):
-        plots.plot_quantity(treated_only, "noise_reduction")
+    assert "noise_reduction" not in available_quantities(treated_only)
+    with pytest.raises(QuantityUnavailable, match="without absorber"):
+        plot_quantity(treated_only, "noise_reduction")
 
 
 def test_noise_reduction_is_the_rail_energy_ratio_in_db(small_results: dict[str, Any]) -> None:
     doc = copy.deepcopy(small_results)
     bare, treated = doc["variants"]
     treated["energy"]["rail"] = [e / 10.0 for e in bare["energy"]["rail"]]
-    (r,) = plots.noise_reductions(plots.read_variants(doc))
+    (r,) = noise_reductions(read_variants(doc))
     finite = np.isfinite(r.per_band_db)
     assert finite.sum() >= 5
     np.testing.assert_allclose(r.per_band_db[finite], 10.0, rtol=1e-12)
@@ -94,7 +102,7 @@ def test_noise_reduction_is_the_rail_energy_ratio_in_db(small_results: dict[str,
 
 def test_absorber_lowers_rail_noise_in_the_pinned_pinned_bands(small_results: dict[str, Any]
                                                                ) -> None:
-    (r,) = plots.noise_reductions(plots.read_variants(small_results))
+    (r,) = noise_reductions(read_variants(small_results))
     bands = dict(zip(r.band_centres_hz.tolist(), r.per_band_db.tolist(), strict=True))
     assert bands[800] > 3.0 and bands[1000] > 3.0
 
@@ -107,29 +115,29 @@ def test_unknown_values_do_not_break_a_plot(small_results: dict[str, Any]) -> No
             v["point_receptance"]["im"][i] = None
             v["decay_rate_5span_db_per_m"][i] = None
     for quantity in ("receptance", "decay_rate"):
-        assert png_shape(plots.plot_quantity(partial, quantity)) == plots.PNG_SIZE
+        assert png_shape(plot_quantity(partial, quantity)) == PNG_SIZE
 
 
 def test_bare_track_study_has_no_bar_plots() -> None:
     doc = results_for({"name": "bare", "absorber": None, "track": {"sleepers_each_side": 20},
                        "frequencies": {"third_octave": [200, 1000]}})
-    names = plots.available_quantities(doc)
+    names = available_quantities(doc)
     assert "rigid_bending" not in names and "noise_reduction" not in names
     assert {"receptance", "decay_rate", "decay_rate_bands", "energy", "energy_bands"} <= set(names)
 
 
 def test_write_standard_plots_writes_each_available_plot(small_results: dict[str, Any],
                                                          tmp_path: Path) -> None:
-    paths = plots.write_standard_plots(small_results, tmp_path, prefix="small-")
+    paths = write_standard_plots(small_results, tmp_path, prefix="small-")
     assert [p.name for p in paths] == [f"small-{q}.png"
-                                       for q in plots.available_quantities(small_results)]
-    assert len(paths) == len(plots.QUANTITIES)
+                                       for q in available_quantities(small_results)]
+    assert len(paths) == len(QUANTITIES)
     for p in paths:
-        assert png_shape(p.read_bytes()) == plots.PNG_SIZE
+        assert png_shape(p.read_bytes()) == PNG_SIZE
 
 
 def test_iso3095_curve_is_the_reference_track_minimum() -> None:
-    f, dr = plots.iso3095_curve()
+    f, dr = iso3095_curve()
     assert dict(zip(f.tolist(), dr.tolist(), strict=True))[800] == 2.19
     assert f[0] == 250 and f[-1] == 5000
 
@@ -137,9 +145,9 @@ def test_iso3095_curve_is_the_reference_track_minimum() -> None:
 def test_a_study_with_nothing_computed_yet_has_no_plot_but_no_crash() -> None:
     request = StudyRequest.model_validate(json.loads((EXAMPLES / "small.json").read_text()))
     empty = build_results_document(request)  # every value null, as for a queued study
-    for quantity in plots.QUANTITIES:
-        with pytest.raises(plots.QuantityUnavailable, match="computed yet"):
-            plots.plot_quantity(empty, quantity)
+    for quantity in QUANTITIES:
+        with pytest.raises(QuantityUnavailable, match="computed yet"):
+            plot_quantity(empty, quantity)
 
 
 def test_a_partial_study_plots_what_it_has(small_results: dict[str, Any]) -> None:
@@ -150,4 +158,4 @@ def test_a_partial_study_plots_what_it_has(small_results: dict[str, Any]) -> Non
     for t in bare["transfer_receptance"]:
         t["re"] = t["im"] = [None] * len(bare["frequency_hz"])
     for quantity in ("receptance", "transfer_receptance"):
-        assert png_shape(plots.plot_quantity(partial, quantity)) == plots.PNG_SIZE
+        assert png_shape(plot_quantity(partial, quantity)) == PNG_SIZE

@@ -21,10 +21,13 @@ import zenoh
 from schemas.keys import Keys
 from schemas.messages import ChunkResult, ChunkTask, StudySummary
 from schemas.results import ResultsDocument, build_results_document
-from services.archive import ArchivedStudy, ArchiveWriter, archive_path, read_archive
-from services.bus import open_session
-from services.replay import describe, main, publish, results_document, schedule
-from services.study_state import plan_chunks
+from services.archive.reader import ArchivedStudy, archive_path, read_archive
+from services.archive.replay import describe, publish, schedule
+from services.archive.results import results_document
+from services.archive.writer import ArchiveWriter
+from services.bus.sessions import open_session
+from services.cli.replay import main
+from services.coordinator.planning import plan_chunks
 from services.worker import compute
 from tests.services.test_archive import (
     REQUEST,
@@ -255,7 +258,7 @@ def test_replay_main_plot_writes_the_standard_plots(solved: SolvedStudy, tmp_pat
 def test_railsweep_replay_command_runs_as_a_process(solved: SolvedStudy) -> None:
     repo = Path(__file__).resolve().parents[2]
     proc = subprocess.run(
-        [sys.executable, "-c", "import sys; from services.cli import main; sys.exit(main())",
+        [sys.executable, "-c", "import sys; from services.cli.main import main; sys.exit(main())",
          "replay", str(solved.archive), "--json"],
         cwd=repo, capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stderr

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from mcap.writer import Writer
 
-from services.archive import read_raw
-from services.replay import main
+from services.archive.reader import read_raw
+from services.cli.replay import main
 from tests.services.test_replay import SolvedStudy, solved  # noqa: F401  (module fixture)
 
 ROOT = Path(__file__).resolve().parents[2]

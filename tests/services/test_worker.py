@@ -17,7 +17,7 @@ from core.solver import solve
 from schemas.keys import Keys
 from schemas.messages import CancelNotice, ChunkResult, ChunkTask, IdleReply, WorkRequest
 from schemas.study import StudyRequest
-from services.bus import open_session, put
+from services.bus.sessions import open_session, put
 from services.settings import Settings
 from services.worker import Worker
 

@@ -25,7 +25,7 @@ from core.solver import solve
 from schemas.results import build_results_document
 from schemas.study import StudyRequest
 from services.client import Client
-from tests.test_faults_support import Cluster, rss_bytes, study_doc
+from tests.support.faults import Cluster, rss_bytes, study_doc
 
 
 def mixed_documents(count: int, seed: int = 9) -> list[dict[str, Any]]:

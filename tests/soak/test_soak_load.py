@@ -10,7 +10,7 @@ from __future__ import annotations
 import pytest
 
 from tests.soak.load import Reference, run_load
-from tests.test_faults_support import same_json
+from tests.support.faults import same_json
 
 pytestmark = [pytest.mark.soak, pytest.mark.timeout(1200)]
 

@@ -7,9 +7,7 @@ from the others (e.g. ``absorber.length=0.6``), so a parametric study reads at a
 from __future__ import annotations
 
 import io
-import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -20,18 +18,23 @@ from matplotlib.figure import Figure
 
 from core.metrics import (
     ENERGY_REFERENCE,
-    ISO3095_LIMIT,
-    band_average,
-    noise_reduction_db,
-    third_octave_centres,
 )
+from services.results.analysis import (
+    band_means,
+    bands_in,
+    energy_level_db,
+    iso3095_curve,
+    noise_reductions,
+)
+from services.results.series import QuantityUnavailable, VariantSeries, read_variants
 
 FIGSIZE_IN = (9.0, 6.0)
 DPI = 100
 #: Pixel size (width, height) of every PNG written here.
 PNG_SIZE = (int(FIGSIZE_IN[0] * DPI), int(FIGSIZE_IN[1] * DPI))
 
-BARE_LABEL = "no absorber"
+
+
 _ENERGY_UNIT = "m\u00b3 s\u207b\u00b2 N\u207b\u00b2"
 
 
@@ -39,250 +42,16 @@ class UnknownQuantity(KeyError):
     """The plot name is not one of QUANTITIES."""
 
 
-class QuantityUnavailable(ValueError):
-    """The study has no data for this plot (e.g. noise reduction without a bare-track variant)."""
 
 
 # --------------------------------------------------------------------------- reading the document
 
 
-@dataclass(frozen=True)
-class VariantSeries:
-    """One variant of a results document as numpy arrays (SI units, frequency axis first)."""
-
-    label: str
-    has_absorber: bool
-    frequency_hz: np.ndarray
-    point_receptance: np.ndarray  # complex, m/N
-    transfer_receptance: dict[float, np.ndarray] = field(default_factory=dict)  # z (m) -> complex
-    decay_rate_5span: np.ndarray | None = None  # dB/m
-    decay_rate_en15461: np.ndarray | None = None  # dB/m
-    decay_rate_unreliable: np.ndarray | None = None  # bool
-    energy: dict[str, np.ndarray] = field(default_factory=dict)  # rail, bottom_bar, upper_bar
-    split: dict[str, np.ndarray] = field(default_factory=dict)  # bottom_rigid, ..., upper_bending
-
-
-def _complex(value: Mapping[str, Any]) -> np.ndarray:
-    """{"re": [...], "im": [...]} (null for unknown) as a complex array (nan where unknown)."""
-    return _floats(value["re"]) + 1j * _floats(value["im"])
-
-
-def _floats(value: Sequence[Any]) -> np.ndarray:
-    """A series with nulls (unknown values) as a float array with nan."""
-    return np.asarray([math.nan if v is None else v for v in value], dtype=float)
-
-
-def _optional(value: Sequence[Any] | None) -> np.ndarray | None:
-    return None if value is None else _floats(value)
-
-
-def _flatten(doc: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(doc, Mapping):
-        out: dict[str, Any] = {}
-        for key, val in doc.items():
-            out.update(_flatten(val, f"{prefix}{key}."))
-        if not doc and prefix:
-            out[prefix[:-1]] = {}
-        return out
-    return {prefix[:-1]: doc}
-
-
-def _fmt(value: Any) -> str:
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    return str(value)
-
-
-def _variant_parameters(variant: Mapping[str, Any]) -> Mapping[str, Any]:
-    params = variant.get("parameters")
-    return params if isinstance(params, Mapping) else {}
-
-
-def _override_labels(variants: Sequence[Mapping[str, Any]]) -> list[list[str]] | None:
-    """Per variant, the overridden parameters whose values differ between variants."""
-    flats = []
-    for v in variants:
-        ov = v.get("overrides")
-        if not isinstance(ov, Mapping):
-            return None
-        flat: dict[str, Any] = {}
-        for path, value in ov.items():
-            if isinstance(value, Mapping):
-                flat.update(_flatten(value, f"{path}."))
-            else:
-                flat[str(path)] = value
-        flats.append(flat)
-    keys = sorted(set().union(*flats)) if flats else []
-    out = []
-    for flat in flats:
-        parts = []
-        if "absorber" in flat and flat["absorber"] is None:
-            parts.append(BARE_LABEL)
-        for key in keys:
-            if key == "absorber" or key not in flat:
-                continue
-            # a bare variant has no absorber.* values to differ from
-            others = [f for f in flats if not (key.startswith("absorber.") and
-                                               "absorber" in f and f["absorber"] is None)]
-            if len(flats) == 1 or any(f.get(key, _MISSING) != flat[key] for f in others):
-                parts.append(f"{key}={_fmt(flat[key])}")
-        out.append(parts)
-    return out if all(out) else None
-
-
-_MISSING = object()
-
-
-def variant_labels(variants: Sequence[Mapping[str, Any]]) -> list[str]:
-    """A legend label per variant: its own label, else its overrides that differ, else the
-    resolved parameters that differ between variants.
-
-    A variant without absorber is called "no absorber"; parameters under ``absorber.`` are then
-    not compared against it.
-    """
-    from_overrides = _override_labels(variants)
-    params = [_variant_parameters(v) for v in variants]
-    bare = ["absorber" in p and p.get("absorber") is None for p in params]
-    flats = [_flatten({k: v for k, v in p.items() if k not in ("name", "label")}) for p in params]
-    keys = sorted(set().union(*flats)) if flats else []
-    labels = []
-    for i, variant in enumerate(variants):
-        own = variant.get("label")
-        if isinstance(own, str) and own:
-            labels.append(own)
-            continue
-        if from_overrides is not None:
-            labels.append(", ".join(from_overrides[i]))
-            continue
-        differing = []
-        for key in keys:
-            if bare[i] and key.startswith("absorber"):
-                continue
-            others = [f.get(key) for j, f in enumerate(flats) if j != i and not
-                      (bare[j] and key.startswith("absorber"))]
-            if any(o != flats[i].get(key) for o in others) and key in flats[i]:
-                differing.append(f"{key}={_fmt(flats[i][key])}")
-        parts = ([BARE_LABEL] if bare[i] else []) + differing
-        labels.append(", ".join(parts) if parts else
-                      (BARE_LABEL if bare[i] else f"variant {i + 1}"))
-    if len(set(labels)) < len(labels):
-        labels = [f"{lab} (#{i + 1})" for i, lab in enumerate(labels)]
-    return labels
-
-
-def read_variants(results: Mapping[str, Any]) -> list[VariantSeries]:
-    """The variants of a results document (schemas.results.ResultsDocument) as VariantSeries."""
-    variants = results.get("variants") or []
-    if not variants:
-        raise QuantityUnavailable("the results document has no variants (is the study finished?)")
-    labels = variant_labels(variants)
-    out = []
-    for label, v in zip(labels, variants, strict=True):
-        energy_doc = v.get("energy") or {}
-        energy = {k: _floats(energy_doc[k]) for k in ("rail", "bottom_bar", "upper_bar")
-                  if energy_doc.get(k) is not None}
-        split = {f"{bar}_{part}": _floats(series[part])
-                 for bar in ("bottom", "upper")
-                 if (series := (v.get("rigid_bending") or {}).get(f"{bar}_bar")) is not None
-                 for part in ("rigid", "bending")}
-        unreliable = v.get("decay_rate_unreliable")
-        out.append(VariantSeries(
-            label=label,
-            has_absorber=_variant_parameters(v).get("absorber") is not None,
-            frequency_hz=np.asarray(v["frequency_hz"], dtype=float),
-            point_receptance=_complex(v["point_receptance"]),
-            transfer_receptance={float(t["z"]): _complex(t)
-                                 for t in v.get("transfer_receptance") or ()},
-            decay_rate_5span=_optional(v.get("decay_rate_5span_db_per_m")),
-            decay_rate_en15461=_optional(v.get("decay_rate_en15461_db_per_m")),
-            decay_rate_unreliable=(None if unreliable is None
-                                   else np.array([bool(x) for x in unreliable])),
-            energy=energy,
-            split=split,
-        ))
-    return out
 
 
 # --------------------------------------------------------------------------- derived numbers
 
 
-def energy_level_db(energy: np.ndarray) -> np.ndarray:
-    """10 log10(E / ENERGY_REFERENCE), dB; zero energy gives -inf, masked as nan."""
-    e = np.asarray(energy, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = 10.0 * np.log10(e / ENERGY_REFERENCE)
-    return np.where(np.isfinite(out), out, np.nan)
-
-
-def bands_in(frequency_hz: np.ndarray) -> np.ndarray:
-    """Nominal one-third-octave band centres (Hz) within the range of the frequencies."""
-    f = np.asarray(frequency_hz, dtype=float)
-    centres = np.asarray(third_octave_centres(float(f.min()), float(f.max())), dtype=float)
-    return centres
-
-
-def band_means(frequency_hz: np.ndarray, values: np.ndarray,
-               centres: np.ndarray) -> np.ndarray:
-    """Mean of `values` over each one-third-octave band (nan where a band has no samples)."""
-    return np.asarray(band_average(np.asarray(frequency_hz), np.asarray(values), centres),
-                      dtype=float)
-
-
-@dataclass(frozen=True)
-class NoiseReduction:
-    """Estimated drop of rail-radiated noise (dB) of a treated variant against the bare track.
-
-    Rail radiation is taken proportional to the rail's vibration energy (physics.md section 4), so
-    the reduction per band is 10 log10(E_bare / E_treated) of the band-mean rail energies, and the
-    overall figure the same over the sum of the band means (every band weighted equally, as
-    for a pink force spectrum; no A-weighting).
-    """
-
-    label: str
-    band_centres_hz: np.ndarray
-    per_band_db: np.ndarray
-    overall_db: float
-
-
-def noise_reductions(variants: Sequence[VariantSeries]) -> list[NoiseReduction]:
-    """Reduction for each absorber variant against the study's bare-track variant.
-
-    Raises QuantityUnavailable if the study has no bare variant, no treated one, or their
-    frequency grids differ.
-    """
-    bare = [v for v in variants if not v.has_absorber]
-    treated = [v for v in variants if v.has_absorber]
-    if not bare or not treated:
-        raise QuantityUnavailable(
-            "noise reduction needs a variant without absorber (\"absorber\": null) and one with")
-    ref = bare[0]
-    if "rail" not in ref.energy:
-        raise QuantityUnavailable("noise reduction needs the rail energy output")
-    centres = bands_in(ref.frequency_hz)
-    e_ref = band_means(ref.frequency_hz, ref.energy["rail"], centres)
-    out = []
-    for v in treated:
-        if v.frequency_hz.shape != ref.frequency_hz.shape or not np.allclose(
-                v.frequency_hz, ref.frequency_hz, rtol=1e-12, atol=0):
-            raise QuantityUnavailable(
-                f"variant {v.label!r} and {ref.label!r} use different frequencies")
-        e = band_means(v.frequency_hz, v.energy["rail"], centres)
-        ok = np.isfinite(e) & np.isfinite(e_ref) & (e > 0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            per_band = np.where(ok, noise_reduction_db(e_ref, e), np.nan)
-        overall = (float(noise_reduction_db(np.sum(e_ref[ok]), np.sum(e[ok]))) if ok.any()
-                   else math.nan)
-        out.append(NoiseReduction(v.label, centres, per_band, overall))
-    return out
-
-
-def iso3095_curve() -> tuple[np.ndarray, np.ndarray]:
-    """ISO 3095 reference-track minimum decay rate: (band centres Hz, dB/m)."""
-    if isinstance(ISO3095_LIMIT, Mapping):
-        items = sorted((float(k), float(v)) for k, v in ISO3095_LIMIT.items())
-        return np.array([k for k, _ in items]), np.array([v for _, v in items])
-    arr = np.asarray(ISO3095_LIMIT, dtype=float)
-    return arr[0], arr[1]
 
 
 # --------------------------------------------------------------------------- drawing

@@ -1,7 +1,7 @@
 """Helpers of the API and client tests (no tests here): a real service on loopback ports.
 
 `live_service` starts the embedded zenoh router, the coordinator and real worker processes
-(services.embedded), then uvicorn on an ephemeral 127.0.0.1 port, and stops all of it on exit.
+(services.local), then uvicorn on an ephemeral 127.0.0.1 port, and stops all of it on exit.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from services.api.main import create_app
-from services.server import running
+from services.api.server import running
 from services.settings import Settings
 
 PROBLEM_JSON = "application/problem+json"
@@ -57,7 +57,7 @@ class LiveService:
 @contextmanager
 def live_service(settings: Settings) -> Iterator[LiveService]:
     """Router, coordinator, ``settings.workers`` worker processes and uvicorn; stopped on exit."""
-    from services.embedded import EmbeddedService
+    from services.local import EmbeddedService
 
     with EmbeddedService(settings) as coordinator:
         with running(create_app(settings, coordinator)) as url:

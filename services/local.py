@@ -13,7 +13,7 @@ import multiprocessing as mp
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
 
-from services.coordinator import Coordinator
+from services.coordinator.engine import Coordinator
 from services.settings import Settings
 from services.worker import process_main
 

@@ -51,7 +51,7 @@ class _Server(uvicorn.Server):
 
 def serve(settings: Settings) -> None:
     """Start router, coordinator and local workers, then serve the API until SIGINT/SIGTERM."""
-    from services.embedded import EmbeddedService
+    from services.local import EmbeddedService
 
     with EmbeddedService(settings) as coordinator:
         app = create_app(settings, coordinator)

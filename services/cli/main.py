@@ -7,107 +7,28 @@ study document (the message names the field), 130 interrupted.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import logging
-import re
-import shutil
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from services.progress import ProgressBar
+from services.cli.documents import load_results, read_study_documents, validate_study
+from services.cli.errors import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    CommandFailed,
+    UsageError,
+)
+from services.cli.submit import submit_batch
+from services.cli.terminal import ProgressBar, say
+from services.ids import safe_name
+from services.runs import run_study
 
 log = logging.getLogger("railsweep.cli")
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
-FINAL_STATES = frozenset({"done", "failed", "cancelled"})
-
-
-class UsageError(ValueError):
-    """Bad input from the user (file, JSON or study document): exit code 2."""
-
-
-class CommandFailed(RuntimeError):
-    """The command ran but the work failed (study failed, service answered an error): exit 1."""
-
-
-def _say(text: str) -> None:
-    """User-facing output of the command (stdout)."""
-    sys.stdout.write(text + "\n")
-    sys.stdout.flush()
-
-
-# --------------------------------------------------------------------------- study documents
-
-
-def canonical_json(doc: Any) -> bytes:
-    """Canonical JSON bytes (sorted keys, no spaces, UTF-8) of a JSON-compatible value."""
-    return json.dumps(doc, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
-                      allow_nan=False).encode()
-
-
-def idempotency_key(doc: Any) -> str:
-    """The content-derived Idempotency-Key of a study document: sha256 of its canonical JSON."""
-    return hashlib.sha256(canonical_json(doc)).hexdigest()
-
-
-def safe_name(name: str | None, fallback: str = "study") -> str:
-    """A file-name-safe form of a study name."""
-    cleaned = re.sub(r"[^A-Za-z0-9._-]+", "_", name or "").strip("._")
-    return cleaned or fallback
-
-
-def read_study_documents(path: Path) -> list[tuple[str, dict[str, Any]]]:
-    """The study documents in a file: one JSON object, or JSON lines (`.jsonl`, one per line).
-
-    Returns (source, document) pairs; source is `path` or `path:line`. Raises UsageError.
-    """
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise UsageError(f"cannot read study file {path}: {exc.strerror or exc}") from exc
-    docs: list[tuple[str, Any]] = []
-    if str(path).endswith((".jsonl", ".ndjson")):
-        for lineno, line in enumerate(text.splitlines(), 1):
-            if line.strip():
-                docs.append((f"{path}:{lineno}", _parse_json(line, f"{path}:{lineno}")))
-    else:
-        docs.append((str(path), _parse_json(text, str(path))))
-    for source, doc in docs:
-        if not isinstance(doc, dict):
-            raise UsageError(f"{source}: a study document must be a JSON object, "
-                             f"got {type(doc).__name__}")
-    return docs
-
-
-def _parse_json(text: str, source: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise UsageError(f"{source}: not valid JSON: {exc.msg} at line {exc.lineno} "
-                         f"column {exc.colno}") from exc
-
-
-def validate_study(doc: dict[str, Any], source: str) -> Any:
-    """The StudyRequest of a document; UsageError naming each bad field otherwise."""
-    from pydantic import ValidationError
-
-    from schemas.study import StudyRequest
-
-    try:
-        return StudyRequest.model_validate(doc)
-    except ValidationError as exc:
-        lines = []
-        for err in exc.errors(include_url=False):
-            loc = ".".join(str(p) for p in err.get("loc", ())) or "(document)"
-            lines.append(f"  {loc}: {err.get('msg', 'invalid')}")
-        raise UsageError(f"{source}: invalid study ({len(lines)} error"
-                         f"{'s' if len(lines) != 1 else ''}):\n" + "\n".join(lines)) from exc
-    except ValueError as exc:  # a model validator may raise a plain ValueError naming the field
-        raise UsageError(f"{source}: invalid study: {exc}") from exc
 
 
 # --------------------------------------------------------------------------- settings
@@ -149,146 +70,7 @@ def local_worker_settings(args: argparse.Namespace) -> Any:
 # --------------------------------------------------------------------------- the embedded run
 
 
-@dataclass(frozen=True)
-class RunOutputs:
-    """Where `railsweep run` put a study's outputs."""
-
-    study_id: str
-    name: str
-    results: Path
-    archive: Path
-    plots: list[Path]
-
-
-def wait_for_study(coord: Any, study_id: str, bar: ProgressBar | None = None,
-                   poll_seconds: float = 5.0) -> Any:
-    """Block until the study is final, following its events; the final StudyStatus."""
-    after = 0
-    status = coord.get(study_id)
-    while not status.final:
-        for event in coord.events(study_id, after=after, timeout=poll_seconds):
-            after = max(after, event.id)
-        status = coord.get(study_id)
-        if bar is not None:
-            bar.update(status.chunks_done, status.chunks_total)
-    if bar is not None:
-        bar.update(status.chunks_done, status.chunks_total)
-    return status
-
-
-def run_on(coord: Any, request: Any, out_dir: Path, *, plots: bool = True,
-           progress: bool = True, fallback_name: str = "study") -> RunOutputs:
-    """Submit `request` to a started coordinator, wait, and write results, archive and plots."""
-    from services.plots import write_standard_plots
-
-    name = safe_name(getattr(request, "name", None), fallback_name)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    from services.coordinator import StudyLimitExceeded
-
-    try:
-        status = coord.submit(request)
-    except StudyLimitExceeded as exc:
-        raise UsageError(f"study {name}: {exc}") from exc
-    log.info("study %s (%s) submitted: %d chunks", status.id, name, status.chunks_total)
-    bar = ProgressBar(status.chunks_total, label=name) if progress else None
-    try:
-        status = wait_for_study(coord, status.id, bar)
-    finally:
-        if bar is not None:
-            bar.close()
-    if status.status != "done":
-        raise CommandFailed(f"study {name} ({status.id}) {status.status}"
-                            + (f": {status.error}" if status.error else ""))
-    doc = coord.results(status.id)
-    results_path = out_dir / f"{name}.json"
-    results_path.write_text(json.dumps(doc), encoding="utf-8")
-    archive_path = out_dir / f"{name}.mcap"
-    shutil.copyfile(coord.archive_path(status.id), archive_path)
-    plot_paths = write_standard_plots(doc, out_dir, prefix=f"{name}-") if plots else []
-    return RunOutputs(status.id, name, results_path, archive_path, plot_paths)
-
-
-def run_study(request: Any, settings: Any, out_dir: Path, **kwargs: Any) -> RunOutputs:
-    """Compute one study through the embedded router, coordinator and local workers."""
-    from services.embedded import EmbeddedService
-
-    with EmbeddedService(settings) as coord:
-        return run_on(coord, request, out_dir, **kwargs)
-
-
 # --------------------------------------------------------------------------- batch submission
-
-
-def submit_batch(client: Any, docs: Sequence[tuple[str, dict[str, Any]]], *, wait: bool,
-                 out_dir: Path | None, progress: bool = True) -> bool:
-    """Submit each document with its content-derived Idempotency-Key; optionally wait and download.
-
-    A rerun of the same batch returns the studies already created instead of creating new ones.
-    Returns True when every study was accepted (and, with `wait`, finished `done`).
-    """
-    submitted: list[tuple[str, str, dict[str, Any]]] = []  # (source, name, status)
-    for source, doc in docs:
-        key = idempotency_key(doc)
-        status = client.submit(doc, idempotency_key=key)
-        name = safe_name(doc.get("name"), Path(source.split(":")[0]).stem)
-        submitted.append((source, name, status))
-        _say(f"submitted {source}: id {status['id']} ({status.get('chunks_total', '?')} chunks, "
-             f"key {key[:12]})")
-    if not wait:
-        return True
-    ids = [status["id"] for _, _, status in submitted]
-    final = wait_for_remote(client, ids, progress=progress)
-    out = out_dir or Path("out")
-    out.mkdir(parents=True, exist_ok=True)
-    ok = True
-    used: set[str] = set()
-    for (_source, name, _), study_id in zip(submitted, ids, strict=True):
-        status = final[study_id]
-        stem = name if name not in used else f"{name}-{study_id}"
-        used.add(stem)
-        if status["status"] != "done":
-            ok = False
-            _say(f"study {study_id} ({name}) {status['status']}: {status.get('error') or ''}")
-            continue
-        results_path = out / f"{stem}.json"
-        results_path.write_text(json.dumps(client.results(study_id)), encoding="utf-8")
-        archive_path = out / f"{stem}.mcap"
-        client.download_archive(study_id, archive_path)
-        _say(f"study {study_id} ({name}) done: results {results_path}, archive {archive_path}")
-    return ok
-
-
-def wait_for_remote(client: Any, ids: Sequence[str], *, progress: bool = True
-                    ) -> dict[str, dict[str, Any]]:
-    """Follow each study's event stream until it is final, with one progress bar over all.
-
-    Streams are read one study at a time (the others keep computing meanwhile); each progress or
-    chunk event updates that study's chunk count.
-    """
-    statuses = {i: client.get_retrying(i) for i in ids}  # rides out a service restart
-
-    def total(key: str) -> int:
-        return sum(int(s.get(key) or 0) for s in statuses.values())
-
-    bar = ProgressBar(total("chunks_total"), label=f"{len(ids)} studies") if progress else None
-    try:
-        for study_id in ids:
-            if statuses[study_id]["status"] not in FINAL_STATES:
-                for event in client.events(study_id):
-                    if event.event not in ("progress", "chunk"):
-                        continue
-                    done = event.json().get("chunks_done")
-                    if isinstance(done, int):
-                        statuses[study_id] = {**statuses[study_id], "chunks_done": done}
-                    if bar is not None:
-                        bar.update(total("chunks_done"), total("chunks_total"))
-            statuses[study_id] = client.get_retrying(study_id)
-            if bar is not None:
-                bar.update(total("chunks_done"), total("chunks_total"))
-        return statuses
-    finally:
-        if bar is not None:
-            bar.close()
 
 
 # --------------------------------------------------------------------------- subcommands
@@ -307,19 +89,19 @@ def cmd_run(args: argparse.Namespace) -> int:
                     ",".join(settings.connect or settings.listen))
     out_dir = Path(args.out)
     outputs = run_study(request, settings, out_dir, plots=not args.no_plots,
-                        progress=not args.quiet,
+                        progress=None if args.quiet else ProgressBar,
                         fallback_name=Path(args.study).stem)
-    _say(f"results: {outputs.results}")
-    _say(f"archive: {outputs.archive}")
+    say(f"results: {outputs.results}")
+    say(f"archive: {outputs.archive}")
     if outputs.plots:
-        _say(f"plots:   {len(outputs.plots)} PNG in {out_dir} "
+        say(f"plots:   {len(outputs.plots)} PNG in {out_dir} "
              f"({', '.join(p.name for p in outputs.plots)})")
     return EXIT_OK
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
     """Start the HTTP API with the coordinator (embedded router and local workers by default)."""
-    from services.server import serve
+    from services.api.server import serve
 
     serve(local_worker_settings(args))
     return EXIT_OK
@@ -335,7 +117,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
 
 def cmd_router(args: argparse.Namespace) -> int:
     """Run a standalone zenoh router (router mode, multicast scouting off) until SIGTERM/SIGINT."""
-    from services.router import run_from_args
+    from services.bus.router import run_from_args
 
     return run_from_args(args)
 
@@ -369,7 +151,7 @@ def cmd_submit(args: argparse.Namespace) -> int:
 def cmd_status(args: argparse.Namespace) -> int:
     """Print a study's status as JSON."""
     with _client(args) as client:
-        _say(json.dumps(client.status(args.id), indent=2, default=str))
+        say(json.dumps(client.status(args.id), indent=2, default=str))
     return EXIT_OK
 
 
@@ -380,49 +162,31 @@ def cmd_results(args: argparse.Namespace) -> int:
     text = json.dumps(doc, indent=None if args.out else 2)
     if args.out:
         Path(args.out).write_text(text, encoding="utf-8")
-        _say(f"results: {args.out}")
+        say(f"results: {args.out}")
     else:
-        _say(text)
+        say(text)
     return EXIT_OK
 
 
 def cmd_cancel(args: argparse.Namespace) -> int:
     """Cancel a study."""
     with _client(args) as client:
-        _say(json.dumps(client.cancel(args.id), indent=2, default=str))
+        say(json.dumps(client.cancel(args.id), indent=2, default=str))
     return EXIT_OK
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    """Print, plot, rebuild or re-publish an archived study (services.replay)."""
-    from services.replay import main as replay_main
+    """Print, plot, rebuild or re-publish an archived study (services.cli.replay)."""
+    from services.cli.replay import main as replay_main
 
     result = replay_main(args)
     return int(result) if isinstance(result, int) else EXIT_OK
 
 
-def load_results(path: Path) -> dict[str, Any]:
-    """A results document from a results JSON file or a study's MCAP archive."""
-    path = Path(path)
-    if path.suffix == ".mcap":
-        from services.archive import ArchiveError
-        from services.replay import results_document
-
-        try:
-            return results_document(path)
-        except FileNotFoundError as exc:
-            raise UsageError(f"no such archive: {path}") from exc
-        except ArchiveError as exc:
-            raise UsageError(str(exc)) from exc
-    (source, doc), *rest = read_study_documents(path)
-    if "variants" not in doc:
-        raise UsageError(f"{source}: not a results document (no 'variants')")
-    return doc
-
-
 def cmd_plot(args: argparse.Namespace) -> int:
     """Write the standard plots of a results document or archive."""
-    from services.plots import QuantityUnavailable, UnknownQuantity, write_standard_plots
+    from services.results.plots import UnknownQuantity, write_standard_plots
+    from services.results.series import QuantityUnavailable
 
     doc = load_results(args.source)
     name = safe_name((doc.get("study") or {}).get("name"), Path(args.source).stem)
@@ -432,19 +196,19 @@ def cmd_plot(args: argparse.Namespace) -> int:
     except (UnknownQuantity, QuantityUnavailable) as exc:
         raise UsageError(str(exc.args[0] if exc.args else exc)) from exc
     for p in paths:
-        _say(f"plot: {p}")
+        say(f"plot: {p}")
     return EXIT_OK
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
     """Recompute the paper's figures and tables and write DIR/report.md."""
-    from services.paper import reproduce_paper
+    from services.paper.report import reproduce_paper
 
     if args.count < 20:
         raise UsageError(f"--count must be at least 20 frequencies, got {args.count}")
-    report = reproduce_paper(local_worker_settings(args), Path(args.out), progress=not args.quiet,
-                             count=args.count)
-    _say(f"report: {report}")
+    report = reproduce_paper(local_worker_settings(args), Path(args.out),
+                             progress=None if args.quiet else ProgressBar, count=args.count)
+    say(f"report: {report}")
     return EXIT_OK
 
 
@@ -506,7 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("router", help="standalone zenoh router (router mode, no multicast "
                        "scouting) that API and workers connect to")
-    from services.router import add_arguments as add_router_arguments
+    from services.bus.router import add_arguments as add_router_arguments
 
     add_router_arguments(p)
     p.set_defaults(func=cmd_router)
@@ -566,9 +330,14 @@ def _run_command(args: argparse.Namespace) -> int:
     import zenoh
 
     from services.client import ApiError, InvalidRequest
+    from services.runs import StudyFailed, StudyRejected
 
     try:
         return int(args.func(args))
+    except StudyRejected as exc:
+        raise UsageError(str(exc)) from exc
+    except StudyFailed as exc:
+        raise CommandFailed(str(exc)) from exc
     except InvalidRequest as exc:
         fields = "; ".join(f"{e.get('field', '?')}: {e.get('message', '')}" for e in exc.errors)
         raise UsageError(f"the service refused the study: {fields or exc}") from exc
@@ -602,11 +371,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write(f"railsweep {args.command}: interrupted\n")
         return EXIT_INTERRUPTED
-
-
-if __name__ == "__main__":
-    # run the importable module's main, so `python -m services.cli` and modules that import
-    # services.cli share one set of classes (CommandFailed, UsageError)
-    from services.cli import main as _main
-
-    sys.exit(_main())

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Iterator, Mapping
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 # Keys whose lists are not per-frequency outputs (inputs, index ranges, mode tables), even when
 # their length happens to equal the number of frequencies.
@@ -58,3 +62,19 @@ def results_csv(document: Mapping[str, Any]) -> str:
     writer.writeheader()
     writer.writerows(rows)
     return out.getvalue()
+
+
+def write_csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> Path:
+    """A CSV file with a header row."""
+    with path.open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for row in rows:
+            w.writerow([_csv_value(x) for x in row])
+    return path
+
+
+def _csv_value(x: Any) -> Any:
+    if isinstance(x, float | np.floating):
+        return "" if not math.isfinite(float(x)) else f"{float(x):.6g}"
+    return x

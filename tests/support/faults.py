@@ -1,6 +1,6 @@
 """Helpers of the fault, security, garbage and load tests (no tests here): real processes.
 
-Every part runs as the user would run it: `python -m services.router` (a standalone zenoh router),
+Every part runs as the user would run it: `python -m services.bus.router` (a standalone router),
 `railsweep serve` (uvicorn, coordinator, optional local workers) and `railsweep worker`, each a
 separate process on ephemeral 127.0.0.1 ports with its own log file. Expected results come from
 the in-process `core.solver.solve` of the same document.
@@ -27,10 +27,10 @@ from mcap.reader import make_reader
 from core.solver import solve
 from schemas.results import build_results_document
 from schemas.study import StudyRequest
-from services.archive import archive_path, read_archive
-from services.study_state import aligned_chunk_size
+from services.archive.reader import archive_path, read_archive
+from services.coordinator.planning import aligned_chunk_size
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 CHUNK = aligned_chunk_size(1)  # the smallest chunk the coordinator plans (one solver block)
 FINAL = ("done", "failed", "cancelled")
 START_TIMEOUT_S = 60.0
@@ -209,7 +209,7 @@ class Cluster:
 
     def router(self, name: str = "router") -> Proc:
         """A standalone router on `router_endpoint`; returns once it announced its listeners."""
-        proc = self._spawn(name, [sys.executable, "-m", "services.router", "-v",
+        proc = self._spawn(name, [sys.executable, "-m", "services.bus.router", "-v",
                                   "--listen", self.router_endpoint])
         poll_until(lambda: "listening on" in proc.log_text() or not proc.running(),
                    START_TIMEOUT_S, f"router {name} listening")

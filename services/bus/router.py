@@ -1,4 +1,4 @@
-"""A standalone zenoh router for multi-machine deployments: ``python -m services.router``.
+"""A standalone zenoh router for multi-machine deployments: ``python -m services.bus.router``.
 
 The API (``railsweep serve --connect ...``) and every worker (``railsweep worker --connect ...``)
 are clients of this router. It runs in router mode with multicast scouting off (the config comes
@@ -29,9 +29,9 @@ from typing import Any
 
 import zenoh
 
-from services.bus import _init_zenoh_log, zenoh_config
+from services.bus.sessions import _init_zenoh_log, zenoh_config
 
-log = logging.getLogger("services.router")  # also under `python -m`
+log = logging.getLogger("services.bus.router")  # also under `python -m`
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 ADMIN_QUERY_TIMEOUT_S = 5.0
@@ -134,7 +134,7 @@ class SignalWaiter:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The router's flags (shared by `python -m services.router` and `railsweep router`)."""
+    """The router's flags (shared by `python -m services.bus.router` and `railsweep router`)."""
     parser.add_argument("--listen", action="append",
                         help="endpoint(s) to listen on, comma separated or repeated, e.g. "
                              "tcp/0.0.0.0:7447; port 0 for an ephemeral port "
@@ -192,7 +192,7 @@ def run_from_args(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of `python -m services.router` (and `railsweep router`); an exit code."""
+    """Entry point of `python -m services.bus.router` (and `railsweep router`); an exit code."""
     parser = argparse.ArgumentParser(prog="railsweep router",
                                      description="A standalone zenoh router for railsweep "
                                                  "(router mode, multicast scouting off).")

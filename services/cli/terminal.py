@@ -1,4 +1,4 @@
-"""A one-line progress bar with elapsed time and ETA for the CLI (written to a text stream)."""
+"""Terminal output of the `railsweep` command: its lines on stdout and a one-line progress bar."""
 
 from __future__ import annotations
 
@@ -76,3 +76,9 @@ class ProgressBar:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def say(text: str) -> None:
+    """User-facing output of the command (stdout)."""
+    sys.stdout.write(text + "\n")
+    sys.stdout.flush()

@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 STOP_TIMEOUT_S = 15.0
 LOG_TAIL = 40  # lines of each stream shown when a wait fails
 
@@ -133,8 +133,8 @@ class Processes:
         return proc
 
     def router(self, listen: str = "tcp/127.0.0.1:0") -> tuple[Proc, str]:
-        """A standalone router (`python -m services.router`) and the endpoint it listens on."""
-        proc = self.python("router", "services.router", "--listen", listen)
+        """A standalone router (`python -m services.bus.router`) and the endpoint it listens on."""
+        proc = self.python("router", "services.bus.router", "--listen", listen)
         match = proc.wait_for(r"listening on (tcp/127\.0\.0\.1:\d+)")
         return proc, match.group(1)
 

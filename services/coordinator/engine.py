@@ -50,23 +50,22 @@ from schemas.messages import (
     WorkRequest,
 )
 from schemas.status import StudyEvent, StudyStatus, WorkerInfo
-from services import archive as archive_mod
-from services.bus import open_session, put
-from services.queue import WorkQueue
-from services.settings import Settings
-from services.study_state import (
-    ChunkPlan,
+from services.archive.reader import ArchiveError, archive_path, read_archive, scan_archive_dir
+from services.archive.writer import ArchiveWriter
+from services.bus.sessions import open_session, put
+from services.coordinator.planning import ChunkPlan, aligned_chunk_size, plan_chunks
+from services.coordinator.study import (
     Study,
-    aligned_chunk_size,
     chunk_event_data,
     hydrate_events,
     now_utc,
-    plan_chunks,
     results_document,
     results_inputs,
     study_from_archive,
     variant_arrays,
 )
+from services.coordinator.work_queue import WorkQueue
+from services.settings import Settings
 
 log = logging.getLogger(__name__)
 
@@ -327,7 +326,7 @@ class Coordinator:
                 "idempotency_key": idempotency_key, "fingerprint": fingerprint,
                 "chunk_size": chunk_size}
         try:
-            writer = archive_mod.ArchiveWriter.create(
+            writer = ArchiveWriter.create(
                 self.settings.archive, study_id, request, variants, [c.chunk_id for c in plan],
                 meta=meta)
         except OSError as exc:
@@ -338,7 +337,7 @@ class Coordinator:
         with self._lock:
             if idempotency_key is not None and idempotency_key in self._idempotency:
                 writer.close()
-                archive_mod.archive_path(self.settings.archive, study_id).unlink(missing_ok=True)
+                archive_path(self.settings.archive, study_id).unlink(missing_ok=True)
                 return self.submit(request, idempotency_key)
             study.archive = writer
             self._studies[study_id] = study
@@ -418,7 +417,7 @@ class Coordinator:
     def archive_path(self, study_id: str) -> Path:
         with self._lock:
             self._study(study_id)
-        return archive_mod.archive_path(self.settings.archive, study_id)
+        return archive_path(self.settings.archive, study_id)
 
     # ------------------------------------------------------------------ helpers for callers
 
@@ -466,10 +465,10 @@ class Coordinator:
             if hit is not None:
                 self._archive_cache.move_to_end(study_id)
                 return hit
-        path = archive_mod.archive_path(self.settings.archive, study_id)
+        path = archive_path(self.settings.archive, study_id)
         try:
-            archived = archive_mod.read_archive(path)
-        except (archive_mod.ArchiveError, OSError) as exc:
+            archived = read_archive(path)
+        except (ArchiveError, OSError) as exc:
             raise ArchiveUnavailable(
                 f"the finished archive of study {study_id} cannot be read ({exc}); restore "
                 f"{path} from a copy") from exc
@@ -776,7 +775,7 @@ class Coordinator:
     # ------------------------------------------------------------------ archive restore
 
     def _restore(self) -> None:
-        for archived in archive_mod.scan_archive_dir(self.settings.archive):
+        for archived in scan_archive_dir(self.settings.archive):
             try:
                 study = study_from_archive(archived, self.settings.chunk_size)
             except ValueError as exc:
@@ -784,9 +783,9 @@ class Coordinator:
                 continue
             if not study.final:
                 try:
-                    study.archive = archive_mod.ArchiveWriter.resume(self.settings.archive,
+                    study.archive = ArchiveWriter.resume(self.settings.archive,
                                                                      study.id)
-                except (archive_mod.ArchiveError, OSError) as exc:
+                except (ArchiveError, OSError) as exc:
                     log.warning("archive %s not resumable: %s", archived.path, exc)
                     continue
                 # no new "queued" event: the rebuilt events keep the ids clients already saw

@@ -28,14 +28,10 @@ Restart recipe for the coordinator::
 
 from __future__ import annotations
 
-import functools
-import json
 import logging
 import os
 import struct
-import threading
-import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, NamedTuple
@@ -46,11 +42,10 @@ from mcap.exceptions import EndOfFile, InvalidMagic, McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message
 from mcap.stream_reader import CRCValidationError, StreamReader
-from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel, ValidationError
 
 from schemas.messages import ChunkResult, ProgressEvent, StudySummary
-from services.archive_records import (
+from services.archive.records import (
     SCHEMA_VERSION,
     TOPIC_CHUNK,
     TOPIC_PROGRESS,
@@ -61,7 +56,6 @@ from services.archive_records import (
     StudyRecordSchema,
     check_study_id,
     decode_array,
-    encode_array,
 )
 
 log = logging.getLogger(__name__)
@@ -330,248 +324,6 @@ def missing_chunks(study: ArchivedStudy, all_chunk_ids: Iterable[str] | None = N
 # --------------------------------------------------------------------------- writing
 
 
-def _schema_name(model: type[BaseModel]) -> str:
-    return str(model.model_config.get("title") or model.__name__)
-
-
-@functools.cache
-def _json_schema(model: type[BaseModel]) -> bytes:
-    """The channel schema of a (fixed) model; cached: building it is most of a submission's cost."""
-    return json.dumps(model.model_json_schema(mode="serialization"),
-                      separators=(",", ":")).encode()
-
-
-def _dump(payload: Mapping[str, Any]) -> bytes:
-    return json.dumps(payload, separators=(",", ":"), allow_nan=False).encode()
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-class ArchiveWriter:
-    """Writes one study's archive incrementally; thread-safe; one writer per file.
-
-    Use `create` for a new study and `resume` for an unfinished archive; `with` closes the file
-    (without finishing it, if `finish` was not called: the archive stays resumable).
-    """
-
-    def __init__(self, path: Path, study_id: str, *, fsync: bool = False) -> None:
-        self.path = path
-        self.study_id = study_id
-        self._fsync = fsync
-        self._lock = threading.Lock()
-        self._file: IO[bytes] | None = None
-        self._writer: Writer | None = None
-        self._channels: dict[str, int] = {}
-        self._chunk_ids: set[str] = set()
-        self._last_ns = 0
-        self.finished = False
-        self.study: ArchivedStudy | None = None
-
-    # ----- construction
-
-    @classmethod
-    def create(cls, archive_dir: str | os.PathLike[str], study_id: str,
-               request: BaseModel | Mapping[str, Any],
-               variants: Iterable[BaseModel | Mapping[str, Any]],
-               chunk_ids: Iterable[str] | None = None, *, meta: Mapping[str, Any] | None = None,
-               fsync: bool = False) -> ArchiveWriter:
-        """Start the archive of a new study and write its /study record.
-
-        `request` and `variants` are the StudyRequest and its resolved Variants (models or their
-        JSON); `chunk_ids` the planned chunks (for `missing_chunks`); `meta` free JSON.
-
-        FileExistsError if the study already has an archive (use `resume`).
-        """
-        path = archive_path(archive_dir, study_id)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        record = StudyRecord(
-            study_id=study_id,
-            request=_as_json(request),
-            variants=[_as_json(v) for v in variants],
-            chunk_ids=list(chunk_ids) if chunk_ids is not None else None,
-            meta=_as_json(meta or {}))
-        self = cls(path, study_id, fsync=fsync)
-        self._open(open(path, "xb"))
-        now = self._now()
-        self._add(TOPIC_STUDY, _dump(record.model_dump(mode="json")), now, now)
-        self.study = ArchivedStudy(path=path, study_id=study_id, study=record, start_ns=now)
-        log.info("archive %s: created", study_id)
-        return self
-
-    @classmethod
-    def resume(cls, archive_dir: str | os.PathLike[str], study_id: str, *,
-               fsync: bool = False) -> ArchiveWriter:
-        """Reopen an unfinished archive: recover its complete messages into a fresh file.
-
-        The rewrite goes to a temp file replaced atomically over the original, so a crash during
-        the rewrite leaves the original as it was. Each chunk is kept once. `.study` holds what
-        was recovered. ArchiveFinished if the archive was finished; FileNotFoundError if absent.
-        """
-        path = archive_path(archive_dir, study_id)
-        messages, finished = read_raw(path)
-        if finished:
-            raise ArchiveFinished(f"archive of study {study_id} is finished; it cannot be resumed")
-        recovered = study_from_messages(path, messages, complete=False)
-        if recovered.study_id != study_id:
-            raise ArchiveError(f"{path} holds study {recovered.study_id}, not {study_id}")
-        temp = path.with_name(path.name[: -len(SUFFIX)] + TEMP_SUFFIX)
-        self = cls(path, study_id, fsync=fsync)
-        self._open(open(temp, "wb"))
-        kept = 0
-        seen_study = False
-        for raw in messages:
-            if raw.topic == TOPIC_STUDY:
-                if seen_study:
-                    continue
-                seen_study = True
-            elif raw.topic == TOPIC_CHUNK:
-                chunk_id = ChunkRecord.model_validate_json(raw.data).chunk_id
-                if chunk_id in self._chunk_ids:
-                    continue
-                self._chunk_ids.add(chunk_id)
-            elif raw.topic == TOPIC_SUMMARY:
-                continue  # a summary belongs only in a finished file
-            self._add(raw.topic, raw.data, raw.log_time, raw.publish_time, flush=False)
-            kept += 1
-        self._flush(sync=True)
-        os.replace(temp, path)
-        _fsync_dir(path.parent)
-        recovered.summary = None
-        self.study = recovered
-        log.info("archive %s: resumed with %d chunks (%d messages kept of %d)", study_id,
-                 len(self._chunk_ids), kept, len(messages))
-        return self
-
-    # ----- writing
-
-    @property
-    def chunk_ids(self) -> frozenset[str]:
-        """Chunk ids in the archive so far."""
-        return frozenset(self._chunk_ids)
-
-    def write_chunk(self, result: ChunkResult, variant_id: str,
-                    frequency_hz: Any | None = None) -> bool:
-        """Archive one accepted chunk result and flush; False (nothing written) if already there.
-
-        `frequency_hz` (Hz) defaults to the result's ``frequency_hz`` array. ValueError for a
-        result of another study or one that carries an error instead of arrays.
-        """
-        if result.study_id != self.study_id:
-            raise ValueError(f"chunk {result.chunk_id} belongs to study {result.study_id}, "
-                             f"not {self.study_id}")
-        if result.error is not None:
-            raise ValueError(f"chunk {result.chunk_id} failed ({result.error}): only results "
-                             "are archived")
-        freq = result.arrays.get("frequency_hz") if frequency_hz is None else frequency_hz
-        if freq is None:
-            raise ValueError(f"chunk {result.chunk_id}: no frequency_hz given or in its arrays")
-        payload = {
-            "schema_version": SCHEMA_VERSION, "study_id": result.study_id,
-            "chunk_id": result.chunk_id, "variant_id": variant_id,
-            "worker_id": result.worker_id, "attempt": result.attempt,
-            "elapsed_s": result.elapsed_s,
-            "frequency_hz": np.asarray(freq, dtype=np.float64).reshape(-1).tolist(),
-            "arrays": {name: encode_array(a) for name, a in result.arrays.items()},
-        }
-        data = _dump(payload)
-        with self._lock:
-            if result.chunk_id in self._chunk_ids:
-                log.debug("archive %s: chunk %s already archived", self.study_id,
-                          result.chunk_id)
-                return False
-            now = self._now()
-            self._add(TOPIC_CHUNK, data, now, now)
-            self._chunk_ids.add(result.chunk_id)
-        return True
-
-    def write_progress(self, event: ProgressEvent) -> None:
-        """Archive one progress event and flush."""
-        data = event.model_dump_json().encode()
-        with self._lock:
-            now = self._now()
-            self._add(TOPIC_PROGRESS, data, now, now)
-
-    def finish(self, summary: StudySummary) -> None:
-        """Write the /summary record, the summary section and index, and close the file."""
-        data = summary.model_dump_json().encode()
-        with self._lock:
-            writer, f = self._require_open()
-            now = self._now()
-            self._add(TOPIC_SUMMARY, data, now, now, flush=False)
-            writer.finish()
-            f.flush()
-            os.fsync(f.fileno())
-            f.close()
-            self._file = self._writer = None
-            self.finished = True
-        log.info("archive %s: finished (%s, %d chunks)", self.study_id, summary.status,
-                 len(self._chunk_ids))
-
-    def close(self) -> None:
-        """Close without finishing (the archive stays resumable); idempotent."""
-        with self._lock:
-            if self._file is None:
-                return
-            self._flush(sync=self._fsync)
-            self._file.close()
-            self._file = self._writer = None
-
-    def __enter__(self) -> ArchiveWriter:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    # ----- internals
-
-    def _open(self, f: IO[bytes]) -> None:
-        writer = Writer(f, compression=CompressionType.ZSTD, chunk_size=8 * 1024 * 1024)
-        writer.start(profile=PROFILE, library=LIBRARY)
-        for topic, model in CHANNEL_MODELS.items():
-            schema_id = writer.register_schema(name=_schema_name(model), encoding="jsonschema",
-                                               data=_json_schema(model))
-            self._channels[topic] = writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=schema_id,
-                metadata={"schema_version": str(SCHEMA_VERSION)})
-        self._file, self._writer = f, writer
-
-    def _require_open(self) -> tuple[Writer, IO[bytes]]:
-        if self._writer is None or self._file is None:
-            state = "finished" if self.finished else "closed"
-            raise ArchiveFinished(f"archive of study {self.study_id} is {state}")
-        return self._writer, self._file
-
-    def _now(self) -> int:
-        # log times never go backwards, so replay pacing and time-ordered reads stay sane
-        self._last_ns = max(time.time_ns(), self._last_ns)
-        return self._last_ns
-
-    def _add(self, topic: str, data: bytes, log_time: int, publish_time: int, *,
-             flush: bool = True) -> None:
-        writer, _ = self._require_open()
-        self._last_ns = max(self._last_ns, log_time)
-        writer.add_message(channel_id=self._channels[topic], log_time=log_time, data=data,
-                           publish_time=publish_time)
-        if flush:
-            self._flush(sync=self._fsync)
-
-    def _flush(self, *, sync: bool) -> None:
-        writer, f = self._require_open()
-        writer.flush()  # closes the MCAP chunk: everything written so far is recoverable
-        if sync:
-            os.fsync(f.fileno())
-
-
-def _as_json(value: BaseModel | Mapping[str, Any]) -> dict[str, Any]:
-    if isinstance(value, BaseModel):
-        return value.model_dump(mode="json")
-    return json.loads(json.dumps(dict(value), allow_nan=False))
 
 
 def iter_chunks_in_time_order(study: ArchivedStudy) -> Iterator[ArchivedChunk]:

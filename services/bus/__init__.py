@@ -1,0 +1,1 @@
+"""The zenoh side: session configuration and opening, and the standalone router."""

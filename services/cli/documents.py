@@ -1,0 +1,78 @@
+"""The documents a command line names: study documents (JSON or JSON lines) and results."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from services.cli.errors import UsageError
+
+
+def read_study_documents(path: Path) -> list[tuple[str, dict[str, Any]]]:
+    """The study documents in a file: one JSON object, or JSON lines (`.jsonl`, one per line).
+
+    Returns (source, document) pairs; source is `path` or `path:line`. Raises UsageError.
+    """
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise UsageError(f"cannot read study file {path}: {exc.strerror or exc}") from exc
+    docs: list[tuple[str, Any]] = []
+    if str(path).endswith((".jsonl", ".ndjson")):
+        for lineno, line in enumerate(text.splitlines(), 1):
+            if line.strip():
+                docs.append((f"{path}:{lineno}", _parse_json(line, f"{path}:{lineno}")))
+    else:
+        docs.append((str(path), _parse_json(text, str(path))))
+    for source, doc in docs:
+        if not isinstance(doc, dict):
+            raise UsageError(f"{source}: a study document must be a JSON object, "
+                             f"got {type(doc).__name__}")
+    return docs
+
+
+def _parse_json(text: str, source: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{source}: not valid JSON: {exc.msg} at line {exc.lineno} "
+                         f"column {exc.colno}") from exc
+
+
+def validate_study(doc: dict[str, Any], source: str) -> Any:
+    """The StudyRequest of a document; UsageError naming each bad field otherwise."""
+    from pydantic import ValidationError
+
+    from schemas.study import StudyRequest
+
+    try:
+        return StudyRequest.model_validate(doc)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors(include_url=False):
+            loc = ".".join(str(p) for p in err.get("loc", ())) or "(document)"
+            lines.append(f"  {loc}: {err.get('msg', 'invalid')}")
+        raise UsageError(f"{source}: invalid study ({len(lines)} error"
+                         f"{'s' if len(lines) != 1 else ''}):\n" + "\n".join(lines)) from exc
+    except ValueError as exc:  # a model validator may raise a plain ValueError naming the field
+        raise UsageError(f"{source}: invalid study: {exc}") from exc
+
+
+def load_results(path: Path) -> dict[str, Any]:
+    """A results document from a results JSON file or a study's MCAP archive."""
+    path = Path(path)
+    if path.suffix == ".mcap":
+        from services.archive.reader import ArchiveError
+        from services.archive.results import results_document
+
+        try:
+            return results_document(path)
+        except FileNotFoundError as exc:
+            raise UsageError(f"no such archive: {path}") from exc
+        except ArchiveError as exc:
+            raise UsageError(str(exc)) from exc
+    (source, doc), *rest = read_study_documents(path)
+    if "variants" not in doc:
+        raise UsageError(f"{source}: not a results document (no 'variants')")
+    return doc

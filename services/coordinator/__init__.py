@@ -1,0 +1,1 @@
+"""The coordinator: engine (threads, bus handlers), study state, chunk planning, work queue."""

@@ -1,0 +1,1 @@
+"""`railsweep paper`: the paper's studies, findings, figures and report."""

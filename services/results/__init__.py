@@ -1,0 +1,1 @@
+"""Results documents read, analysed, plotted and tabulated."""

@@ -1,0 +1,97 @@
+"""Numbers derived from results: energy levels, band means, noise reductions, ISO 3095."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.metrics import (
+    ENERGY_REFERENCE,
+    ISO3095_LIMIT,
+    band_average,
+    noise_reduction_db,
+    third_octave_centres,
+)
+from services.results.series import QuantityUnavailable, VariantSeries
+
+
+def energy_level_db(energy: np.ndarray) -> np.ndarray:
+    """10 log10(E / ENERGY_REFERENCE), dB; zero energy gives -inf, masked as nan."""
+    e = np.asarray(energy, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = 10.0 * np.log10(e / ENERGY_REFERENCE)
+    return np.where(np.isfinite(out), out, np.nan)
+
+
+def bands_in(frequency_hz: np.ndarray) -> np.ndarray:
+    """Nominal one-third-octave band centres (Hz) within the range of the frequencies."""
+    f = np.asarray(frequency_hz, dtype=float)
+    centres = np.asarray(third_octave_centres(float(f.min()), float(f.max())), dtype=float)
+    return centres
+
+
+def band_means(frequency_hz: np.ndarray, values: np.ndarray,
+               centres: np.ndarray) -> np.ndarray:
+    """Mean of `values` over each one-third-octave band (nan where a band has no samples)."""
+    return np.asarray(band_average(np.asarray(frequency_hz), np.asarray(values), centres),
+                      dtype=float)
+
+
+@dataclass(frozen=True)
+class NoiseReduction:
+    """Estimated drop of rail-radiated noise (dB) of a treated variant against the bare track.
+
+    Rail radiation is taken proportional to the rail's vibration energy (physics.md section 4), so
+    the reduction per band is 10 log10(E_bare / E_treated) of the band-mean rail energies, and the
+    overall figure the same over the sum of the band means (every band weighted equally, as
+    for a pink force spectrum; no A-weighting).
+    """
+
+    label: str
+    band_centres_hz: np.ndarray
+    per_band_db: np.ndarray
+    overall_db: float
+
+
+def noise_reductions(variants: Sequence[VariantSeries]) -> list[NoiseReduction]:
+    """Reduction for each absorber variant against the study's bare-track variant.
+
+    Raises QuantityUnavailable if the study has no bare variant, no treated one, or their
+    frequency grids differ.
+    """
+    bare = [v for v in variants if not v.has_absorber]
+    treated = [v for v in variants if v.has_absorber]
+    if not bare or not treated:
+        raise QuantityUnavailable(
+            "noise reduction needs a variant without absorber (\"absorber\": null) and one with")
+    ref = bare[0]
+    if "rail" not in ref.energy:
+        raise QuantityUnavailable("noise reduction needs the rail energy output")
+    centres = bands_in(ref.frequency_hz)
+    e_ref = band_means(ref.frequency_hz, ref.energy["rail"], centres)
+    out = []
+    for v in treated:
+        if v.frequency_hz.shape != ref.frequency_hz.shape or not np.allclose(
+                v.frequency_hz, ref.frequency_hz, rtol=1e-12, atol=0):
+            raise QuantityUnavailable(
+                f"variant {v.label!r} and {ref.label!r} use different frequencies")
+        e = band_means(v.frequency_hz, v.energy["rail"], centres)
+        ok = np.isfinite(e) & np.isfinite(e_ref) & (e > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            per_band = np.where(ok, noise_reduction_db(e_ref, e), np.nan)
+        overall = (float(noise_reduction_db(np.sum(e_ref[ok]), np.sum(e[ok]))) if ok.any()
+                   else math.nan)
+        out.append(NoiseReduction(v.label, centres, per_band, overall))
+    return out
+
+
+def iso3095_curve() -> tuple[np.ndarray, np.ndarray]:
+    """ISO 3095 reference-track minimum decay rate: (band centres Hz, dB/m)."""
+    if isinstance(ISO3095_LIMIT, Mapping):
+        items = sorted((float(k), float(v)) for k, v in ISO3095_LIMIT.items())
+        return np.array([k for k, _ in items]), np.array([v for _, v in items])
+    arr = np.asarray(ISO3095_LIMIT, dtype=float)
+    return arr[0], arr[1]

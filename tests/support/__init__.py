@@ -1,0 +1,1 @@
+"""Helpers shared by tests (no tests here): live services, clusters of real processes."""
