@@ -2,6 +2,8 @@
 
 Both are scalar 2x2 / 4x4 work in a loop over nodes and frequencies; numpy spends far more on
 per-call overhead and temporaries than on arithmetic there, so the loops are compiled instead.
+Singular systems (an undamped resonance hit exactly) give NaN at that frequency and a mask, never
+an exception for the whole block.
 """
 
 from __future__ import annotations
@@ -11,13 +13,16 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True)
-def _thomas(diag, upper, lower, rhs, out):  # pragma: no cover - compiled
+def _thomas(diag, upper, lower, rhs, out, bad):  # pragma: no cover - compiled
     n, nf = diag.shape[0], diag.shape[1]
     inv = np.empty((n, 2, 2), dtype=np.complex128)
     g = np.empty((n, 2), dtype=np.complex128)
     for f in range(nf):
         a, b, c, d = diag[0, f, 0, 0], diag[0, f, 0, 1], diag[0, f, 1, 0], diag[0, f, 1, 1]
         det = a * d - b * c
+        if det == 0 or not np.isfinite(det):
+            bad[f] = True
+            det = np.nan
         inv[0, 0, 0], inv[0, 0, 1], inv[0, 1, 0], inv[0, 1, 1] = (
             d / det,
             -b / det,
@@ -39,6 +44,9 @@ def _thomas(diag, upper, lower, rhs, out):  # pragma: no cover - compiled
             c = diag[i, f, 1, 0] - (m10 * u00 + m11 * u10)
             d = diag[i, f, 1, 1] - (m10 * u01 + m11 * u11)
             det = a * d - b * c
+            if det == 0 or not np.isfinite(det):
+                bad[f] = True
+                det = np.nan
             inv[i, 0, 0], inv[i, 0, 1] = d / det, -b / det
             inv[i, 1, 0], inv[i, 1, 1] = -c / det, a / det
             g[i, 0] = rhs[i, f, 0] - (m00 * g[i - 1, 0] + m01 * g[i - 1, 1])
@@ -56,22 +64,48 @@ def _thomas(diag, upper, lower, rhs, out):  # pragma: no cover - compiled
 
 def solve_chain(
     diag: np.ndarray, upper: np.ndarray, lower: np.ndarray, rhs: np.ndarray
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     """Solve sum of lower[i-1] x[i-1] + diag[i] x[i] + upper[i] x[i+1] = rhs[i] for every frequency.
 
     diag (n, nf, 2, 2); upper, lower (n-1, nf, 2, 2): row i / column i+1 and row i+1 / column i;
-    rhs (n, nf, 2). Returns x (n, nf, 2). The blocks are dynamic stiffnesses of a damped passive
-    structure (-i K accretive), so every pivot, a Schur complement, is invertible.
+    rhs (n, nf, 2). Returns x (n, nf, 2) and singular (nf,) bool. The blocks are dynamic
+    stiffnesses of a passive structure (-i K accretive): with damping every pivot, a Schur
+    complement, is invertible; without, a zero pivot marks that frequency singular (x NaN there).
     """
     out = np.empty(rhs.shape, dtype=np.complex128)
+    bad = np.zeros(rhs.shape[1], dtype=np.bool_)
     _thomas(
         np.ascontiguousarray(diag, dtype=np.complex128),
         np.ascontiguousarray(upper, dtype=np.complex128),
         np.ascontiguousarray(lower, dtype=np.complex128),
         np.ascontiguousarray(rhs, dtype=np.complex128),
         out,
+        bad,
     )
-    return out
+    out[:, bad] = np.nan
+    return out, bad
+
+
+def batched_solve(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.linalg.solve over a leading frequency axis that survives singular frequencies.
+
+    a (nf, n, n), b (nf, n, k). Returns x (nf, n, k), NaN where a[f] is singular, and that mask.
+    """
+    try:
+        x = np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:
+        x = np.full(
+            np.broadcast_shapes(a.shape[:-1], b.shape[:-2] + (a.shape[-1],)) + b.shape[-1:],
+            np.nan,
+            dtype=np.result_type(a, b),
+        )
+        for f in range(a.shape[0]):
+            try:
+                x[f] = np.linalg.solve(a[f], b[f])
+            except np.linalg.LinAlgError:
+                pass
+    bad = ~np.all(np.isfinite(x), axis=tuple(range(1, x.ndim)))
+    return x, bad
 
 
 @numba.njit(cache=True, nogil=True)

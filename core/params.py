@@ -13,6 +13,8 @@ from typing import Literal
 
 import numpy as np
 
+from core.errors import ParameterError
+
 AbsorberModel = Literal["beam", "rigid"]
 
 STEEL_YOUNGS_MODULUS = 2.1e11  # Pa
@@ -29,12 +31,12 @@ def _is_number(value: object) -> bool:
 
 def _positive(name: str, value: float) -> None:
     if not (_is_number(value) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        raise ParameterError(name, f"{name} must be a positive finite number, got {value!r}")
 
 
 def _non_negative(name: str, value: float) -> None:
     if not (_is_number(value) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
+        raise ParameterError(name, f"{name} must be a non-negative finite number, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -110,7 +112,7 @@ class Bar:
         _positive("bar.width", width)
         _positive("bar.height", height)
         if sides not in (1, 2):
-            raise ValueError(f"bar.sides must be 1 or 2, got {sides!r}")
+            raise ParameterError("bar.sides", f"bar.sides must be 1 or 2, got {sides!r}")
         second_moment = width * height**3 / 12.0
         return cls(
             bending_stiffness=sides * youngs_modulus * second_moment,
@@ -151,7 +153,9 @@ class Absorber:
 
     def __post_init__(self) -> None:
         if self.model not in ("beam", "rigid"):
-            raise ValueError(f"absorber.model must be 'beam' or 'rigid', got {self.model!r}")
+            raise ParameterError(
+                "absorber.model", f"absorber.model must be 'beam' or 'rigid', got {self.model!r}"
+            )
         _positive("absorber.length", self.length)
         _positive("absorber.station_spacing", self.station_spacing)
         for name in ("k1", "k2"):
@@ -160,37 +164,56 @@ class Absorber:
             _positive("absorber.k3", self.k3)
         _non_negative("absorber.loss_factor", self.loss_factor)
         if self.stations is not None and not _is_int(self.stations):
-            raise ValueError(f"absorber.stations must be a whole number, got {self.stations!r}")
+            raise ParameterError(
+                "absorber.stations",
+                f"absorber.stations must be a whole number, got {self.stations!r}",
+            )
         if self.stations is None and self.length / self.station_spacing > 10_000:
-            raise ValueError(
+            raise ParameterError(
+                "absorber.station_spacing",
                 f"absorber.station_spacing: {self.station_spacing} m on a {self.length} m bar "
                 "gives "
-                "more than 10000 stations"
+                "more than 10000 stations",
             )
         n = self.n_stations
         if n < 1:
-            raise ValueError(f"absorber.stations must be at least 1, got {n}")
+            raise ParameterError(
+                "absorber.stations", f"absorber.stations must be at least 1, got {n}"
+            )
         if (n - 1) * self.station_spacing > self.length * (1 + 1e-12):
-            raise ValueError(
+            raise ParameterError(
+                "absorber.stations",
                 f"absorber.stations: {n} stations spaced {self.station_spacing} m span "
-                f"{(n - 1) * self.station_spacing:.4g} m, more than the bar length {self.length} m"
+                f"{(n - 1) * self.station_spacing:.4g} m, more than the bar length {self.length} m",
             )
         if self.centres is not None:
             try:
                 centres = tuple(float(c) for c in self.centres)
             except TypeError as exc:
-                raise ValueError(
-                    f"absorber.centres must be a list of positions (m), got {self.centres!r}"
+                raise ParameterError(
+                    "absorber.centres",
+                    f"absorber.centres must be a list of positions (m), got {self.centres!r}",
                 ) from exc
             if not centres:
-                raise ValueError(
+                raise ParameterError(
+                    "absorber.centres",
                     "absorber.centres: give at least one centre (no absorber at all "
-                    "is the bare track: absorber None)"
+                    "is the bare track: absorber None)",
                 )
             object.__setattr__(self, "centres", centres)
             for c in self.centres:
                 if not math.isfinite(c):
-                    raise ValueError(f"absorber.centres must be finite, got {c!r}")
+                    raise ParameterError(
+                        "absorber.centres", f"absorber.centres must be finite, got {c!r}"
+                    )
+            ordered = sorted(centres)
+            for lo, hi in zip(ordered[:-1], ordered[1:], strict=True):
+                if hi - lo < self.length * (1 - 1e-9):
+                    raise ParameterError(
+                        "absorber.centres",
+                        f"absorber.centres: absorbers of length {self.length} m centred at {lo} m "
+                        f"and {hi} m overlap; centres must be at least {self.length} m apart",
+                    )
 
     @property
     def n_stations(self) -> int:
@@ -209,27 +232,44 @@ class Absorber:
         return tuple(mid + (j - 0.5 * (n - 1)) * self.station_spacing for j in range(n))
 
 
+INFINITE: Literal["infinite"] = "infinite"
+SleepersEachSide = int | Literal["infinite"]
+
+
 @dataclass(frozen=True)
 class Track:
-    """Half a track: rail on 2 Ns + 1 discrete supports at z = n D (Ns each side), absorbers."""
+    """Half a track: rail on discrete supports at z = n D, absorbers.
+
+    sleepers_each_side: "infinite" (default) is the exact infinite periodic track; an integer Ns
+    is the paper's truncated model, 2 Ns + 1 supports with free rail beyond.
+    """
 
     rail: Rail = field(default_factory=Rail)
     support: Support = field(default_factory=Support)
-    sleepers_each_side: int = 150  # converged to 1e-4 within 5 spans, 40-3000 Hz (tests)
+    sleepers_each_side: SleepersEachSide = INFINITE
     sleeper_spacing: float = 0.6  # m
     absorber: Absorber | None = None
 
     def __post_init__(self) -> None:
-        if not _is_int(self.sleepers_each_side) or self.sleepers_each_side < 1:
-            raise ValueError(
-                f"track.sleepers_each_side must be an integer >= 1, got {self.sleepers_each_side!r}"
+        ns = self.sleepers_each_side
+        if ns != INFINITE and (not _is_int(ns) or int(ns) < 1):
+            raise ParameterError(
+                "track.sleepers_each_side",
+                f"track.sleepers_each_side must be an integer >= 1 or 'infinite', got {ns!r}",
             )
         _positive("track.sleeper_spacing", self.sleeper_spacing)
 
     @property
+    def infinite(self) -> bool:
+        """True for the exact infinite periodic track."""
+        return self.sleepers_each_side == INFINITE
+
+    @property
     def supported_half_length(self) -> float:
-        """Distance (m) from z = 0 to the outermost support."""
-        return self.sleepers_each_side * self.sleeper_spacing
+        """Distance (m) from z = 0 to the outermost support (inf on the infinite track)."""
+        if self.sleepers_each_side == INFINITE:
+            return math.inf
+        return int(self.sleepers_each_side) * self.sleeper_spacing
 
 
 NAMED_POSITIONS = {"sleeper": 0.0, "midspan": 0.5}  # in units of the sleeper spacing

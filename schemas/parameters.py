@@ -7,9 +7,10 @@ Public field names are the contract other tools script against: `rail`, `pad`, `
 from __future__ import annotations
 
 import inspect
+import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BeforeValidator, Field, model_validator
+from pydantic import BeforeValidator, Field, Strict, model_validator
 
 from core import params as core
 from schemas.base import (
@@ -77,17 +78,25 @@ class BallastParams(Model):
     loss_factor: Real = _loss(core.Support.ballast_loss_factor, "ballast")
 
 
-class TrackParams(Model):
-    """Track layout: 2 * sleepers_each_side + 1 supports at z = n * sleeper_spacing."""
+SleeperCount = Annotated[int, Strict(), Field(ge=1, le=2000)]
 
-    sleepers_each_side: Count = Field(core.Track.sleepers_each_side, ge=1, le=2000,
-                                      description="supports on each side of z = 0 (Ns)")
+
+class TrackParams(Model):
+    """Track layout: supports at z = n * sleeper_spacing, without end ("infinite", the exact
+    periodic track) or 2 * sleepers_each_side + 1 of them (the paper's truncated track)."""
+
+    sleepers_each_side: SleeperCount | Literal["infinite"] = Field(
+        core.Track.sleepers_each_side,
+        description='"infinite": the exact infinite periodic track; an integer Ns: the paper\'s '
+                    "truncated track, supports on each side of z = 0 with free rail beyond")
     sleeper_spacing: Real = Field(core.Track.sleeper_spacing, ge=0.05, le=10.0,
                                   description="sleeper spacing D, m")
 
     @property
     def supported_half_length(self) -> float:
-        """Distance (m) from z = 0 to the outermost support."""
+        """Distance (m) from z = 0 to the outermost support (inf on the infinite track)."""
+        if self.sleepers_each_side == core.INFINITE:
+            return math.inf
         return self.sleepers_each_side * self.sleeper_spacing
 
 

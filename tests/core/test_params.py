@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from core.errors import ParameterError
 from core.params import Absorber, Bar, Rail, Support, Track
 from core.solver import solve
 
@@ -24,14 +25,16 @@ from core.solver import solve
     ids=lambda v: v if isinstance(v, str) else "",
 )
 def test_bad_parameter_is_named(build, name):
-    with pytest.raises(ValueError, match=name.replace(".", r"\.")):
+    with pytest.raises(ParameterError, match=name.replace(".", r"\.")) as exc:
         build()
+    assert exc.value.path == name
+    assert isinstance(exc.value, ValueError)
 
 
-def test_overlapping_absorbers_are_refused():
-    track = Track(sleepers_each_side=5, absorber=Absorber(centres=(0.0, 1.0)))
-    with pytest.raises(ValueError, match=r"absorber\.centres"):
-        solve(track, [100.0])
+def test_overlapping_absorbers_are_refused_where_they_are_built():
+    with pytest.raises(ParameterError, match=r"absorber\.centres") as exc:
+        Absorber(centres=(0.0, 1.0))
+    assert exc.value.path == "absorber.centres"
 
 
 @pytest.mark.parametrize("f", [[0.0], [-10.0, 100.0], [np.inf]])

@@ -1,0 +1,142 @@
+"""Per-frequency assembly of a `Layout`: cells condensed onto cut nodes, the chain, recovery.
+
+Shared by the truncated track (free rail at both ends) and the infinite track (periodic tails).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Callable
+
+import numpy as np
+
+from core import kernels, timoshenko
+from core.absorber import CondensedAbsorber
+from core.layout import KEY, Layout
+
+SegmentStiffness = Callable[[int], np.ndarray]
+
+
+def segment_cache(wv: timoshenko.RailWaves) -> SegmentStiffness:
+    """Exact segment stiffness (nf, 4, 4) by integer length key (nm), computed once per length."""
+    cache: dict[int, np.ndarray] = {}
+
+    def seg(length_key: int) -> np.ndarray:
+        if length_key not in cache:
+            cache[length_key] = timoshenko.segment_stiffness(wv, length_key / KEY)
+        return cache[length_key]
+
+    return seg
+
+
+def cell_matrix(sig: tuple, nf: int, seg: SegmentStiffness, kd: np.ndarray, ca):
+    """Full stiffness (nf, 2nn, 2nn) and load (nf, 2nn) of one cell, node DOFs [u, phi] each."""
+    nn = len(sig)
+    k = np.zeros((nf, 2 * nn, 2 * nn), dtype=complex)
+    for a in range(nn - 1):
+        s = slice(2 * a, 2 * a + 4)
+        k[:, s, s] += seg(sig[a + 1][0] - sig[a][0])
+    fvec = np.zeros((nf, 2 * nn), dtype=complex)
+    stations_by_slot: dict[int, dict[int, int]] = defaultdict(dict)
+    for a, (_, pad, st, force) in enumerate(sig):
+        if pad:
+            k[:, 2 * a, 2 * a] += kd
+        if force:
+            fvec[:, 2 * a] = 1.0
+        for slot, j in st:
+            stations_by_slot[slot][j] = a
+    for slot_map in stations_by_slot.values():
+        idx = 2 * np.array([slot_map[j] for j in range(len(slot_map))])
+        k[:, idx[:, None], idx[None, :]] += ca.stiffness
+    return k, fvec
+
+
+def condense_cell(sig: tuple, nf: int, seg: SegmentStiffness, kd: np.ndarray, ca):
+    """Assemble one cell (segments, internal pads, its absorbers, internal load) and condense it.
+
+    Returns kc (nf, 4, 4) on the end DOFs [u, phi left; u, phi right], X (nf, ni, 4) and y (nf, ni)
+    with internal DOFs = y - X d_b (None for a cell without internal nodes), the equivalent end
+    load feq (nf, 4), and a mask (nf,) of frequencies where the internal block is singular.
+    """
+    k, fvec = cell_matrix(sig, nf, seg, kd, ca)
+    nn = len(sig)
+    bdof = np.array([0, 1, 2 * nn - 2, 2 * nn - 1])
+    idof = np.arange(2, 2 * nn - 2)
+    kbb = k[:, bdof[:, None], bdof[None, :]]
+    if not idof.size:
+        return kbb, None, None, np.zeros((nf, 4), dtype=complex), np.zeros(nf, dtype=bool)
+    kbi = k[:, bdof[:, None], idof[None, :]]
+    kib = k[:, idof[:, None], bdof[None, :]]
+    kii = k[:, idof[:, None], idof[None, :]]
+    sol, bad = kernels.batched_solve(kii, np.concatenate([kib, fvec[:, idof, None]], axis=2))
+    x_ib, y = sol[..., :4], sol[..., 4]
+    return kbb - kbi @ x_ib, x_ib, y, -(kbi @ y[..., None])[..., 0], bad
+
+
+class Chain:
+    """The block-tridiagonal chain over a layout's cut nodes at one block of frequencies."""
+
+    def __init__(self, lay: Layout, nf: int, seg: SegmentStiffness, kd: np.ndarray, ca):
+        ncut = len(lay.cuts)
+        self.lay, self.nf = lay, nf
+        self.diag = np.zeros((ncut, nf, 2, 2), dtype=complex)
+        self.upper = np.zeros((ncut - 1, nf, 2, 2), dtype=complex)
+        self.lower = np.zeros((ncut - 1, nf, 2, 2), dtype=complex)
+        self.rhs = np.zeros((ncut, nf, 2), dtype=complex)
+        self.singular = np.zeros(nf, dtype=bool)
+        self.recover = []  # (cells, first global node of each cell, nodes per cell, X, y)
+        for sig, cells_list in lay.groups.items():
+            cells = np.array(cells_list)
+            kc, x_ib, y, feq, bad = condense_cell(sig, nf, seg, kd, ca)
+            self.singular |= bad
+            self.diag[cells] += kc[None, :, :2, :2]
+            self.diag[cells + 1] += kc[None, :, 2:, 2:]
+            self.upper[cells] = kc[None, :, :2, 2:]
+            self.lower[cells] = kc[None, :, 2:, :2]
+            self.rhs[cells] += feq[None, :, :2]
+            self.rhs[cells + 1] += feq[None, :, 2:]
+            self.recover.append((cells, lay.cuts[cells], len(sig), x_ib, y))
+        self.diag[lay.cut_pads, :, 0, 0] += kd
+        self.rhs[lay.cuts == lay.force_node, :, 0] += 1.0
+
+    def solve(self) -> np.ndarray:
+        """Node DOFs (nnodes, nf, 2) of every layout node; NaN at singular frequencies."""
+        xb, bad = kernels.solve_chain(self.diag, self.upper, self.lower, self.rhs)
+        self.singular |= bad
+        lay, nf = self.lay, self.nf
+        dofs = np.empty((lay.z.size, nf, 2), dtype=complex)
+        dofs[lay.cuts] = xb
+        for cells, g0, nn, x_ib, y in self.recover:
+            if x_ib is None:
+                continue
+            db = np.concatenate([xb[cells], xb[cells + 1]], axis=-1)  # (nc, nf, 4)
+            di = y[None] - (x_ib[None] @ db[..., None])[..., 0]  # (nc, nf, ni)
+            di = di.reshape(len(cells), nf, nn - 2, 2)
+            for a in range(nn - 2):
+                dofs[g0 + 1 + a] = di[:, :, a]
+        if np.any(self.singular):
+            dofs[:, self.singular] = np.nan
+        return dofs
+
+
+def rail_energy(lay: Layout, dofs: np.ndarray, wv: timoshenko.RailWaves) -> np.ndarray:
+    """Integral of |v|^2 over the layout's energy segments (nf,), m^3/s^2 per N^2."""
+    energy = np.zeros(dofs.shape[1])
+    for lk, segs in lay.segments_by_length.items():
+        kernels.add_quadratic_forms(
+            dofs, segs, timoshenko.segment_energy_form(wv, lk / KEY), energy
+        )
+    return energy * wv.omega**2
+
+
+def u_at(dofs: np.ndarray, idx) -> np.ndarray:
+    """Rail displacement (nf, ...) at global node indices."""
+    return np.moveaxis(dofs[idx, :, 0], -1, 0) if np.ndim(idx) else dofs[idx, :, 0]
+
+
+def station_u(dofs: np.ndarray, lay: Layout) -> np.ndarray:
+    """Rail displacement at every absorber's stations (nf, Ma, Mp)."""
+    return u_at(dofs, lay.station_idx)
+
+
+__all__ = ["CondensedAbsorber", "Chain", "condense_cell", "rail_energy", "segment_cache"]

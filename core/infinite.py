@@ -1,0 +1,228 @@
+"""The exact infinite track: a finite treated region between two semi-infinite periodic tails.
+
+The treated region, a whole number of periodic cells (`geometry.period`), holds the load and any
+explicit absorbers; it is solved as a chain (`core.assembly`) with the tails' boundary dynamic
+stiffness (`core.periodic`) at its two ends. Beyond it every quantity follows from the boundary
+DOFs by Bloch propagation (points) or closed-form tail sums (energies), so the cost does not grow
+with the distance of an output point or with the length of track.
+
+Cells carry half a pad at each end that is a support; the region carries whole pads, so a tail
+joins the region with its boundary stiffness less that half pad.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from core import absorber as absorber_mod
+from core import assembly, geometry, outputs, periodic, timoshenko
+from core.layout import KEY, Layout, key
+from core.params import Track
+from core.response import Response
+from core.supports import pad_stiffness
+
+_TOL = 1e-9
+
+
+class InfiniteLayout:
+    """Treated region, tail cell and where each output point lies (frequency independent)."""
+
+    def __init__(self, track: Track, z_force: float, points: np.ndarray):
+        self.track = track
+        p, off = geometry.period(track)
+        self.pitch = p
+        lo = hi = z_force
+        ab = track.absorber
+        if ab is not None and ab.centres is not None:
+            lo = min(lo, min(ab.centres) - 0.5 * ab.length)
+            hi = max(hi, max(ab.centres) + 0.5 * ab.length)
+        self.b_lo = off + (math.floor((lo - off) / p - _TOL)) * p
+        self.b_hi = off + (math.ceil((hi - off) / p + _TOL)) * p
+        inside = (points >= self.b_lo - _TOL) & (points <= self.b_hi + _TOL)
+        centres = geometry.absorber_centres_between(track, self.b_lo, self.b_hi)
+        self.centres = centres
+        self.region = Layout(
+            geometry.supports_between(track, self.b_lo, self.b_hi),
+            geometry.station_positions(track, centres),
+            z_force,
+            np.concatenate([points[inside], [self.b_lo, self.b_hi]]),
+            self.b_lo,
+            self.b_hi,
+        )
+        # where each output point lies: region node, or (tail side, cell n, offset node)
+        left = points < self.b_lo - _TOL
+        right = points > self.b_hi + _TOL
+        n_left = np.ceil((self.b_lo - points[left]) / p - _TOL).astype(int)  # cell 1, 2, ...
+        s_left = points[left] - (self.b_lo - n_left * p)
+        n_right = np.floor((points[right] - self.b_hi) / p + _TOL).astype(int)  # cell 0, 1, ...
+        s_right = points[right] - (self.b_hi + n_right * p)
+        s_left = np.where(np.abs(s_left - p) < _TOL, 0.0, s_left)
+        s_right = np.where(np.abs(s_right - p) < _TOL, 0.0, s_right)
+        offsets = np.concatenate([s_left, s_right])
+        # the tail cell, as one cell with its left end at a cell boundary (local coordinate)
+        c0 = off
+        cell_centres = (
+            geometry.absorber_centres_between(track, c0, c0 + p)
+            if (geometry.tiled(track))
+            else np.zeros(0)
+        )
+        self.cell = Layout(
+            geometry.supports_between(track, c0, c0 + p) - c0,
+            geometry.station_positions(track, cell_centres) - c0
+            if geometry.tiled(track)
+            else np.zeros((0, 0)),
+            None,
+            np.concatenate([offsets, [0.0, p]]),
+            0.0,
+            p,
+            cut_inside=False,
+        )
+        (self.cell_sig,) = self.cell.groups
+        self.end_pads = (self.cell.nodes[0].pad, self.cell.nodes[-1].pad)
+        self.points = points
+        self.where = np.empty(points.size, dtype=object)
+        self.region_idx = {i: self.region.idx(z) for i, z in enumerate(points) if inside[i]}
+        li, ri = np.nonzero(left)[0], np.nonzero(right)[0]
+        self.left_points = [
+            (int(i), int(n), self.cell.idx(s)) for i, n, s in zip(li, n_left, s_left, strict=True)
+        ]
+        self.right_points = [
+            (int(i), int(n), self.cell.idx(s)) for i, n, s in zip(ri, n_right, s_right, strict=True)
+        ]
+        self.work_per_frequency = max(self.region.work_per_frequency, self.cell.work_per_frequency)
+
+
+@lru_cache(maxsize=32)
+def layout(track: Track, z_force: float, points: tuple[float, ...]) -> InfiniteLayout:
+    """Layouts are frequency independent: a worker solving many chunks of one variant builds one."""
+    return InfiniteLayout(track, z_force, np.asarray(points, dtype=float))
+
+
+def _cell_forms(lay: InfiniteLayout, nf: int, seg, wv, ca, x_ib) -> tuple[np.ndarray, np.ndarray]:
+    """G (nf, 2nn, 4): all cell node DOFs from its end DOFs; forms (nf, 7, 4, 4) on end DOFs.
+
+    Forms, in `outputs.response` order: rail |v|^2, bottom and upper bar |v|^2, their rigid and
+    their bending parts, each integrated over one cell.
+    """
+    sig = lay.cell_sig
+    nn = len(sig)
+    g = np.zeros((nf, 2 * nn, 4), dtype=complex)
+    g[:, :2, :2] = np.eye(2)
+    g[:, -2:, 2:] = np.eye(2)
+    if x_ib is not None:
+        g[:, 2:-2] = -x_ib
+    w2 = wv.omega**2
+    forms = np.zeros((nf, 7, 4, 4), dtype=complex)
+    q_cache: dict[int, np.ndarray] = {}
+    for a in range(nn - 1):
+        lk = sig[a + 1][0] - sig[a][0]
+        if lk not in q_cache:
+            q_cache[lk] = timoshenko.segment_energy_form(wv, lk / KEY)
+        gs = g[:, 2 * a : 2 * a + 4]
+        forms[:, 0] += np.conj(np.swapaxes(gs, 1, 2)) @ q_cache[lk] @ gs
+    forms[:, 0] *= w2[:, None, None]
+    if ca is not None and lay.cell.stations.size:
+        r = g[:, 2 * lay.cell.station_idx[0]]  # (nf, Mp, 4): rail u at the stations
+        for b in range(2):
+            p = ca.loads[:, b] @ r  # (nf, Mp, 4)
+            ph = np.conj(np.swapaxes(p, 1, 2))
+            forms[:, 1 + b] = w2[:, None, None] * (ph @ ca.gram[b] @ p)
+            forms[:, 5 + b] = w2[:, None, None] * (ph @ ca.gram_bending[b] @ p)
+            q = -(ca.rigid_at_stations[b] @ p) / w2[:, None, None]  # (nf, 2, 4)
+            forms[:, 3 + b] = (w2 / ca.mass_per_length[b])[:, None, None] * (
+                np.conj(np.swapaxes(q, 1, 2)) @ q
+            )
+    return g, forms
+
+
+def solve_block(
+    lay: InfiniteLayout, f: np.ndarray, tz: np.ndarray, n_en: int, forces: bool
+) -> Response:
+    """Response at one block of frequencies; lay.points = transfer_z, EN 15461 points, DR5 point."""
+    track = lay.track
+    w = 2 * np.pi * f
+    nf = w.size
+    wv = timoshenko.rail_waves(track.rail, w)
+    kd = pad_stiffness(track.support, w)
+    ca = absorber_mod.condense(track.absorber, w) if track.absorber is not None else None
+    seg = assembly.segment_cache(wv)
+    kc, x_ib, _, _, bad_cell = assembly.condense_cell(lay.cell_sig, nf, seg, kd, ca)
+    kc = kc.copy()
+    half = [0.5 * kd if pad else np.zeros(nf) for pad in lay.end_pads]
+    kc[:, 0, 0] += half[0]
+    kc[:, 2, 2] += half[1]
+    tails = periodic.tails(kc, w)
+    chain = assembly.Chain(lay.region, nf, seg, kd, ca)
+    chain.diag[0] += tails.s_left
+    chain.diag[0, :, 0, 0] -= half[1]  # the left tail ends with the right end of a cell
+    chain.diag[-1] += tails.s_right
+    chain.diag[-1, :, 0, 0] -= half[0]
+    chain.singular |= tails.singular | bad_cell
+    dofs = chain.solve()
+    singular = chain.singular
+    reg = lay.region
+    x_lo, x_hi = dofs[0], dofs[-1]
+
+    g, forms = _cell_forms(lay, nf, seg, wv, ca, x_ib)
+    eye = np.broadcast_to(np.eye(2), (nf, 2, 2))
+    j_r = np.concatenate([eye, tails.t_right], axis=1)  # (nf, 4, 2): [x_n; x_n+1] from x_n
+    j_l = np.concatenate([tails.t_left, eye], axis=1)  # [x_-m; x_-m+1] from x_-m+1
+
+    u_points = np.empty((nf, lay.points.size), dtype=complex)
+    for i, node in lay.region_idx.items():
+        u_points[:, i] = dofs[node, :, 0]
+    for pts, t, j, x0 in (
+        (lay.left_points, tails.t_left, j_l, x_lo),
+        (lay.right_points, tails.t_right, j_r, x_hi),
+    ):
+        if not pts:
+            continue
+        steps = [n - 1 if t is tails.t_left else n for _, n, _ in pts]
+        xs = periodic.propagate(t, x0, max(steps))
+        for (i, _, node), n in zip(pts, steps, strict=True):
+            db = (j @ xs[n][..., None])[..., 0]  # (nf, 4)
+            u_points[:, i] = np.einsum("fk,fk->f", g[:, 2 * node], db)
+
+    energies = np.zeros((7, nf))
+    energies[0] = assembly.rail_energy(reg, dofs, wv)
+    spring = None
+    if ca is not None and reg.stations.size:
+        br = absorber_mod.bar_response(ca, assembly.station_u(dofs, reg))
+        energies[1:3], energies[3:5], energies[5:7] = br.energy, br.energy_rigid, br.energy_bending
+        spring = br.forces if forces else None
+    for t, j, x0 in ((tails.t_right, j_r, x_hi), (tails.t_left, j_l, x_lo)):
+        jh = np.conj(np.swapaxes(j, 1, 2))[:, None]
+        reduced = jh @ forms @ j[:, None]  # (nf, 7, 2, 2)
+        reduced = 0.5 * (reduced + np.conj(np.swapaxes(reduced, -1, -2)))
+        with np.errstate(invalid="ignore"):
+            energies += periodic.tail_sums(t, reduced, x0, tails.decays | singular).T
+    if np.any(singular):
+        energies[:, singular] = np.nan
+        u_points[singular] = np.nan
+    nt = tz.size
+    pad_f = kd[:, None] * assembly.u_at(dofs, reg.support_idx) if forces else None
+    return outputs.response(
+        track,
+        f,
+        float(reg.z[reg.force_node]),
+        tz,
+        {
+            "load": dofs[reg.force_node, :, 0],
+            "transfer": u_points[:, :nt],
+            "en": u_points[:, nt : nt + n_en],
+            "dr5": u_points[:, nt + n_en],
+        },
+        lay.points[nt : nt + n_en],
+        float(lay.points[-1]),
+        energies,
+        singular=singular,
+        pad_forces=pad_f,
+        spring_forces=spring,
+        pad_z=reg.supports if forces else None,
+    )
+
+
+__all__ = ["InfiniteLayout", "key", "layout", "solve_block"]

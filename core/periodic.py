@@ -1,0 +1,186 @@
+"""Semi-infinite periodic track: boundary dynamic stiffness, Bloch propagation, tail sums.
+
+A cell with end DOFs (u, phi) condensed to K = [[A, B], [C, D]] (2x2 blocks, left end first)
+repeats without end. The right tail (cells 0, 1, 2, ... from a node x_0) resists with
+x_0 -> S_R x_0, S_R = A - B (D + S_R)^-1 C, and carries x_{n+1} = T_R x_n,
+T_R = -(D + S_R)^-1 C, whose eigenvalues are the decaying Bloch multipliers (|lambda| < 1).
+The left tail likewise: S_L = D - C (A + S_L)^-1 B, x_{-n-1} = T_L x_{-n}, T_L = -(A + S_L)^-1 B.
+
+S_R and S_L come from a doubling (cyclic-reduction) iteration on K: combining two copies of the
+chain and condensing the middle node gives the chain of 2, 4, 8, ... cells; its outer blocks
+tend to S_R and S_L quadratically while its coupling blocks vanish. Only 2x2 inverses of
+damped stiffnesses appear, so it stays well conditioned where the transfer matrix (with
+evanescent waves of 1e-30 per cell at 20 kHz) is not. Without any damping a propagating wave
+never decays and the iteration cannot converge: there the Bloch waves come from the quadratic
+eigenproblem (C + lambda (A + D) + lambda^2 B) phi = 0 (Zhong-Williams form, no inverse of B),
+and the propagating pair is chosen by the radiation condition: energy flux away from the load.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import scipy.linalg
+
+MAX_DOUBLINGS = 64  # 2^64 cells
+_CONVERGED = 1e-34  # |B_k| |C_k| / (|A_k| |D_k|): the neglected coupling, squared relative
+_UNIT = 1e-10  # |lambda| within this of 1: a propagating wave (no damping)
+
+
+@numba.njit(cache=True, nogil=True)
+def _inv2(m00, m01, m10, m11):  # pragma: no cover - compiled
+    det = m00 * m11 - m01 * m10
+    return m11 / det, -m01 / det, -m10 / det, m00 / det
+
+
+@numba.njit(cache=True, nogil=True)
+def _mul2(a, b):  # pragma: no cover - compiled
+    return (
+        a[0] * b[0] + a[1] * b[2],
+        a[0] * b[1] + a[1] * b[3],
+        a[2] * b[0] + a[3] * b[2],
+        a[2] * b[1] + a[3] * b[3],
+    )
+
+
+@numba.njit(cache=True, nogil=True)
+def _doubling(kc, s_left, s_right, ok):  # pragma: no cover - compiled
+    nf = kc.shape[0]
+    for f in range(nf):
+        a = (kc[f, 0, 0], kc[f, 0, 1], kc[f, 1, 0], kc[f, 1, 1])
+        b = (kc[f, 0, 2], kc[f, 0, 3], kc[f, 1, 2], kc[f, 1, 3])
+        c = (kc[f, 2, 0], kc[f, 2, 1], kc[f, 3, 0], kc[f, 3, 1])
+        d = (kc[f, 2, 2], kc[f, 2, 3], kc[f, 3, 2], kc[f, 3, 3])
+        done = False
+        for _ in range(MAX_DOUBLINGS):
+            nb = max(abs(b[0]), abs(b[1]), abs(b[2]), abs(b[3]))
+            nc = max(abs(c[0]), abs(c[1]), abs(c[2]), abs(c[3]))
+            na = max(abs(a[0]), abs(a[1]), abs(a[2]), abs(a[3]))
+            nd = max(abs(d[0]), abs(d[1]), abs(d[2]), abs(d[3]))
+            if nb * nc <= _CONVERGED * na * nd:
+                done = True
+                break
+            mi = _inv2(d[0] + a[0], d[1] + a[1], d[2] + a[2], d[3] + a[3])
+            bm = _mul2(b, mi)
+            cm = _mul2(c, mi)
+            bmc = _mul2(bm, c)
+            bmb = _mul2(bm, b)
+            cmc = _mul2(cm, c)
+            cmb = _mul2(cm, b)
+            a = (a[0] - bmc[0], a[1] - bmc[1], a[2] - bmc[2], a[3] - bmc[3])
+            d = (d[0] - cmb[0], d[1] - cmb[1], d[2] - cmb[2], d[3] - cmb[3])
+            b = (-bmb[0], -bmb[1], -bmb[2], -bmb[3])
+            c = (-cmc[0], -cmc[1], -cmc[2], -cmc[3])
+        fin = True
+        for v in (a[0], a[1], a[2], a[3], d[0], d[1], d[2], d[3]):
+            if not np.isfinite(v):
+                fin = False
+        ok[f] = done and fin
+        s_right[f, 0, 0], s_right[f, 0, 1], s_right[f, 1, 0], s_right[f, 1, 1] = a
+        s_left[f, 0, 0], s_left[f, 0, 1], s_left[f, 1, 0], s_left[f, 1, 1] = d
+
+
+@dataclass(frozen=True)
+class Tails:
+    """Both semi-infinite tails of one cell, per frequency (nf leading axis).
+
+    s_left, s_right (nf, 2, 2): boundary stiffness of the left tail (seen from its right end) and
+    the right tail (seen from its left end), N/m, N, N m; t_left, t_right (nf, 2, 2): propagators
+    one cell outwards; decays (nf,) bool: every Bloch wave decays (tail sums finite); singular
+    (nf,) bool: no outgoing wave basis (an undamped band edge), results NaN there.
+    """
+
+    s_left: np.ndarray
+    s_right: np.ndarray
+    t_left: np.ndarray
+    t_right: np.ndarray
+    decays: np.ndarray
+    singular: np.ndarray
+
+
+def tails(kc: np.ndarray, omega: np.ndarray) -> Tails:
+    """Tails of the cell with condensed stiffness kc (nf, 4, 4) at angular frequencies omega."""
+    kc = np.ascontiguousarray(kc, dtype=np.complex128)
+    nf = kc.shape[0]
+    s_l = np.empty((nf, 2, 2), dtype=np.complex128)
+    s_r = np.empty((nf, 2, 2), dtype=np.complex128)
+    ok = np.zeros(nf, dtype=np.bool_)
+    _doubling(kc, s_l, s_r, ok)
+    a, b, c, d = kc[:, :2, :2], kc[:, :2, 2:], kc[:, 2:, :2], kc[:, 2:, 2:]
+    singular = np.zeros(nf, dtype=bool)
+    for f in np.nonzero(~ok)[0]:
+        try:
+            s_l[f], s_r[f] = _radiating(kc[f], float(omega[f]))
+        except (np.linalg.LinAlgError, ValueError):
+            singular[f] = True
+            s_l[f] = s_r[f] = np.nan
+    with np.errstate(all="ignore"):
+        t_r = -np.linalg.solve(d + s_r, c)
+        t_l = -np.linalg.solve(a + s_l, b)
+    rho = np.maximum(_spectral_radius(t_r), _spectral_radius(t_l))
+    return Tails(s_l, s_r, t_l, t_r, rho < 1 - _UNIT, singular | ~np.isfinite(rho))
+
+
+def _spectral_radius(t: np.ndarray) -> np.ndarray:
+    tr = t[:, 0, 0] + t[:, 1, 1]
+    det = t[:, 0, 0] * t[:, 1, 1] - t[:, 0, 1] * t[:, 1, 0]
+    disc = np.sqrt(tr * tr - 4 * det + 0j)
+    return np.maximum(np.abs(0.5 * (tr + disc)), np.abs(0.5 * (tr - disc)))
+
+
+def _radiating(k: np.ndarray, omega: float) -> tuple[np.ndarray, np.ndarray]:
+    """(S_L, S_R) of one frequency from the Bloch waves, propagating ones by outgoing flux."""
+    a, b, c, d = k[:2, :2], k[:2, 2:], k[2:, :2], k[2:, 2:]
+    eye, zero = np.eye(2), np.zeros((2, 2))
+    lhs = np.block([[zero, eye], [-c, -(a + d)]])
+    rhs = np.block([[eye, zero], [zero, b]])
+    lam, vec = scipy.linalg.eig(lhs, rhs)
+    phi = vec[:2]
+    right, left = [], []
+    for i, li in enumerate(lam):
+        if not np.isfinite(li) or abs(li) > 1 + _UNIT:
+            left.append(i)
+        elif abs(li) < 1 - _UNIT:
+            right.append(i)
+        else:  # propagating: outgoing to the right if the cell passes power rightwards
+            x0, x1 = phi[:, i], li * phi[:, i]
+            power = 0.5 * np.real(np.vdot(1j * omega * x1, -(c @ x0 + d @ x1)))
+            (right if power > 0 else left).append(i)
+    if len(right) != 2 or len(left) != 2 or not np.all(np.isfinite(lam[right])):
+        raise ValueError("no outgoing Bloch wave basis")
+    pr, pl = phi[:, right], phi[:, left]
+    t_r = pr @ np.diag(lam[right]) @ np.linalg.inv(pr)
+    with np.errstate(all="ignore"):
+        inv_l = np.where(np.isfinite(lam[left]), 1 / lam[left], 0)
+    t_l = pl @ np.diag(inv_l) @ np.linalg.inv(pl)
+    return d + c @ t_l, a + b @ t_r
+
+
+def propagate(t: np.ndarray, x0: np.ndarray, n_max: int) -> np.ndarray:
+    """x_n = t^n x0 for n = 0..n_max: t (nf, 2, 2), x0 (nf, 2) -> (n_max + 1, nf, 2)."""
+    out = np.empty((n_max + 1,) + x0.shape, dtype=complex)
+    out[0] = x0
+    for n in range(n_max):
+        out[n + 1] = (t @ out[n][..., None])[..., 0]
+    return out
+
+
+def tail_sums(t: np.ndarray, forms: np.ndarray, x0: np.ndarray, decays: np.ndarray) -> np.ndarray:
+    """sum over n >= 0 of x_n^H F x_n, x_n = t^n x0, for each form F; inf where waves do not decay.
+
+    t (nf, 2, 2), forms (nf, k, 2, 2) Hermitian, x0 (nf, 2) -> (nf, k) real. The sum is
+    x0^H X x0 with X = F + t^H X t (a Stein equation, 1/(1 - lambda_i conj(lambda_j)) in the
+    Bloch basis), solved as one 4x4 linear system per frequency.
+    """
+    nf, k = forms.shape[:2]
+    kron = np.einsum("fki,flj->fijkl", np.conj(t), t).reshape(nf, 4, 4)
+    lhs = np.eye(4)[None] - kron
+    lhs[~decays] = np.eye(4)
+    rhs = np.swapaxes(forms.reshape(nf, k, 4), 1, 2)
+    x = np.linalg.solve(lhs, rhs)  # (nf, 4, k)
+    xm = np.swapaxes(x, 1, 2).reshape(nf, k, 2, 2)
+    out = np.real(np.einsum("fi,fkij,fj->fk", np.conj(x0), xm, x0))
+    out[~decays] = np.inf
+    return out
