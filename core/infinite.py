@@ -32,6 +32,7 @@ class InfiniteLayout:
 
     def __init__(self, track: Track, z_force: float, points: np.ndarray):
         self.track = track
+        self.lossless = _lossless(track)
         p, off = geometry.period(track)
         self.pitch = p
         lo = hi = z_force
@@ -95,6 +96,16 @@ class InfiniteLayout:
         self.work_per_frequency = max(self.region.work_per_frequency, self.cell.work_per_frequency)
 
 
+def _lossless(track: Track) -> bool:
+    """True when no part of the track dissipates energy (every loss factor 0)."""
+    etas = [track.rail.loss_factor, track.support.pad_loss_factor,
+            track.support.ballast_loss_factor]
+    ab = track.absorber
+    if ab is not None:
+        etas += [ab.loss_factor, ab.bottom.loss_factor, ab.upper.loss_factor]
+    return all(e == 0 for e in etas)
+
+
 @lru_cache(maxsize=32)
 def layout(track: Track, z_force: float, points: tuple[float, ...]) -> InfiniteLayout:
     """Layouts are frequency independent: a worker solving many chunks of one variant builds one."""
@@ -154,7 +165,7 @@ def solve_block(
     half = [0.5 * kd if pad else np.zeros(nf) for pad in lay.end_pads]
     kc[:, 0, 0] += half[0]
     kc[:, 2, 2] += half[1]
-    tails = periodic.tails(kc, w)
+    tails = periodic.tails(kc, w, lay.lossless)
     chain = assembly.Chain(lay.region, nf, seg, kd, ca)
     chain.diag[0] += tails.s_left
     chain.diag[0, :, 0, 0] -= half[1]  # the left tail ends with the right end of a cell

@@ -26,7 +26,7 @@ import scipy.linalg
 
 MAX_DOUBLINGS = 64  # 2^64 cells
 _CONVERGED = 1e-34  # |B_k| |C_k| / (|A_k| |D_k|): the neglected coupling, squared relative
-_UNIT = 1e-10  # |lambda| within this of 1: a propagating wave (no damping)
+_NEAR_UNIT = 1e-3  # eigen-solution: |lambda| this close to 1 is taken as propagating (flux decides)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -100,8 +100,13 @@ class Tails:
     singular: np.ndarray
 
 
-def tails(kc: np.ndarray, omega: np.ndarray) -> Tails:
-    """Tails of the cell with condensed stiffness kc (nf, 4, 4) at angular frequencies omega."""
+def tails(kc: np.ndarray, omega: np.ndarray, lossless: bool = False) -> Tails:
+    """Tails of the cell with condensed stiffness kc (nf, 4, 4) at angular frequencies omega.
+
+    lossless: every loss factor of the track is 0. Then the doubling iteration is not used at all
+    (in a pass band a real chain has no preferred direction, and the iteration may settle on the
+    incoming wave); every frequency takes the eigen-solution with the radiation condition.
+    """
     kc = np.ascontiguousarray(kc, dtype=np.complex128)
     nf = kc.shape[0]
     s_l = np.empty((nf, 2, 2), dtype=np.complex128)
@@ -109,18 +114,29 @@ def tails(kc: np.ndarray, omega: np.ndarray) -> Tails:
     ok = np.zeros(nf, dtype=np.bool_)
     _doubling(kc, s_l, s_r, ok)
     a, b, c, d = kc[:, :2, :2], kc[:, :2, 2:], kc[:, 2:, :2], kc[:, 2:, 2:]
+    with np.errstate(all="ignore"):
+        t_r, t_l = _propagators(a, b, c, d, s_l, s_r)
+    rho = np.maximum(_spectral_radius(t_r), _spectral_radius(t_l))
+    redo = ~ok | ~(rho < 1) | lossless
     singular = np.zeros(nf, dtype=bool)
-    for f in np.nonzero(~ok)[0]:
+    for f in np.nonzero(redo)[0]:
         try:
             s_l[f], s_r[f] = _radiating(kc[f], float(omega[f]))
         except (np.linalg.LinAlgError, ValueError):
             singular[f] = True
             s_l[f] = s_r[f] = np.nan
-    with np.errstate(all="ignore"):
-        t_r = -np.linalg.solve(d + s_r, c)
-        t_l = -np.linalg.solve(a + s_l, b)
-    rho = np.maximum(_spectral_radius(t_r), _spectral_radius(t_l))
-    return Tails(s_l, s_r, t_l, t_r, rho < 1 - _UNIT, singular | ~np.isfinite(rho))
+    if np.any(redo):
+        with np.errstate(all="ignore"):
+            t_r[redo], t_l[redo] = _propagators(
+                a[redo], b[redo], c[redo], d[redo], s_l[redo], s_r[redo]
+            )
+        rho = np.maximum(_spectral_radius(t_r), _spectral_radius(t_l))
+    decays = rho < (1 - _NEAR_UNIT if lossless else 1)
+    return Tails(s_l, s_r, t_l, t_r, decays, singular | ~np.isfinite(rho))
+
+
+def _propagators(a, b, c, d, s_l, s_r) -> tuple[np.ndarray, np.ndarray]:
+    return -np.linalg.solve(d + s_r, c), -np.linalg.solve(a + s_l, b)
 
 
 def _spectral_radius(t: np.ndarray) -> np.ndarray:
@@ -140,9 +156,9 @@ def _radiating(k: np.ndarray, omega: float) -> tuple[np.ndarray, np.ndarray]:
     phi = vec[:2]
     right, left = [], []
     for i, li in enumerate(lam):
-        if not np.isfinite(li) or abs(li) > 1 + _UNIT:
+        if not np.isfinite(li) or abs(li) > 1 + _NEAR_UNIT:
             left.append(i)
-        elif abs(li) < 1 - _UNIT:
+        elif abs(li) < 1 - _NEAR_UNIT:
             right.append(i)
         else:  # propagating: outgoing to the right if the cell passes power rightwards
             x0, x1 = phi[:, i], li * phi[:, i]
