@@ -26,8 +26,8 @@ class CondensedAbsorber:
     k1, k2, k3: complex spring stiffnesses (N/m). quad_z, quad_w: quadrature nodes/weights (m) along
     the bar; field (2, nf, nq, Mp): bar displacement at quad_z per unit force at each station.
     rigid (2, 2, nq): the two rigid-body mode shapes (mass-normalised) of each bar at quad_z;
-    rigid_at_stations (2, 2, Mp). gram, gram_bending (2, nf, Mp, Mp): Hermitian forms with
-    integral of |U|^2 along a bar = P^H gram P for station loads P (whole field, bending part).
+    rigid_at_stations (2, 2, Mp). Energies are integrated for given station loads
+    (`energy_forms`): cost nq Mp per load vector, never an Mp x Mp Gram matrix (500 stations).
     """
 
     omega: np.ndarray
@@ -44,21 +44,22 @@ class CondensedAbsorber:
     rigid: np.ndarray
     rigid_at_stations: np.ndarray
     mass_per_length: tuple[float, float]
-    gram: np.ndarray
-    gram_bending: np.ndarray
 
 
 def _points_per_interval(absorber: Absorber, stations: np.ndarray, omega_max: float) -> int:
-    """Gauss points per interval: 6, plus 1 per radian of bending wave across the longest one."""
-    if absorber.model == "rigid":
-        return 6
+    """Gauss points per interval between stations: 1 per radian of bending wave across the widest,
+    plus 6 (plus 2 where intervals are under 1/64 of the bar: there the field is smooth on the
+    interval's scale, so 500 stations at 1 mm do not cost 3000 points)."""
     edges = np.unique(np.concatenate([[0.0], stations, [absorber.length]]))
     widest = float(np.max(np.diff(edges)))
+    base = 2 if widest < absorber.length / 64 else 6
+    if absorber.model == "rigid":
+        return base
     k = max(
         (b.mass_per_length * omega_max**2 / b.bending_stiffness) ** 0.25
         for b in (absorber.bottom, absorber.upper)
     )
-    return 6 + int(np.ceil(k * widest))
+    return base + int(np.ceil(k * widest))
 
 
 def _bar_quadrature(length: float, stations: np.ndarray, per_interval: int = 6):
@@ -108,11 +109,6 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
         [bars.mode_shapes(b, length, 2, xs) for b in (absorber.bottom, absorber.upper)]
     )
     field = np.stack([f1, f2])
-    # bending part of the field: remove the rigid-body modal part, sum_n W_n(z) W_n(z_j) / (0 - w^2)
-    rigid_part = -np.einsum("bnq,bnj->bqj", rig, rig_s)[:, None] / (w**2)[None, :, None, None]
-    bend = field - rigid_part
-    gram = np.conj(np.swapaxes(field, -1, -2)) @ (field * qw[:, None])
-    gram_b = np.conj(np.swapaxes(bend, -1, -2)) @ (bend * qw[:, None])
     return CondensedAbsorber(
         omega=w,
         stations=xs,
@@ -128,8 +124,6 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
         rigid=rig,
         rigid_at_stations=rig_s,
         mass_per_length=(absorber.bottom.mass_per_length, absorber.upper.mass_per_length),
-        gram=gram,
-        gram_bending=gram_b,
     )
 
 
@@ -167,6 +161,25 @@ def station_response(ca: CondensedAbsorber, u_rail: np.ndarray):
     return u1, u2, f1, f2, f3, (p1, p2)
 
 
+def energy_forms(ca: CondensedAbsorber, bar: int, p: np.ndarray) -> np.ndarray:
+    """Hermitian forms of the bar's |v|^2 integrals for load vectors p (nf, Mp, k), per frequency.
+
+    Returns (3, nf, k, k): whole field, rigid-body part (modes 1-2), bending part (the rest); the
+    energy of loads p c is c^H form c (m^3/s^2 per N^2 for unit amplitudes).
+    """
+    w2 = ca.omega**2
+    u = ca.field[bar] @ p  # (nf, nq, k): displacement along the bar
+    q = -(ca.rigid_at_stations[bar] @ p) / w2[:, None, None]  # (nf, 2, k) rigid modal coordinates
+    bend = u - np.swapaxes(ca.rigid[bar], 0, 1)[None] @ q
+    uw = u * ca.quad_w[:, None]
+    bw = bend * ca.quad_w[:, None]
+    out = np.empty((3, w2.size, p.shape[-1], p.shape[-1]), dtype=complex)
+    out[0] = np.conj(np.swapaxes(u, 1, 2)) @ uw
+    out[1] = np.conj(np.swapaxes(q, 1, 2)) @ q / ca.mass_per_length[bar]
+    out[2] = np.conj(np.swapaxes(bend, 1, 2)) @ bw
+    return out * w2[None, :, None, None]
+
+
 def bar_response(ca: CondensedAbsorber, u_rail: np.ndarray) -> BarResponse:
     """Bars' response for rail displacements `u_rail` (nf, Ma, Mp) at every absorber's stations."""
     u1, u2, f1, f2, f3, loads = station_response(ca, u_rail)
@@ -175,10 +188,12 @@ def bar_response(ca: CondensedAbsorber, u_rail: np.ndarray) -> BarResponse:
     for b, p in enumerate(loads):
         # Rigid-body part: modal coordinates q_n = sum_j W_n(z_j) P_j / (0 - w^2), n = 1, 2; the
         # rigid shapes are mass-orthonormal, so its integral is (|q1|^2 + |q2|^2) / rhoA.
-        q = -(p @ ca.rigid_at_stations[b].T) / w2[:, None, None]
+        q = -(p @ ca.rigid_at_stations[b].T) / w2[:, None, None]  # (nf, Ma, 2)
         e_rig.append(w2 * np.sum(np.abs(q) ** 2, axis=(1, 2)) / ca.mass_per_length[b])
-        energy.append(w2 * _hermitian_sum(ca.gram[b], p))
-        e_bend.append(w2 * _hermitian_sum(ca.gram_bending[b], p))
+        u = ca.field[b] @ np.swapaxes(p, 1, 2)  # (nf, nq, Ma)
+        bend = u - ca.rigid[b].T[None] @ np.swapaxes(q, 1, 2)
+        energy.append(w2 * (np.sum(np.abs(u) ** 2, axis=2) @ ca.quad_w))
+        e_bend.append(w2 * (np.sum(np.abs(bend) ** 2, axis=2) @ ca.quad_w))
     return BarResponse(
         u_bars=np.stack([u1, u2]),
         forces=np.stack([f1, f2, f3], axis=-1),
@@ -186,8 +201,3 @@ def bar_response(ca: CondensedAbsorber, u_rail: np.ndarray) -> BarResponse:
         energy_rigid=np.stack(e_rig),
         energy_bending=np.stack(e_bend),
     )
-
-
-def _hermitian_sum(g: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """sum over absorbers of p^H g p; g (nf, Mp, Mp), p (nf, Ma, Mp) -> (nf,) real."""
-    return np.real(np.sum(np.conj(p) * (p @ np.swapaxes(g, 1, 2)), axis=(1, 2)))

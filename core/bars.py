@@ -97,7 +97,7 @@ def modal_receptance(
     wz1 = mode_shapes(bar, length, n_modes, np.atleast_1d(z1))
     wn2 = natural_frequencies(bar, length, n_modes) ** 2
     den = wn2[None, :] * (1 + 1j * bar.loss_factor) - w[:, None] ** 2  # (nf, n)
-    return np.einsum("ni,nj,fn->fij", wz, wz1, 1.0 / den)
+    return (wz.T[None] * (1.0 / den)[:, None, :]) @ wz1  # matmul: far faster than einsum
 
 
 def rigid_receptance(
@@ -154,7 +154,7 @@ def exact_receptance(
         ],
         axis=1,
     )  # (nf, 4, nz, 1)
-    hom = np.einsum("fpz,fpj->fzj", psi[..., 0], coef)
+    hom = np.swapaxes(psi[..., 0], 1, 2) @ coef
     d = np.abs(z[:, None] - z1[None, :])[None]
     green = amp[:, None, None] * (
         np.exp(-k[:, None, None] * d) + 1j * np.exp(-1j * k[:, None, None] * d)

@@ -138,14 +138,8 @@ def _cell_forms(lay: InfiniteLayout, nf: int, seg, wv, ca, x_ib) -> tuple[np.nda
     if ca is not None and lay.cell.stations.size:
         r = g[:, 2 * lay.cell.station_idx[0]]  # (nf, Mp, 4): rail u at the stations
         for b in range(2):
-            p = ca.loads[:, b] @ r  # (nf, Mp, 4)
-            ph = np.conj(np.swapaxes(p, 1, 2))
-            forms[:, 1 + b] = w2[:, None, None] * (ph @ ca.gram[b] @ p)
-            forms[:, 5 + b] = w2[:, None, None] * (ph @ ca.gram_bending[b] @ p)
-            q = -(ca.rigid_at_stations[b] @ p) / w2[:, None, None]  # (nf, 2, 4)
-            forms[:, 3 + b] = (w2 / ca.mass_per_length[b])[:, None, None] * (
-                np.conj(np.swapaxes(q, 1, 2)) @ q
-            )
+            e = absorber_mod.energy_forms(ca, b, ca.loads[:, b] @ r)  # (3, nf, 4, 4)
+            forms[:, 1 + b], forms[:, 3 + b], forms[:, 5 + b] = e[0], e[1], e[2]
     return g, forms
 
 

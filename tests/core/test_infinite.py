@@ -57,9 +57,12 @@ def test_infinite_track_equals_a_long_truncated_track(name, z_force):
     for key in ("point_receptance", "transfer_receptance", "decay_rate_5span",
                 "decay_rate_en15461"):
         assert_allclose(getattr(a, key), getattr(b, key), rtol=1e-9, err_msg=key)
+    total = b.energy_rail + b.energy_bottom + b.energy_upper
     for key in ("energy_rail", "energy_bottom", "energy_upper", "energy_bottom_rigid",
                 "energy_upper_rigid", "energy_bottom_bending", "energy_upper_bending"):
-        assert_allclose(getattr(a, key), getattr(b, key), rtol=1e-6, atol=1e-300, err_msg=key)
+        # (atol: the rigid model's bending energies are round-off, 1e-30 of the total)
+        diff = np.abs(getattr(a, key) - getattr(b, key))
+        assert np.all(diff <= 1e-6 * np.abs(getattr(b, key)) + 1e-14 * total), key
     assert np.array_equal(a.decay_rate_unreliable, b.decay_rate_unreliable)
     assert a.pad_forces.shape == (F.size, a.pad_z.size)
 
@@ -155,3 +158,21 @@ def test_vanishing_and_zero_loss_factors_give_the_radiating_limit_without_nan(ab
     passing = np.isinf(r0.energy_rail)
     assert 0 < passing.sum() < f.size
     assert np.all(np.isfinite(r0.energy_rail[f < 50]))  # below the track's first cut-on
+
+
+def test_fine_station_absorber_matches_the_dense_oracle_and_a_fine_trapezoid():
+    """500 stations at 1 mm (issue 13's reproducer): exact, and its bar energy integrated right."""
+    from core.oracle import solve_dense
+    from core.solver import absorber_field
+
+    ab = Absorber(length=0.5, station_spacing=0.001, centres=(0.0,))
+    track = Track(sleepers_each_side=10, absorber=ab)
+    f = np.array([30.0, 3000.0])
+    r = solve(track, f, 0.3, (1.0,))
+    d = solve_dense(track, f, 0.3, (0.3, 1.0))["u"]
+    assert_allclose(np.column_stack([r.point_receptance, r.transfer_receptance]), d, rtol=1e-8)
+    field = absorber_field(track, f, 0.3, nz=20001)
+    w2 = (2 * np.pi * f) ** 2
+    for bar in ("bottom", "upper"):
+        trap = w2 * np.trapezoid(np.abs(getattr(field, bar)) ** 2, field.z, axis=1)
+        assert_allclose(getattr(r, f"energy_{bar}"), trap, rtol=1e-6)
