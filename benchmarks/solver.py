@@ -1,9 +1,9 @@
 """Speed and memory of the production solver against the naive Eq. 22 solve, side by side.
 
 Run by hand: `python benchmarks/solver.py [--quick]`. Prints frequencies/second, ratios, the
-growth of time per frequency with track length, and peak memory (RSS of a fresh child process)
-at 400 sleepers each side. Timings are best of `--repeat` runs; the machine is shared, so read
-ratios, not seconds.
+growth of time per frequency with track length, the infinite track (the default) against the
+truncated one, and peak memory (RSS of a fresh child process) at 400 sleepers each side. Timings
+are best of `--repeat` runs; the machine is shared, so read ratios, not seconds.
 """
 
 from __future__ import annotations
@@ -116,6 +116,37 @@ def main(argv: list[str] | None = None) -> int:
         f"peak RSS, fresh process, 400 sleepers each side, {nf_fast} frequencies: {rss:.0f} MB "
         "(target < 500 MB)"
     )
+
+    print("\n== Infinite track (default) vs truncated Ns = 150, load at mid-span, per frequency")
+    f_inf = np.geomspace(40, 3000, 2048 if not args.quick else 256)
+    for label, ab in (("tiled 1.2 m beam absorbers", Absorber()), ("bare track", None)):
+        t_inf = best_time(lambda ab=ab: solve(Track(absorber=ab), f_inf, 0.3), args.repeat)
+        t_150 = best_time(
+            lambda ab=ab: solve(Track(sleepers_each_side=150, absorber=ab), f_inf, 0.3),
+            args.repeat,
+        )
+        t_inf /= f_inf.size
+        t_150 /= f_inf.size
+        key = "tiled" if ab is not None else "bare"
+        fig.update({f"infinite_us_{key}": t_inf * 1e6, f"truncated150_us_{key}": t_150 * 1e6})
+        print(
+            f"{label}: infinite {t_inf * 1e6:8.1f} us, truncated Ns=150 {t_150 * 1e6:8.1f} us, "
+            f"ratio {t_150 / t_inf:.1f}x (target >= 10x tiled; bare <= 10 us on a quiet machine)"
+        )
+    far = tuple(np.linspace(0.3, 300.0, 5))
+    t_near = best_time(lambda: solve(Track(absorber=Absorber()), f_inf[:256], 0.3), args.repeat)
+    t_far = best_time(
+        lambda: solve(Track(absorber=Absorber()), f_inf[:256], 0.3, far), args.repeat
+    )
+    fig["infinite_far_ratio"] = t_far / t_near
+    print(
+        f"infinite, transfer points out to 300 m: x{t_far / t_near:.2f} the time of none "
+        "(cost independent of track length and distance)"
+    )
+    t_naive50 = fig["naive_ms_50"] / 1e3
+    t_inf_tiled = fig["infinite_us_tiled"] / 1e6
+    fig["infinite_vs_naive50"] = t_naive50 / t_inf_tiled
+    print(f"naive Eq. 22 at 50 each side / infinite: {t_naive50 / t_inf_tiled:.0f}x (>= 200x)")
 
     print(
         "\n== Bare track, 120 sleepers each side: batched dense support-force solve vs production"

@@ -190,10 +190,16 @@ def bar_response(ca: CondensedAbsorber, u_rail: np.ndarray) -> BarResponse:
         # rigid shapes are mass-orthonormal, so its integral is (|q1|^2 + |q2|^2) / rhoA.
         q = -(p @ ca.rigid_at_stations[b].T) / w2[:, None, None]  # (nf, Ma, 2)
         e_rig.append(w2 * np.sum(np.abs(q) ** 2, axis=(1, 2)) / ca.mass_per_length[b])
-        u = ca.field[b] @ np.swapaxes(p, 1, 2)  # (nf, nq, Ma)
-        bend = u - ca.rigid[b].T[None] @ np.swapaxes(q, 1, 2)
-        energy.append(w2 * (np.sum(np.abs(u) ** 2, axis=2) @ ca.quad_w))
-        e_bend.append(w2 * (np.sum(np.abs(bend) ** 2, axis=2) @ ca.quad_w))
+        mp = p.shape[-1]
+        if p.shape[1] <= mp:  # few absorbers: integrate their fields directly
+            u = ca.field[b] @ np.swapaxes(p, 1, 2)  # (nf, nq, Ma)
+            bend = u - ca.rigid[b].T[None] @ np.swapaxes(q, 1, 2)
+            energy.append(w2 * (np.sum(np.abs(u) ** 2, axis=2) @ ca.quad_w))
+            e_bend.append(w2 * (np.sum(np.abs(bend) ** 2, axis=2) @ ca.quad_w))
+        else:  # many: one Mp x Mp Gram matrix per frequency, then a quadratic form per absorber
+            gram = energy_forms(ca, b, np.broadcast_to(np.eye(mp), (w2.size, mp, mp)))
+            energy.append(_hermitian_sum(gram[0], p))
+            e_bend.append(_hermitian_sum(gram[2], p))
     return BarResponse(
         u_bars=np.stack([u1, u2]),
         forces=np.stack([f1, f2, f3], axis=-1),
@@ -201,3 +207,8 @@ def bar_response(ca: CondensedAbsorber, u_rail: np.ndarray) -> BarResponse:
         energy_rigid=np.stack(e_rig),
         energy_bending=np.stack(e_bend),
     )
+
+
+def _hermitian_sum(g: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """sum over absorbers of p^H g p; g (nf, Mp, Mp), p (nf, Ma, Mp) -> (nf,) real."""
+    return np.real(np.sum(np.conj(p) * (p @ np.swapaxes(g, 1, 2)), axis=(1, 2)))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import brentq
 
+from core import bar_kernels
 from core.params import Bar
 
 
@@ -144,6 +145,8 @@ def exact_receptance(
     m[:, 2] = np.stack([e, one, -ei_, -one], axis=-1)  # u''/k^2 at L
     m[:, 3] = np.stack([-e, one, 1j * ei_, -1j * one], axis=-1)  # u'''/k^3 at L
     coef = np.linalg.solve(m, rhs)  # (nf, 4, n1)
+    if z.size > 1 and np.all(np.diff(z) >= 0):  # sorted: compiled, gap-factor exponentials
+        return bar_kernels.green_plus_waves(k, amp, coef, z, z1, length)
     zz = z[None, :, None]
     psi = np.stack(
         [

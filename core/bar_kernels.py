@@ -1,0 +1,88 @@
+"""Compiled evaluation of the free-free bar's closed-form receptance on sorted points (numba).
+
+Every wave of the closed form is exp(-s d) with Re s >= 0 and d >= 0 a distance along the bar.
+On points z sorted ascending, exp(-s (z_q - x)) for all z_q >= x follows from one exponential and
+the gap factors exp(-s (z_q - z_{q-1})): products of numbers of modulus <= 1 (no overflow for any
+kL), so the grid of nz x n1 values costs about 2 nz + 4 n1 complex exponentials, not 2 nz n1.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True)
+def _fill(k, amp, coef, z, z1, length, out):  # pragma: no cover - compiled
+    nf, nz, n1 = out.shape
+    gk = np.empty(nz, dtype=np.complex128)
+    gi = np.empty(nz, dtype=np.complex128)
+    psi = np.empty((4, nz), dtype=np.complex128)
+    for f in range(nf):
+        s_k = k[f]
+        s_i = 1j * k[f]
+        for q in range(1, nz):
+            dz = z[q] - z[q - 1]
+            gk[q] = np.exp(-s_k * dz)
+            gi[q] = np.exp(-s_i * dz)
+        # homogeneous waves e^{-kz}, e^{-k(L-z)}, e^{-ikz}, e^{-ik(L-z)}
+        psi[0, 0] = np.exp(-s_k * z[0])
+        psi[2, 0] = np.exp(-s_i * z[0])
+        for q in range(1, nz):
+            psi[0, q] = psi[0, q - 1] * gk[q]
+            psi[2, q] = psi[2, q - 1] * gi[q]
+        psi[1, nz - 1] = np.exp(-s_k * (length - z[nz - 1]))
+        psi[3, nz - 1] = np.exp(-s_i * (length - z[nz - 1]))
+        for q in range(nz - 2, -1, -1):
+            psi[1, q] = psi[1, q + 1] * gk[q + 1]
+            psi[3, q] = psi[3, q + 1] * gi[q + 1]
+        a = amp[f]
+        for j in range(n1):
+            x = z1[j]
+            for q in range(nz):
+                out[f, q, j] = (
+                    psi[0, q] * coef[f, 0, j]
+                    + psi[1, q] * coef[f, 1, j]
+                    + psi[2, q] * coef[f, 2, j]
+                    + psi[3, q] * coef[f, 3, j]
+                )
+            # first point at or beyond x
+            m = 0
+            while m < nz and z[m] < x:
+                m += 1
+            if m < nz:
+                vk = np.exp(-s_k * (z[m] - x))
+                vi = np.exp(-s_i * (z[m] - x))
+                out[f, m, j] += a * (vk + 1j * vi)
+                for q in range(m + 1, nz):
+                    vk *= gk[q]
+                    vi *= gi[q]
+                    out[f, q, j] += a * (vk + 1j * vi)
+            if m > 0:
+                vk = np.exp(-s_k * (x - z[m - 1]))
+                vi = np.exp(-s_i * (x - z[m - 1]))
+                out[f, m - 1, j] += a * (vk + 1j * vi)
+                for q in range(m - 2, -1, -1):
+                    vk *= gk[q + 1]
+                    vi *= gi[q + 1]
+                    out[f, q, j] += a * (vk + 1j * vi)
+
+
+def green_plus_waves(
+    k: np.ndarray, amp: np.ndarray, coef: np.ndarray, z: np.ndarray, z1: np.ndarray, length: float
+) -> np.ndarray:
+    """amp (e^{-k|z-z1|} + i e^{-ik|z-z1|}) + sum_p psi_p(z) coef_p; z sorted ascending.
+
+    k, amp (nf,); coef (nf, 4, n1); z (nz,), z1 (n1,) in [0, length] -> (nf, nz, n1) complex.
+    """
+    out = np.empty((k.size, z.size, z1.size), dtype=np.complex128)
+    _fill(
+        np.ascontiguousarray(k, dtype=np.complex128),
+        np.ascontiguousarray(amp, dtype=np.complex128),
+        np.ascontiguousarray(coef, dtype=np.complex128),
+        np.ascontiguousarray(z, dtype=np.float64),
+        np.ascontiguousarray(z1, dtype=np.float64),
+        float(length),
+        out,
+    )
+    return out
