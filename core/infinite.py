@@ -49,7 +49,7 @@ class InfiniteLayout:
             geometry.supports_between(track, self.b_lo, self.b_hi),
             geometry.station_positions(track, centres),
             z_force,
-            np.concatenate([points[inside], [self.b_lo, self.b_hi]]),
+            np.array([self.b_lo, self.b_hi]),
             self.b_lo,
             self.b_hi,
         )
@@ -62,7 +62,6 @@ class InfiniteLayout:
         s_right = points[right] - (self.b_hi + n_right * p)
         s_left = np.where(np.abs(s_left - p) < _TOL, 0.0, s_left)
         s_right = np.where(np.abs(s_right - p) < _TOL, 0.0, s_right)
-        offsets = np.concatenate([s_left, s_right])
         # the tail cell, as one cell with its left end at a cell boundary (local coordinate)
         c0 = off
         cell_centres = (
@@ -76,7 +75,7 @@ class InfiniteLayout:
             if geometry.tiled(track)
             else np.zeros((0, 0)),
             None,
-            np.concatenate([offsets, [0.0, p]]),
+            np.array([0.0, p]),
             0.0,
             p,
             cut_inside=False,
@@ -84,22 +83,74 @@ class InfiniteLayout:
         (self.cell_sig,) = self.cell.groups
         self.end_pads = (self.cell.nodes[0].pad, self.cell.nodes[-1].pad)
         self.points = points
-        self.where = np.empty(points.size, dtype=object)
-        self.region_idx = {i: self.region.idx(z) for i, z in enumerate(points) if inside[i]}
+        # output points are not nodes: each is read from the segment holding it
+        self.region_pts = [
+            (int(i), *_segment_of(self.region.z, z)) for i, z in enumerate(points) if inside[i]
+        ]
         li, ri = np.nonzero(left)[0], np.nonzero(right)[0]
         self.left_points = [
-            (int(i), int(n), self.cell.idx(s)) for i, n, s in zip(li, n_left, s_left, strict=True)
+            (int(i), int(n), *_segment_of(self.cell.z, s))
+            for i, n, s in zip(li, n_left, s_left, strict=True)
         ]
         self.right_points = [
-            (int(i), int(n), self.cell.idx(s)) for i, n, s in zip(ri, n_right, s_right, strict=True)
+            (int(i), int(n), *_segment_of(self.cell.z, s))
+            for i, n, s in zip(ri, n_right, s_right, strict=True)
         ]
         self.work_per_frequency = max(self.region.work_per_frequency, self.cell.work_per_frequency)
 
 
+def _segment_of(nodes: np.ndarray, z: float) -> tuple[int, int, int]:
+    """(left node, segment length key, offset key) of the segment of sorted `nodes` holding z."""
+    a = int(np.clip(np.searchsorted(nodes, z + _TOL, side="right") - 1, 0, nodes.size - 2))
+    return a, key(nodes[a + 1] - nodes[a]), key(z - nodes[a])
+
+
+def _shapes(wv: timoshenko.RailWaves, pts: list[tuple[int, int]]) -> np.ndarray:
+    """Shape functions (nf, npts, 4) at (length key, offset key) pairs, one solve per length."""
+    out = np.empty((wv.omega.size, len(pts), 4), dtype=complex)
+    by_length: dict[int, list[int]] = {}
+    for n, (lk, _) in enumerate(pts):
+        by_length.setdefault(lk, []).append(n)
+    for lk, idx in by_length.items():
+        x = np.array([pts[n][1] for n in idx]) / KEY
+        out[:, idx] = timoshenko.segment_shape(wv, lk / KEY, x)
+    return out
+
+
+def _points(lay, wv, dofs, g, tails, j_l, j_r) -> np.ndarray:
+    """Rail displacement (nf, npoints) at the output points: region segments and tail cells."""
+    nf = wv.omega.size
+    u = np.empty((nf, lay.points.size), dtype=complex)
+    if lay.region_pts:
+        i, a, lk, xk = (np.array(c) for c in zip(*lay.region_pts, strict=True))
+        d4 = np.concatenate([dofs[a], dofs[a + 1]], axis=-1)  # (npts, nf, 4)
+        n = _shapes(wv, list(zip(lk, xk, strict=True)))
+        u[:, i] = np.einsum("fpk,pfk->fp", n, d4)
+    sides = (
+        (lay.left_points, tails.t_left, j_l, dofs[0], 1),
+        (lay.right_points, tails.t_right, j_r, dofs[-1], 0),
+    )
+    for pts, t, j, x0, first in sides:
+        if not pts:
+            continue
+        i, cell, a, lk, xk = (np.array(c) for c in zip(*pts, strict=True))
+        xs = periodic.propagate(t, x0, int(np.max(cell)) - first)  # (ncell, nf, 2)
+        db = (j[None] @ xs[cell - first][..., None])[..., 0]  # (npts, nf, 4): cells' end DOFs
+        rows = 2 * a[:, None] + np.arange(4)[None, :]  # (npts, 4)
+        gs = np.moveaxis(g[:, rows], 1, 0)  # (npts, nf, 4, 4)
+        d4 = (gs @ db[..., None])[..., 0]
+        n = _shapes(wv, list(zip(lk, xk, strict=True)))
+        u[:, i] = np.einsum("fpk,pfk->fp", n, d4)
+    return u
+
+
 def _lossless(track: Track) -> bool:
     """True when no part of the track dissipates energy (every loss factor 0)."""
-    etas = [track.rail.loss_factor, track.support.pad_loss_factor,
-            track.support.ballast_loss_factor]
+    etas = [
+        track.rail.loss_factor,
+        track.support.pad_loss_factor,
+        track.support.ballast_loss_factor,
+    ]
     ab = track.absorber
     if ab is not None:
         etas += [ab.loss_factor, ab.bottom.loss_factor, ab.upper.loss_factor]
@@ -176,20 +227,7 @@ def solve_block(
     j_r = np.concatenate([eye, tails.t_right], axis=1)  # (nf, 4, 2): [x_n; x_n+1] from x_n
     j_l = np.concatenate([tails.t_left, eye], axis=1)  # [x_-m; x_-m+1] from x_-m+1
 
-    u_points = np.empty((nf, lay.points.size), dtype=complex)
-    for i, node in lay.region_idx.items():
-        u_points[:, i] = dofs[node, :, 0]
-    for pts, t, j, x0 in (
-        (lay.left_points, tails.t_left, j_l, x_lo),
-        (lay.right_points, tails.t_right, j_r, x_hi),
-    ):
-        if not pts:
-            continue
-        steps = [n - 1 if t is tails.t_left else n for _, n, _ in pts]
-        xs = periodic.propagate(t, x0, max(steps))
-        for (i, _, node), n in zip(pts, steps, strict=True):
-            db = (j @ xs[n][..., None])[..., 0]  # (nf, 4)
-            u_points[:, i] = np.einsum("fk,fk->f", g[:, 2 * node], db)
+    u_points = _points(lay, wv, dofs, g, tails, j_l, j_r)
 
     energies = np.zeros((7, nf))
     energies[0] = assembly.rail_energy(reg, dofs, wv)

@@ -172,3 +172,12 @@ def segment_energy_form(wv: RailWaves, length: float) -> np.ndarray:
     psi = np.concatenate([np.exp(-lam * zz), np.exp(-lam * (length - zz))], axis=-1)  # (nf, nq, 4)
     shape = np.swapaxes(np.linalg.solve(np.swapaxes(h, 1, 2), np.swapaxes(psi, 1, 2)), 1, 2)
     return np.conj(np.swapaxes(shape, 1, 2)) @ (shape * (0.5 * length * wq)[None, :, None])
+
+
+def segment_shape(wv: RailWaves, length: float, x: np.ndarray) -> np.ndarray:
+    """Shape functions (nf, nx, 4): u(x) = N(x) [u0, phi0, u1, phi1] in a segment, 0 <= x <= L."""
+    h, _ = segment_basis(wv, length)
+    xx = np.asarray(x, dtype=float)[None, :, None]
+    lam = wv.lam[:, None, :]
+    psi = np.concatenate([np.exp(-lam * xx), np.exp(-lam * (length - xx))], axis=-1)
+    return np.swapaxes(np.linalg.solve(np.swapaxes(h, 1, 2), np.swapaxes(psi, 1, 2)), 1, 2)

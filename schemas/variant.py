@@ -27,7 +27,6 @@ from schemas.parameters import (
 from schemas.paths import check_json
 
 HASH_VERSION = "railsweep.variant/1"
-_CORE_NAME = re.compile(r"^([a-z][a-z0-9_]*)\.([a-z][a-z0-9_]*)")
 _SUPPORT_NAMES: dict[str, Loc] = {
     "pad_stiffness": ("pad", "stiffness"), "pad_loss_factor": ("pad", "loss_factor"),
     "sleeper_mass": ("sleeper", "mass"), "ballast_stiffness": ("ballast", "stiffness"),
@@ -132,12 +131,12 @@ def content_hash(parameters: ResolvedParameters, frequency_hz: np.ndarray,
     return digest.hexdigest()
 
 
-def _core_loc(message: str) -> Loc:
-    """Schema location of a core.params ValueError, from the dotted name it starts with."""
-    match = _CORE_NAME.match(message)
-    if match is None:
+def _core_loc(exc: ValueError) -> Loc:
+    """Schema location of a core error, from the dotted path of a `core.errors.ParameterError`."""
+    path = getattr(exc, "path", None)
+    if not isinstance(path, str) or "." not in path:
         return ("parameters",)
-    group, name = match.groups()
+    group, name = path.split(".", 1)
     if group == "support" and name in _SUPPORT_NAMES:
         return ("parameters", *_SUPPORT_NAMES[name])
     if group in ("rail", "track", "absorber"):
@@ -171,7 +170,7 @@ class Variant(Model):
         try:
             self.to_core()
         except ValueError as exc:
-            raise validation_error("Variant", [(_core_loc(str(exc)), "core", str(exc), None)]) \
+            raise validation_error("Variant", [(_core_loc(exc), "core", str(exc), None)]) \
                 from None
         digest = content_hash(self.parameters, self.frequency_hz, self.outputs)
         if not self.content_hash:
