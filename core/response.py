@@ -8,7 +8,8 @@ from typing import Any
 import numpy as np
 
 TRACK_MODELS = ("infinite", "truncated")
-_META = ("track_model", "singular")  # not arrays of the results: kept out of `arrays()`
+# not per-frequency arrays of the results: kept out of `arrays()` (services read the attributes)
+_META = ("track_model", "singular", "pad_z")
 
 
 @dataclass(frozen=True)
