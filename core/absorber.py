@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial.legendre import leggauss
 
-from core import bars
+from core import bar_kernels, bars
 from core.params import Absorber
 
 
@@ -84,8 +84,18 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
     length = absorber.length
     c = 1 + 1j * absorber.loss_factor
     k1, k2, k3 = absorber.k1 * c, absorber.k2 * c, absorber.k3_value * c
-    b1 = bars.receptance(absorber.bottom, length, w, xs, xs, absorber.model)
-    b2 = bars.receptance(absorber.upper, length, w, xs, xs, absorber.model)
+    qz, qw = _bar_quadrature(length, xs, _points_per_interval(absorber, xs, float(w.max())))
+    # one evaluation per bar at the stations and the quadrature nodes together (sorted: compiled)
+    z_all = np.concatenate([xs, qz])
+    order = np.argsort(z_all, kind="stable")
+    where = np.empty_like(order)
+    where[order] = np.arange(order.size)
+    r1, r2 = (
+        bars.receptance(b, length, w, z_all[order], xs, absorber.model)
+        for b in (absorber.bottom, absorber.upper)
+    )
+    b1, f1 = r1[:, where[:mp]], r1[:, where[mp:]]
+    b2, f2 = r2[:, where[:mp]], r2[:, where[mp:]]
     eye = np.eye(mp)
     # Net bar loads P (on bottom, upper bar) for rail displacement u at the stations; U = beta P:
     #   P1 = K1 (u - U1) + K2 (U2 - U1),   P2 = K3 (u - U2) + K2 (U1 - U2)
@@ -101,9 +111,6 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
     l1, l2 = lo[:, :mp], lo[:, mp:]
     t1, t2 = b1 @ l1, b2 @ l2
     stiff = l1 + l2  # the rail carries the sum of the bars' loads
-    qz, qw = _bar_quadrature(length, xs, _points_per_interval(absorber, xs, float(w.max())))
-    f1 = bars.receptance(absorber.bottom, length, w, qz, xs, absorber.model)
-    f2 = bars.receptance(absorber.upper, length, w, qz, xs, absorber.model)
     rig = np.stack([bars.mode_shapes(b, length, 2, qz) for b in (absorber.bottom, absorber.upper)])
     rig_s = np.stack(
         [bars.mode_shapes(b, length, 2, xs) for b in (absorber.bottom, absorber.upper)]
@@ -168,15 +175,10 @@ def energy_forms(ca: CondensedAbsorber, bar: int, p: np.ndarray) -> np.ndarray:
     energy of loads p c is c^H form c (m^3/s^2 per N^2 for unit amplitudes).
     """
     w2 = ca.omega**2
-    u = ca.field[bar] @ p  # (nf, nq, k): displacement along the bar
     q = -(ca.rigid_at_stations[bar] @ p) / w2[:, None, None]  # (nf, 2, k) rigid modal coordinates
-    bend = u - np.swapaxes(ca.rigid[bar], 0, 1)[None] @ q
-    uw = u * ca.quad_w[:, None]
-    bw = bend * ca.quad_w[:, None]
     out = np.empty((3, w2.size, p.shape[-1], p.shape[-1]), dtype=complex)
-    out[0] = np.conj(np.swapaxes(u, 1, 2)) @ uw
+    out[0], out[2] = bar_kernels.field_forms(ca.field[bar], p, ca.rigid[bar], q, ca.quad_w)
     out[1] = np.conj(np.swapaxes(q, 1, 2)) @ q / ca.mass_per_length[bar]
-    out[2] = np.conj(np.swapaxes(bend, 1, 2)) @ bw
     return out * w2[None, :, None, None]
 
 

@@ -176,3 +176,21 @@ def test_fine_station_absorber_matches_the_dense_oracle_and_a_fine_trapezoid():
     for bar in ("bottom", "upper"):
         trap = w2 * np.trapezoid(np.abs(getattr(field, bar)) ** 2, field.z, axis=1)
         assert_allclose(getattr(r, f"energy_{bar}"), trap, rtol=1e-6)
+
+
+@pytest.mark.parametrize("model", ["beam", "rigid"])
+def test_absorber_field_on_the_infinite_track_equals_a_long_truncated_one(model):
+    from core.solver import absorber_field
+
+    track = Track(absorber=Absorber(model=model))
+    f = np.array([250.0, 697.0, 1580.0])
+    a = absorber_field(track, f, 0.3)  # the absorber under the load, centred at z = 0
+    long = dataclasses.replace(track, sleepers_each_side=400)
+    b = absorber_field(long, f, 0.3)
+    assert a.centre == b.centre == 0.0
+    for bar in ("bottom", "upper", "bottom_rigid", "upper_rigid"):
+        assert_allclose(getattr(a, bar), getattr(b, bar), rtol=1e-9, err_msg=bar)
+    far = absorber_field(track, f, 0.3, absorber=5)  # k * pitch: centred at 6 m
+    assert far.centre == pytest.approx(6.0)
+    c = absorber_field(long, f, 0.3, absorber=200 + 5)
+    assert_allclose(far.bottom, c.bottom, rtol=1e-9)
