@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import brentq
 
+from core import bar_kernels
 from core.params import Bar
 
 
@@ -97,7 +98,7 @@ def modal_receptance(
     wz1 = mode_shapes(bar, length, n_modes, np.atleast_1d(z1))
     wn2 = natural_frequencies(bar, length, n_modes) ** 2
     den = wn2[None, :] * (1 + 1j * bar.loss_factor) - w[:, None] ** 2  # (nf, n)
-    return np.einsum("ni,nj,fn->fij", wz, wz1, 1.0 / den)
+    return (wz.T[None] * (1.0 / den)[:, None, :]) @ wz1  # matmul: far faster than einsum
 
 
 def rigid_receptance(
@@ -144,6 +145,8 @@ def exact_receptance(
     m[:, 2] = np.stack([e, one, -ei_, -one], axis=-1)  # u''/k^2 at L
     m[:, 3] = np.stack([-e, one, 1j * ei_, -1j * one], axis=-1)  # u'''/k^3 at L
     coef = np.linalg.solve(m, rhs)  # (nf, 4, n1)
+    if z.size > 1 and np.all(np.diff(z) >= 0):  # sorted: compiled, gap-factor exponentials
+        return bar_kernels.green_plus_waves(k, amp, coef, z, z1, length)
     zz = z[None, :, None]
     psi = np.stack(
         [
@@ -154,7 +157,7 @@ def exact_receptance(
         ],
         axis=1,
     )  # (nf, 4, nz, 1)
-    hom = np.einsum("fpz,fpj->fzj", psi[..., 0], coef)
+    hom = np.swapaxes(psi[..., 0], 1, 2) @ coef
     d = np.abs(z[:, None] - z1[None, :])[None]
     green = amp[:, None, None] * (
         np.exp(-k[:, None, None] * d) + 1j * np.exp(-1j * k[:, None, None] * d)
