@@ -110,6 +110,11 @@ def canonical_json(value: Any) -> bytes:
                       ensure_ascii=True, allow_nan=False).encode()
 
 
+def json_sha256(value: Any) -> str:
+    """sha256 (hex) of `canonical_json(value)`: the one content digest of JSON documents."""
+    return hashlib.sha256(canonical_json(value)).hexdigest()
+
+
 def frequency_digest(frequency_hz: np.ndarray) -> str:
     """sha256 of the float64 little-endian bytes of a frequency array."""
     return hashlib.sha256(np.ascontiguousarray(frequency_hz, dtype="<f8").tobytes()).hexdigest()

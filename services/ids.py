@@ -1,22 +1,16 @@
-"""Ids and names derived from content: canonical JSON, Idempotency-Keys, file-name-safe names."""
+"""Names derived from content: Idempotency-Keys of study documents, file-name-safe names."""
 
 from __future__ import annotations
 
-import hashlib
-import json
 import re
 from typing import Any
 
-
-def canonical_json(doc: Any) -> bytes:
-    """Canonical JSON bytes (sorted keys, no spaces, UTF-8) of a JSON-compatible value."""
-    return json.dumps(doc, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
-                      allow_nan=False).encode()
+from schemas.variant import json_sha256
 
 
 def idempotency_key(doc: Any) -> str:
     """The content-derived Idempotency-Key of a study document: sha256 of its canonical JSON."""
-    return hashlib.sha256(canonical_json(doc)).hexdigest()
+    return json_sha256(doc)
 
 
 def safe_name(name: str | None, fallback: str = "study") -> str:

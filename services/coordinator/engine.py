@@ -22,8 +22,6 @@ was archived is ended as done at once.
 from __future__ import annotations
 
 import builtins
-import hashlib
-import json
 import logging
 import queue as queue_mod
 import threading
@@ -50,6 +48,7 @@ from schemas.messages import (
     WorkRequest,
 )
 from schemas.status import StudyEvent, StudyStatus, WorkerInfo
+from schemas.variant import json_sha256
 from services.archive.reader import ArchiveError, archive_path, read_archive, scan_archive_dir
 from services.archive.writer import ArchiveWriter
 from services.bus.sessions import open_session, put
@@ -117,12 +116,6 @@ class _HeldQuery:
     request: WorkRequest
     deadline: float
     since: float
-
-
-def _fingerprint(request: Any) -> str:
-    doc = request.model_dump(mode="json")
-    text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
 
 
 class _ArchiveThread:
@@ -298,7 +291,7 @@ class Coordinator:
     def submit(self, request: Any, idempotency_key: str | None = None) -> StudyStatus:
         """Plan and queue a study; the same idempotency key and document return the same study."""
         self._require_running()
-        fingerprint = _fingerprint(request)
+        fingerprint = json_sha256(request.model_dump(mode="json"))
         with self._lock:
             if idempotency_key is not None and idempotency_key in self._idempotency:
                 existing = self._studies[self._idempotency[idempotency_key]]
