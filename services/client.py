@@ -13,9 +13,10 @@ from typing import Any
 
 import httpx
 
+from schemas.status import FINAL_STATES
+
 log = logging.getLogger(__name__)
 
-FINAL_STATES = frozenset({"done", "failed", "cancelled"})
 # Following a study (events, wait) rides out a service restart: retries back off from
 # RETRY_FIRST_S doubling to RETRY_MAX_S, and give up after RECONNECT_TIMEOUT_S without contact.
 RETRY_FIRST_S, RETRY_MAX_S, RECONNECT_TIMEOUT_S = 0.2, 5.0, 120.0
