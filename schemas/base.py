@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Iterable, Sequence
 from typing import Annotated, Any
 
@@ -20,6 +21,8 @@ MAX_JSON_ITEMS = 200_000  # values in one free-form value
 MAX_NAME_LENGTH = 200
 MAX_COORDINATE_M = 100_000.0  # |z| of any position on the rail, m
 DEFAULT_MAX_WORK = 1_000_000  # total solved frequencies (sum over variants), see check_work
+# the cap given to a study some server accepted once (archived, restored, replayed): none
+ACCEPTED_MAX_WORK = sys.maxsize
 
 Loc = tuple[str | int, ...]
 

@@ -8,7 +8,6 @@ and non-finite solver values (JSON has no NaN). Pad and spring forces are kept i
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -16,7 +15,7 @@ import numpy as np
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from core.modes import absorber_modes
-from schemas.base import Count, Model, Name
+from schemas.base import ACCEPTED_MAX_WORK, Count, Model, Name
 from schemas.outputs import OutputOptions
 from schemas.status import StudyState
 from schemas.study import StudyRequest
@@ -143,7 +142,7 @@ class StudyInfo(Model):
         # A study that was accepted once (under its server's max_work) stays readable.
         if isinstance(value, dict):
             context = dict(info.context) if isinstance(info.context, Mapping) else {}
-            context.setdefault("max_work", sys.maxsize)
+            context.setdefault("max_work", ACCEPTED_MAX_WORK)
             return StudyRequest.model_validate(value, context=context)
         return value
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -16,13 +15,14 @@ def results_document(source: ArchivedStudy | str | Path) -> dict[str, Any]:
     arrays (bitwise as received), so a finished study's document equals the one served live.
     An unfinished archive gives a partial document with status null.
     """
+    from schemas.base import ACCEPTED_MAX_WORK
     from schemas.results import build_results_document
     from schemas.study import StudyRequest
     from schemas.variant import Variant
 
     study = source if isinstance(source, ArchivedStudy) else read_archive(source)
     # the archive's work was accepted by the server that ran it: do not re-apply a local cap
-    request = StudyRequest.model_validate(study.request, context={"max_work": sys.maxsize})
+    request = StudyRequest.model_validate(study.request, context={"max_work": ACCEPTED_MAX_WORK})
     variants = [Variant.model_validate(v) for v in study.variants]
     arrays: dict[int | str, list[dict[str, Any]]] = {}
     for chunk in sorted(study.chunks.values(), key=lambda c: c.log_time_ns):

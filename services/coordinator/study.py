@@ -264,11 +264,12 @@ def study_from_archive(archived: Any, chunk_size: int) -> Study:
     ValueError (e.g. pydantic's ValidationError) when the archived request or variants are no
     longer valid documents.
     """
+    from schemas.base import ACCEPTED_MAX_WORK
     from schemas.study import StudyRequest
     from schemas.variant import Variant
 
     # a study accepted once is restored whatever today's max_work
-    request = StudyRequest.model_validate(archived.request, context={"max_work": 2**62})
+    request = StudyRequest.model_validate(archived.request, context={"max_work": ACCEPTED_MAX_WORK})
     variants = [Variant.model_validate(v) for v in archived.variants]
     _, plan = _restore_chunk_size(archived, variants, chunk_size)
     meta = archived.study.meta or {}
