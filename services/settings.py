@@ -19,15 +19,24 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import re
+import sys
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import Field, SecretStr, field_validator
+from pydantic import Field, SecretStr, ValidationError, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from schemas.keys import check_chunk
+
+LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+
+
+class InvalidSettings(ValueError):
+    """Flags or RAILSWEEP_* variables that do not make valid Settings (names each bad field)."""
 
 
 class EphemeralPortError(ValueError):
@@ -132,3 +141,29 @@ class Settings(BaseSettings):
                 host = "127.0.0.1" if host != "[::]" else "[::1]"
             out.append(f"{proto}/{host}{sep}{port}" if sep else ep)
         return out
+
+
+def settings_from_flags(flags: Mapping[str, Any]) -> Settings:
+    """The one bridge from command-line flags and the environment to Settings.
+
+    `flags` maps flag names to values, None for a flag not given (an argparse namespace's
+    `vars()`); names that are not Settings fields are ignored. The environment fills the rest.
+    InvalidSettings (a ValueError) names every bad field.
+    """
+    overrides = {k: v for k, v in flags.items() if k in Settings.model_fields and v is not None}
+    try:
+        return Settings(**overrides)
+    except ValidationError as exc:
+        msgs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
+                         for e in exc.errors(include_url=False))
+        raise InvalidSettings(f"invalid settings: {msgs}") from exc
+
+
+def log_level(verbosity: int) -> int:
+    """The logging level of `-v` counted `verbosity` times: WARNING, INFO (-v), DEBUG (-vv)."""
+    return {0: logging.WARNING, 1: logging.INFO}.get(verbosity, logging.DEBUG)
+
+
+def configure_logging(level: int) -> None:
+    """Set up this process's logging once: one line per record on stderr."""
+    logging.basicConfig(level=level, stream=sys.stderr, format=LOG_FORMAT)

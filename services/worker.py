@@ -40,7 +40,7 @@ from schemas.messages import (
     decode_message,
 )
 from services.bus.sessions import open_session, put
-from services.settings import Settings
+from services.settings import Settings, configure_logging
 
 log = logging.getLogger(__name__)
 
@@ -341,8 +341,7 @@ def process_main(settings_json: str, worker_id: str | None = None, burst: bool =
                  env: dict[str, str] | None = None) -> None:
     """Entry of a spawned local worker process (services.local starts these)."""
     os.environ.update(env or {})
-    logging.basicConfig(level=log_level,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    configure_logging(log_level)
     settings = Settings.model_validate_json(settings_json)
     worker = Worker(settings, worker_id=worker_id, burst=burst)
     signal.signal(signal.SIGTERM, lambda *_: worker.stop())

@@ -158,19 +158,13 @@ def run_from_args(args: argparse.Namespace) -> int:
 
     `args.listen` / `args.connect`: None, a comma-separated string or a list of them.
     """
-    from pydantic import ValidationError
+    from services.settings import InvalidSettings, settings_from_flags
 
-    from services.settings import Settings
-
-    pairs = (("listen", _endpoints(getattr(args, "listen", None))),
-             ("connect", _endpoints(getattr(args, "connect", None))))
-    overrides = {k: v for k, v in pairs if v is not None}
     try:
-        settings = Settings.model_validate(overrides)
-    except ValidationError as exc:
-        msgs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
-                         for e in exc.errors(include_url=False))
-        sys.stderr.write(f"railsweep router: invalid settings: {msgs}\n")
+        settings = settings_from_flags({"listen": _endpoints(getattr(args, "listen", None)),
+                                        "connect": _endpoints(getattr(args, "connect", None))})
+    except InvalidSettings as exc:
+        sys.stderr.write(f"railsweep router: {exc}\n")
         return EXIT_USAGE
     if not settings.listen:
         sys.stderr.write("railsweep router: give at least one --listen endpoint\n")
@@ -200,9 +194,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output on stderr (-vv for debug)")
     args = parser.parse_args(argv)
-    level = {0: logging.WARNING, 1: logging.INFO}.get(args.verbose, logging.DEBUG)
-    logging.basicConfig(level=level, stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from services.settings import configure_logging, log_level
+
+    configure_logging(log_level(args.verbose))
     return run_from_args(args)
 
 

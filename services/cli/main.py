@@ -27,6 +27,13 @@ from services.cli.submit import submit_batch
 from services.cli.terminal import ProgressBar, say
 from services.ids import safe_name
 from services.runs import run_study
+from services.settings import (
+    InvalidSettings,
+    Settings,
+    configure_logging,
+    log_level,
+    settings_from_flags,
+)
 
 log = logging.getLogger("railsweep.cli")
 
@@ -34,24 +41,12 @@ log = logging.getLogger("railsweep.cli")
 # --------------------------------------------------------------------------- settings
 
 
-def build_settings(args: argparse.Namespace) -> Any:
+def build_settings(args: argparse.Namespace) -> Settings:
     """One Settings object from the environment, overridden by the flags given."""
-    from pydantic import ValidationError
-
-    from services.settings import Settings
-
-    overrides: dict[str, Any] = {}
-    for flag in ("listen", "connect", "namespace", "workers", "chunk_size", "archive", "host",
-                 "port", "api_token"):
-        value = getattr(args, flag, None)
-        if value is not None:
-            overrides[flag] = value
     try:
-        return Settings(**overrides)
-    except ValidationError as exc:
-        msgs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
-                         for e in exc.errors(include_url=False))
-        raise UsageError(f"invalid settings: {msgs}") from exc
+        return settings_from_flags(vars(args))
+    except InvalidSettings as exc:
+        raise UsageError(str(exc)) from exc
 
 
 def local_worker_settings(args: argparse.Namespace) -> Any:
@@ -357,9 +352,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `railsweep` console script; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    level = {0: logging.WARNING, 1: logging.INFO}.get(args.verbose, logging.DEBUG)
-    logging.basicConfig(level=level, stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    configure_logging(log_level(args.verbose))
     try:
         return _run_command(args)
     except UsageError as exc:

@@ -12,7 +12,8 @@ from schemas.keys import Keys
 from services.archive.reader import ArchivedStudy, ArchiveError, read_archive
 from services.archive.replay import describe, publish
 from services.archive.results import results_document
-from services.cli.errors import EXIT_OK, EXIT_USAGE
+from services.cli.errors import EXIT_OK, EXIT_USAGE, UsageError
+from services.settings import InvalidSettings, settings_from_flags
 
 
 def _out(text: str, stream: TextIO | None = None) -> None:
@@ -23,11 +24,11 @@ def _out(text: str, stream: TextIO | None = None) -> None:
 
 def _publish_from_args(study: ArchivedStudy, args: argparse.Namespace) -> int:
     from services.bus.sessions import open_session
-    from services.settings import Settings
 
-    overrides = {k: getattr(args, k) for k in ("listen", "connect", "namespace")
-                 if getattr(args, k, None) is not None}
-    settings = Settings(**overrides)
+    try:
+        settings = settings_from_flags(vars(args))
+    except InvalidSettings as exc:
+        raise UsageError(str(exc)) from exc
     # a replay is a client of the running service's router (or of the routers named)
     endpoints = settings.connect or settings.listen
     speed = 1.0 if getattr(args, "speed", None) is None else float(args.speed)

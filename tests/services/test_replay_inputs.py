@@ -80,3 +80,12 @@ def test_replay_publish_with_a_non_positive_speed_exits_2(solved: SolvedStudy,  
     assert proc.returncode == 2, proc.stderr
     assert "--speed must be a positive factor" in proc.stderr
     assert "Traceback" not in proc.stderr and "zenoh" not in proc.stderr
+
+
+def test_replay_publish_with_invalid_settings_exits_2_naming_the_field(
+        solved: SolvedStudy) -> None:  # noqa: F811
+    # the same flags -> Settings bridge as every command: a bad endpoint is a usage error
+    proc = railsweep("replay", str(solved.archive), "--publish", "--connect", "not-an-endpoint")
+    assert proc.returncode == 2, proc.stderr
+    assert "railsweep replay: invalid settings: connect:" in proc.stderr
+    assert "Traceback" not in proc.stderr
