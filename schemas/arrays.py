@@ -25,7 +25,7 @@ import json
 import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -34,12 +34,9 @@ FRAME_VERSION = 1
 _PREFIX = struct.Struct("<4sBBHI")
 MAX_HEADER_BYTES = 16 * 1024 * 1024
 MAX_NDIM = 6
-DTYPES: dict[str, np.dtype] = {
-    "<f8": np.dtype("<f8"),
-    "<c16": np.dtype("<c16"),
-    "<i8": np.dtype("<i8"),
-    "|b1": np.dtype("|b1"),
-}
+#: The array dtypes of bus frames and archive records, by name (little-endian, bool as one byte).
+ArrayDtype = Literal["<f8", "<c16", "<i8", "|b1"]
+DTYPES: dict[str, np.dtype] = {name: np.dtype(name) for name in get_args(ArrayDtype)}
 
 
 class MalformedMessage(ValueError):

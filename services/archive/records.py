@@ -26,7 +26,7 @@ from pydantic import (
     model_validator,
 )
 
-from schemas.arrays import dtype_name
+from schemas.arrays import DTYPES, ArrayDtype, dtype_name
 from schemas.study import StudyRequest
 from schemas.variant import Variant
 
@@ -43,12 +43,6 @@ _STUDY_ID_RE = re.compile(
 NonFinite = Literal["NaN", "Infinity", "-Infinity"]
 # strict: a string other than the three above is refused rather than parsed as a number
 Scalar = StrictFloat | StrictInt | StrictBool | NonFinite
-ArrayDtype = Literal["<f8", "<c16", "<i8", "|b1"]
-
-_DTYPES: dict[str, np.dtype] = {
-    "<f8": np.dtype("<f8"), "<c16": np.dtype("<c16"), "<i8": np.dtype("<i8"),
-    "|b1": np.dtype("|b1"),
-}
 _NONFINITE_TEXT = {"nan": "NaN", "inf": "Infinity", "-inf": "-Infinity"}
 
 
@@ -107,7 +101,7 @@ def encode_array(value: Any) -> dict[str, Any]:
     """`value` as an ArrayRecord-shaped dict (plain JSON types; see the module docstring)."""
     arr = np.asarray(value)
     name = dtype_name(arr)
-    flat = np.ascontiguousarray(arr, dtype=_DTYPES[name]).reshape(-1)
+    flat = np.ascontiguousarray(arr, dtype=DTYPES[name]).reshape(-1)
     record: dict[str, Any] = {"dtype": name, "shape": [int(n) for n in arr.shape]}
     if name == "<c16":
         record["re"] = _float_list(flat.real)
@@ -121,7 +115,7 @@ def encode_array(value: Any) -> dict[str, Any]:
 
 def decode_array(record: ArrayRecord) -> np.ndarray:
     """The numpy array an ArrayRecord holds (bitwise equal to what `encode_array` was given)."""
-    dtype = _DTYPES[record.dtype]
+    dtype = DTYPES[record.dtype]
     shape = tuple(record.shape)
     if record.dtype == "<c16":
         out = np.empty(len(record.re), dtype=dtype)
