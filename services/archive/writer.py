@@ -16,6 +16,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel
 
+from schemas.export import json_schema_bytes
 from schemas.messages import ChunkResult, ProgressEvent, StudySummary
 from services.archive.reader import (
     CHANNEL_MODELS,
@@ -50,9 +51,9 @@ def _schema_name(model: type[BaseModel]) -> str:
 
 @functools.cache
 def _json_schema(model: type[BaseModel]) -> bytes:
-    """The channel schema of a (fixed) model; cached: building it is most of a submission's cost."""
-    return json.dumps(model.model_json_schema(mode="serialization"),
-                      separators=(",", ":")).encode()
+    """The channel schema of a (fixed) model (schemas.export, the one JSON Schema export);
+    cached: building it is most of a submission's cost."""
+    return json_schema_bytes(model)
 
 
 def _dump(payload: Mapping[str, Any]) -> bytes:

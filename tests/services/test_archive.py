@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from schemas.export import json_schema
 from schemas.messages import ChunkResult, ProgressEvent, StudySummary
 from schemas.study import StudyRequest
 from services.archive.reader import (
@@ -155,7 +156,7 @@ def test_mcap_reader_sees_schemas_channels_counts_and_summary(tmp_path: Path) ->
             assert schema.encoding == "jsonschema"
             model = CHANNEL_MODELS[topic]
             assert schema.name == model.__name__.removesuffix("Schema")
-            assert json.loads(schema.data) == model.model_json_schema(mode="serialization")
+            assert json.loads(schema.data) == json_schema(model, mode="serialization")
             assert json.loads(schema.data)["type"] == "object"
         counts = {summary.channels[cid].topic: n
                   for cid, n in summary.statistics.channel_message_counts.items()}
