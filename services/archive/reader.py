@@ -23,7 +23,8 @@ Restart recipe for the coordinator::
     for study in scan_archive_dir(settings.archive):      # finished and unfinished studies
         if not study.complete:
             writer = ArchiveWriter.resume(settings.archive, study.study_id)
-            todo = missing_chunks(writer.study)   # planned ids recorded at create, not archived
+            planned = writer.study.study.chunk_ids      # the plan recorded at create
+            todo = [c for c in planned if c not in writer.study.chunks]
 """
 
 from __future__ import annotations
@@ -308,17 +309,6 @@ def scan_archive_dir(archive_dir: str | os.PathLike[str]) -> list[ArchivedStudy]
         studies.append(study)
     studies.sort(key=lambda s: (s.start_ns, s.study_id))
     return studies
-
-
-def missing_chunks(study: ArchivedStudy, all_chunk_ids: Iterable[str] | None = None) -> list[str]:
-    """Planned chunk ids not yet in the archive, in plan order.
-
-    `all_chunk_ids` defaults to the plan recorded in the /study record; ValueError if neither.
-    """
-    planned = list(all_chunk_ids) if all_chunk_ids is not None else study.study.chunk_ids
-    if planned is None:
-        raise ValueError(f"study {study.study_id}: no chunk plan recorded; pass all_chunk_ids")
-    return [c for c in planned if c not in study.chunks]
 
 
 # --------------------------------------------------------------------------- writing

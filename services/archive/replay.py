@@ -16,7 +16,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 from schemas.keys import Keys
-from services.archive.reader import ArchivedChunk, ArchivedStudy
+from services.archive.reader import ArchivedChunk, ArchivedStudy, iter_chunks_in_time_order
 
 log = logging.getLogger(__name__)
 
@@ -73,7 +73,7 @@ def schedule(study: ArchivedStudy, speed: float | None = 1.0) -> list[Scheduled]
     """
     if speed is not None and not speed > 0:
         raise ValueError(f"speed must be a positive factor (2 = twice as fast), got {speed!r}")
-    chunks = sorted(study.chunks.values(), key=lambda c: c.log_time_ns)
+    chunks = list(iter_chunks_in_time_order(study))
     if not chunks:
         return []
     t0 = chunks[0].log_time_ns

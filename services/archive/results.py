@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from services.archive.reader import ArchivedStudy, read_archive
+from services.archive.reader import ArchivedStudy, iter_chunks_in_time_order, read_archive
 
 
 def results_document(source: ArchivedStudy | str | Path) -> dict[str, Any]:
@@ -25,7 +25,7 @@ def results_document(source: ArchivedStudy | str | Path) -> dict[str, Any]:
     request = StudyRequest.model_validate(study.request, context={"max_work": ACCEPTED_MAX_WORK})
     variants = [Variant.model_validate(v) for v in study.variants]
     arrays: dict[int | str, list[dict[str, Any]]] = {}
-    for chunk in sorted(study.chunks.values(), key=lambda c: c.log_time_ns):
+    for chunk in iter_chunks_in_time_order(study):
         arrays.setdefault(chunk.variant_id, []).append(chunk.arrays)
     status = study.summary.status if study.summary is not None else None
     return build_results_document(request, arrays, study_id=study.study_id, status=status,

@@ -99,7 +99,7 @@ class ArchiveWriter:
         """Start the archive of a new study and write its /study record.
 
         `request` and `variants` are the StudyRequest and its resolved Variants (models or their
-        JSON); `chunk_ids` the planned chunks (for `missing_chunks`); `meta` free JSON.
+        JSON); `chunk_ids` the planned chunks (what a resume compares with); `meta` free JSON.
 
         FileExistsError if the study already has an archive (use `resume`).
         """

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from schemas.status import FINAL_STATES, StudyEvent, StudyState, StudyStatus
+from services.archive.reader import iter_chunks_in_time_order
 from services.coordinator.planning import ChunkPlan, aligned_chunk_size, plan_chunks
 
 
@@ -282,7 +283,7 @@ def study_from_archive(archived: Any, chunk_size: int) -> Study:
                   created=created, idempotency_key=meta.get("idempotency_key"),
                   fingerprint=meta.get("fingerprint"))
     study.set_status("queued")
-    chunks = [c for c in sorted(archived.chunks.values(), key=lambda c: c.log_time_ns)
+    chunks = [c for c in iter_chunks_in_time_order(archived)
               if c.chunk_id in study.plan]
     summary = archived.summary if archived.complete else None
     if chunks or (summary is not None and summary.workers):

@@ -109,11 +109,9 @@ class WorkQueue:
         self._release(key)
         self._push_front(key)
 
-    def requeue_worker(self, worker_id: str, keep: Iterable[str] = ()) -> list[Lease]:
-        """Put back every chunk leased to `worker_id` except the chunk ids in `keep`."""
-        keep_set = set(keep)
-        lost = [self._leases[key] for key in sorted(self._by_worker.get(worker_id, ()))
-                if key[1] not in keep_set]
+    def requeue_worker(self, worker_id: str) -> list[Lease]:
+        """Put back every chunk leased to `worker_id` (a lost worker); returns those leases."""
+        lost = [self._leases[key] for key in sorted(self._by_worker.get(worker_id, ()))]
         for lease in lost:
             key = (lease.study_id, lease.chunk_id)
             self._release(key)

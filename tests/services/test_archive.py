@@ -26,7 +26,6 @@ from services.archive.reader import (
     ArchiveError,
     ArchiveFinished,
     archive_path,
-    missing_chunks,
     read_archive,
     scan_archive_dir,
 )
@@ -226,8 +225,7 @@ def test_unfinished_archive_is_read_without_its_summary(tmp_path: Path) -> None:
     study = read_archive(archive_path(tmp_path, sid))
     assert not study.complete and study.summary is None
     assert sorted(study.chunks) == ["c0", "c1", "c2"]
-    assert missing_chunks(study, [f"c{i}" for i in range(5)]) == ["c3", "c4"]
-    assert missing_chunks(study) == []  # the plan recorded at create
+    assert study.study.chunk_ids == ["c0", "c1", "c2"]  # the plan recorded at create
 
 
 @pytest.mark.parametrize("finish", [False, True], ids=["unfinished", "finished"])
@@ -314,7 +312,7 @@ def test_resume_rewrites_each_chunk_once_and_continues(tmp_path: Path) -> None:
     path.write_bytes(path.read_bytes()[: (chunk_ends[1] + chunk_ends[2]) // 2])
     writer = ArchiveWriter.resume(tmp_path, sid)
     assert writer.study is not None and sorted(writer.study.chunks) == ["c0", "c1"]
-    assert missing_chunks(writer.study) == ["c2"]
+    assert writer.study.study.chunk_ids == ["c0", "c1", "c2"]
     assert writer.write_chunk(result(sid, "c1", 1), "v1") is False  # a late duplicate
     assert writer.write_chunk(result(sid, "c2", 2), "v0") is True
     writer.finish(StudySummary(study_id=sid, status="done", chunks_done=3, chunks_total=3))
@@ -361,7 +359,6 @@ def test_scan_archive_dir_lists_studies_and_skips_other_files(tmp_path: Path) ->
     studies = scan_archive_dir(tmp_path)
     assert [(s.study_id, s.complete, len(s.chunks)) for s in studies] == \
         [(done, True, 2), (running, False, 1)]
-    assert missing_chunks(studies[1], ["c0", "c1", "c2"]) == ["c1", "c2"]
     assert scan_archive_dir(tmp_path / "absent") == []
 
 

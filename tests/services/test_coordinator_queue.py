@@ -81,14 +81,6 @@ def test_lost_worker_chunks_go_back_to_the_front(queue: WorkQueue) -> None:
     assert queue.lease_of("s", order[0]).attempt == 2
 
 
-def test_requeue_keeps_chunks_the_worker_says_it_holds(queue: WorkQueue) -> None:
-    queue.lease("w", capacity=2)
-    queue.lease("w", capacity=2)
-    queue.requeue_worker("w", keep=["c2"])
-    assert queue.held("w") == ["c2"]
-    assert queue.pending == 2
-
-
 def test_expired_leases_are_handed_out_again(queue: WorkQueue, clock: FakeClock) -> None:
     queue.lease("w1")
     clock.now = 5.0
