@@ -197,7 +197,8 @@ def _work_error(request: StudyRequest, work: int, max_work: int, variants: int,
     return validation_error("StudyRequest", [(
         _work_loc(request), "work_limit",
         f"the study asks for {amount} frequency solutions over {variants} variant(s), more than "
-        f"the limit of {max_work}; use fewer frequencies or variants, or split the study", None)])
+        f"the limit max_work = {max_work}; use fewer frequencies or variants, or split the study",
+        None)])
 
 
 def total_work(variants: list[Variant]) -> int:

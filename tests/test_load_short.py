@@ -32,7 +32,7 @@ def test_the_in_thread_server_socket_lets_asyncio_disable_nagle() -> None:
     every keep-alive response waited ~40 ms for the delayed ACK (measured 44 ms vs 1 ms)."""
     import socket
 
-    from services.api.server import listening_socket
+    from tests.support.api import listening_socket
 
     with listening_socket("127.0.0.1", 0) as sock:
         assert sock.proto == socket.IPPROTO_TCP

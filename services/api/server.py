@@ -1,16 +1,12 @@
-"""Run the HTTP API: ``serve(settings)`` for `railsweep serve`, ``running(app)`` for tests."""
+"""Run the HTTP API under uvicorn: ``serve(settings)`` for `railsweep serve`."""
 
 from __future__ import annotations
 
 import logging
 import signal
-import socket
-import threading
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-import httpx
 import uvicorn
 from fastapi import FastAPI
 
@@ -58,64 +54,3 @@ def serve(settings: Settings) -> None:
         log.info("railsweep API on http://%s:%d (auth %s, %d local workers)", settings.host,
                  settings.port, "on" if settings.api_token else "off", settings.workers)
         _Server(uvicorn_config(app, settings.host, settings.port)).run()
-
-
-def listening_socket(host: str, port: int) -> socket.socket:
-    """A bound TCP socket for uvicorn.
-
-    Made with proto IPPROTO_TCP: asyncio sets TCP_NODELAY on accepted connections only then, and
-    without it every keep-alive response waits ~40 ms for the client's delayed ACK (Nagle).
-    """
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM, socket.IPPROTO_TCP)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind((host, port))
-    return sock
-
-
-@contextmanager
-def running(app: FastAPI, host: str = "127.0.0.1", port: int = 0, ready_timeout: float = 20.0,
-            graceful_shutdown_s: int = GRACEFUL_SHUTDOWN_S) -> Iterator[str]:
-    """Serve ``app`` with uvicorn in a thread; yields its base URL once /healthz answers.
-
-    ``port=0`` takes an ephemeral port. On exit the server shuts down (lifespan included) and
-    the thread is joined.
-    """
-    sock = listening_socket(host, port)
-    base_url = f"http://{host}:{sock.getsockname()[1]}"
-    server = uvicorn.Server(uvicorn_config(app, host, port, log_level="warning",
-                                           graceful_shutdown_s=graceful_shutdown_s))
-    failure: list[BaseException] = []
-
-    def run() -> None:
-        try:
-            server.run(sockets=[sock])
-        except (Exception, SystemExit) as exc:  # handed to the caller's thread below
-            failure.append(exc)
-
-    thread = threading.Thread(target=run, name=f"uvicorn {base_url}", daemon=True)
-    thread.start()
-    try:
-        _wait_healthy(base_url, thread, ready_timeout)
-        if failure:
-            raise RuntimeError(f"uvicorn on {base_url} failed to start") from failure[0]
-        yield base_url
-    finally:
-        server.should_exit = True
-        thread.join(timeout=graceful_shutdown_s + 10)
-        sock.close()
-        if thread.is_alive():
-            log.error("uvicorn on %s did not stop within %s s", base_url, graceful_shutdown_s + 10)
-
-
-def _wait_healthy(base_url: str, thread: threading.Thread, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    with httpx.Client(base_url=base_url, timeout=1.0) as http:
-        while time.monotonic() < deadline and thread.is_alive():
-            try:
-                if http.get("/healthz").status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
-            time.sleep(0.02)  # nothing to await: the server is another thread binding a port
-    raise TimeoutError(f"uvicorn on {base_url} not healthy within {timeout} s "
-                       f"(thread {'alive' if thread.is_alive() else 'exited'})")

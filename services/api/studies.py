@@ -7,7 +7,7 @@ import time
 from collections.abc import AsyncIterator, Iterator
 from functools import partial
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import anyio
 import anyio.to_thread
@@ -15,11 +15,13 @@ from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, R
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, StreamingResponse
 from fastapi.sse import EventSourceResponse, ServerSentEvent
-from pydantic import ValidationError
+from pydantic import GetJsonSchemaHandler, RootModel, ValidationError
+from pydantic.json_schema import JsonSchemaValue
+from pydantic_core import CoreSchema
 
 from schemas.status import FINAL_STATES, StudyState, StudyStatus
 from schemas.study import StudyRequest
-from services.api.deps import CoordinatorDep, StudyId
+from services.api.deps import CoordinatorDep, SettingsDep, StudyId
 from services.api.models import Page
 from services.api.problems import NOT_FOUND_RESPONSE, problem
 from services.coordinator.engine import Coordinator, IdempotencyConflict, StudyLimitExceeded
@@ -67,6 +69,15 @@ def _idempotency_key(raw: str | None) -> str | None:
     return key or None
 
 
+class StudyDocument(RootModel[dict[str, Any]]):
+    """A study document as received: a JSON object, documented (OpenAPI) as a StudyRequest."""
+
+    @classmethod
+    def __get_pydantic_json_schema__(cls, core_schema: CoreSchema,
+                                     handler: GetJsonSchemaHandler) -> JsonSchemaValue:
+        return handler(StudyRequest.__pydantic_core_schema__)
+
+
 @router.post(
     "",
     status_code=202,
@@ -75,9 +86,10 @@ def _idempotency_key(raw: str | None) -> str | None:
                503: problem("The coordinator is not running")},
 )
 def submit_study(
-    request: StudyRequest,
+    document: StudyDocument,
     response: Response,
     coord: CoordinatorDep,
+    settings: SettingsDep,
     idempotency_key: Annotated[
         str | None,
         Header(
@@ -89,6 +101,10 @@ def submit_study(
 ) -> StudyStatus:
     """Queue a study; answers 202 with its status and a Location to poll."""
     try:
+        # validated here, not by FastAPI, so that the work cap is this server's settings.max_work
+        # (a sweep over it fails before its variants are built)
+        request = StudyRequest.model_validate(document.root,
+                                              context={"max_work": settings.max_work})
         status = coord.submit(request, idempotency_key=_idempotency_key(idempotency_key))
     except (IdempotencyConflict, StudyLimitExceeded):
         raise  # their own problem types (409, 422)

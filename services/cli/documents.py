@@ -40,14 +40,15 @@ def _parse_json(text: str, source: str) -> Any:
                          f"column {exc.colno}") from exc
 
 
-def validate_study(doc: dict[str, Any], source: str) -> Any:
-    """The StudyRequest of a document; UsageError naming each bad field otherwise."""
+def validate_study(doc: dict[str, Any], source: str, max_work: int) -> Any:
+    """The StudyRequest of a document under the work cap `max_work` (settings.max_work);
+    UsageError naming each bad field otherwise."""
     from pydantic import ValidationError
 
     from schemas.study import StudyRequest
 
     try:
-        return StudyRequest.model_validate(doc)
+        return StudyRequest.model_validate(doc, context={"max_work": max_work})
     except ValidationError as exc:
         lines = []
         for err in exc.errors(include_url=False):

@@ -76,8 +76,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     (source, doc), *rest = read_study_documents(args.study)
     if rest:
         raise UsageError(f"{args.study}: `run` takes one study; use `submit` for batches")
-    request = validate_study(doc, source)
     settings = local_worker_settings(args)
+    request = validate_study(doc, source, settings.max_work)
     if settings.workers == 0:
         log.warning("no local workers (--workers 0): the study waits for workers started with "
                     "`railsweep worker --connect %s`",
@@ -135,8 +135,9 @@ def cmd_submit(args: argparse.Namespace) -> int:
     docs: list[tuple[str, dict[str, Any]]] = []
     for path in args.studies:
         docs.extend(read_study_documents(path))
+    max_work = build_settings(args).max_work  # RAILSWEEP_MAX_WORK here; the server has its own
     for source, doc in docs:
-        validate_study(doc, source)  # fail before anything is sent
+        validate_study(doc, source, max_work)  # fail before anything is sent
     with _client(args) as client:
         ok = submit_batch(client, docs, wait=args.wait,
                           out_dir=Path(args.out) if args.out else None, progress=not args.quiet)

@@ -301,7 +301,9 @@ class Coordinator:
                         "new key for a new study")
                 return existing.snapshot()
         variants = list(request.resolve())
-        work = sum(v.frequency_count for v in variants)
+        work = request.work
+        # callers validate with context={"max_work": settings.max_work} (the API does); this
+        # guards those that did not, with the same one cap
         if work > self.settings.max_work:
             raise StudyLimitExceeded(
                 f"the study asks for {work} solved frequencies over {len(variants)} variants, "

@@ -18,11 +18,11 @@ import pytest
 from pydantic import SecretStr
 
 from services.api.main import create_app
-from services.api.server import running
 from tests.support.api import (
     PROBLEM_JSON,
     LiveService,
     live_service,
+    running,
     service_settings,
     small_study,
 )

@@ -9,10 +9,10 @@ from typing import Any
 import httpx
 
 from services.api.main import create_app
-from services.api.server import running
 from services.coordinator.engine import Coordinator
 from services.settings import Settings
 from services.worker import Worker
+from tests.support.api import running
 
 
 def _until(check: Callable[[], Any], timeout: float = 20.0) -> Any:

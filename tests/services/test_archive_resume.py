@@ -199,10 +199,10 @@ def test_archive_copied_in_is_served_like_a_live_study(tmp_path: Path, bus_setti
                                                        start_coordinator) -> None:
     """A finished archive from elsewhere, dropped into the archive dir, is served on restart."""
     from services.api.main import create_app
-    from services.api.server import running
     from services.archive.results import results_document
     from services.archive.writer import ArchiveWriter
     from tests.services.test_archive import REQUEST, VARIANTS
+    from tests.support.api import running
 
     elsewhere = tmp_path / "elsewhere"
     study_id = uuid.uuid4().hex

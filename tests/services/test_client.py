@@ -9,12 +9,12 @@ from pathlib import Path
 import pytest
 
 from services.api.main import create_app
-from services.api.server import running
 from services.client import ApiError, Client, InvalidRequest, NotFound
 from tests.support.api import (
     LiveService,
     free_port,
     live_service,
+    running,
     service_settings,
     small_study,
 )

@@ -13,12 +13,11 @@ import httpx
 import pytest
 
 from services.api.main import create_app
-from services.api.server import running
 from services.client import FINAL_STATES, Client, SseEvent
 from services.coordinator.engine import Coordinator
 from services.settings import Settings
 from services.worker import Worker
-from tests.support.api import small_study
+from tests.support.api import running, small_study
 
 
 def free_port() -> int:

@@ -6,7 +6,10 @@
 
 from __future__ import annotations
 
+import logging
 import socket
+import threading
+import time
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -14,9 +17,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import httpx
+import uvicorn
+from fastapi import FastAPI
+
 from services.api.main import create_app
-from services.api.server import running
+from services.api.server import GRACEFUL_SHUTDOWN_S, uvicorn_config
 from services.settings import Settings
+
+log = logging.getLogger(__name__)
 
 PROBLEM_JSON = "application/problem+json"
 
@@ -76,3 +85,64 @@ def small_study(name: str = "api-test", count: int = 40, **extra: Any) -> dict[s
     }
     doc.update(extra)
     return doc
+
+
+def listening_socket(host: str, port: int) -> socket.socket:
+    """A bound TCP socket for uvicorn.
+
+    Made with proto IPPROTO_TCP: asyncio sets TCP_NODELAY on accepted connections only then, and
+    without it every keep-alive response waits ~40 ms for the client's delayed ACK (Nagle).
+    """
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM, socket.IPPROTO_TCP)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind((host, port))
+    return sock
+
+
+@contextmanager
+def running(app: FastAPI, host: str = "127.0.0.1", port: int = 0, ready_timeout: float = 20.0,
+            graceful_shutdown_s: int = GRACEFUL_SHUTDOWN_S) -> Iterator[str]:
+    """Serve ``app`` with uvicorn in a thread; yields its base URL once /healthz answers.
+
+    ``port=0`` takes an ephemeral port. On exit the server shuts down (lifespan included) and
+    the thread is joined.
+    """
+    sock = listening_socket(host, port)
+    base_url = f"http://{host}:{sock.getsockname()[1]}"
+    server = uvicorn.Server(uvicorn_config(app, host, port, log_level="warning",
+                                           graceful_shutdown_s=graceful_shutdown_s))
+    failure: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            server.run(sockets=[sock])
+        except (Exception, SystemExit) as exc:  # handed to the caller's thread below
+            failure.append(exc)
+
+    thread = threading.Thread(target=run, name=f"uvicorn {base_url}", daemon=True)
+    thread.start()
+    try:
+        _wait_healthy(base_url, thread, ready_timeout)
+        if failure:
+            raise RuntimeError(f"uvicorn on {base_url} failed to start") from failure[0]
+        yield base_url
+    finally:
+        server.should_exit = True
+        thread.join(timeout=graceful_shutdown_s + 10)
+        sock.close()
+        if thread.is_alive():
+            log.error("uvicorn on %s did not stop within %s s", base_url, graceful_shutdown_s + 10)
+
+
+def _wait_healthy(base_url: str, thread: threading.Thread, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    with httpx.Client(base_url=base_url, timeout=1.0) as http:
+        while time.monotonic() < deadline and thread.is_alive():
+            try:
+                if http.get("/healthz").status_code == 200:
+                    return
+            except httpx.TransportError:
+                pass
+            time.sleep(0.02)  # nothing to await: the server is another thread binding a port
+    raise TimeoutError(f"uvicorn on {base_url} not healthy within {timeout} s "
+                       f"(thread {'alive' if thread.is_alive() else 'exited'})")
