@@ -9,9 +9,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.metrics import (
-    ENERGY_REFERENCE,
     ISO3095_LIMIT,
     band_average,
+    level_db,
     noise_reduction_db,
     third_octave_centres,
 )
@@ -19,10 +19,10 @@ from services.results.series import QuantityUnavailable, VariantSeries
 
 
 def energy_level_db(energy: np.ndarray) -> np.ndarray:
-    """10 log10(E / ENERGY_REFERENCE), dB; zero energy gives -inf, masked as nan."""
-    e = np.asarray(energy, dtype=float)
+    """core.metrics.level_db of an energy series (dB re ENERGY_REFERENCE), for plots and tables:
+    zero or missing energy gives nan instead of -inf or a warning."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        out = 10.0 * np.log10(e / ENERGY_REFERENCE)
+        out = level_db(np.asarray(energy, dtype=float))
     return np.where(np.isfinite(out), out, np.nan)
 
 
