@@ -23,16 +23,10 @@ class ChunkPlan:
 
 
 def solver_block() -> int:
-    """Frequencies `core.solver.solve` solves together by default (its `block` argument)."""
-    import inspect
+    """Frequencies `core.solver.solve` solves together by default (core.solver.BLOCK)."""
+    from core.solver import BLOCK
 
-    from core import solver
-
-    constant = getattr(solver, "BLOCK", None)
-    if isinstance(constant, int) and constant > 0:
-        return constant
-    default = inspect.signature(solver.solve).parameters["block"].default
-    return int(default) if isinstance(default, int) and default > 0 else 1
+    return BLOCK
 
 
 def aligned_chunk_size(chunk_size: int, block: int | None = None) -> int:
