@@ -808,6 +808,8 @@ class Coordinator:
         """Finish the study's archive and release the study's arrays (the archive has them); if
         the disk refuses, keep them and leave the archive unfinished (recoverable)."""
         writer, study.archive = study.archive, None
+        if writer is None:
+            return
         try:
             writer.finish(summary)
             study.release()

@@ -16,8 +16,12 @@ from typing import Any
 
 import numpy as np
 
+from schemas.messages import ChunkResult
 from schemas.status import FINAL_STATES, StudyEvent, StudyState, StudyStatus
+from schemas.study import StudyRequest
+from schemas.variant import Variant
 from services.archive.reader import iter_chunks_in_time_order
+from services.archive.writer import ArchiveWriter
 from services.coordinator.planning import ChunkPlan, aligned_chunk_size, plan_chunks
 
 
@@ -30,8 +34,8 @@ class Study:
     """Mutable state of one study; the coordinator changes it under its lock."""
 
     id: str
-    request: Any  # schemas.study.StudyRequest
-    variants: list[Any]  # schemas.variant.Variant
+    request: StudyRequest
+    variants: list[Variant]
     plan: dict[str, ChunkPlan]
     name: str | None = None
     tags: list[str] = field(default_factory=list)
@@ -41,14 +45,14 @@ class Study:
     updated: datetime = field(default_factory=now_utc)
     # accepted chunk id -> its arrays (None once released: the finished archive holds them)
     results: dict[str, dict[str, np.ndarray] | None] = field(default_factory=dict)
-    accepted: list[Any] = field(default_factory=list)  # ChunkResult in arrival order
+    accepted: list[ChunkResult] = field(default_factory=list)  # in arrival order
     released: bool = False
     failures: dict[str, int] = field(default_factory=dict)
     events: list[StudyEvent] = field(default_factory=list)
     workers: set[str] = field(default_factory=set)
     idempotency_key: str | None = None
     fingerprint: str | None = None
-    archive: Any = None  # services.archive.ArchiveWriter while the study is open
+    archive: ArchiveWriter | None = None  # while the study is open
     started: float | None = None  # monotonic s when this process began computing it
     done_at_start: int = 0  # chunks already done when this process began (resume)
     # id of the last chunk/progress event whose archive records are on disk; later chunk events
@@ -266,9 +270,6 @@ def study_from_archive(archived: Any, chunk_size: int) -> Study:
     longer valid documents.
     """
     from schemas.base import ACCEPTED_MAX_WORK
-    from schemas.study import StudyRequest
-    from schemas.variant import Variant
-
     # a study accepted once is restored whatever today's max_work
     request = StudyRequest.model_validate(archived.request, context={"max_work": ACCEPTED_MAX_WORK})
     variants = [Variant.model_validate(v) for v in archived.variants]
