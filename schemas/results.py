@@ -8,7 +8,7 @@ and non-finite solver values (JSON has no NaN). Pad and spring forces are kept i
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, MutableMapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -231,21 +231,35 @@ def assemble(variant: Variant, chunks: Iterable[ChunkArrays]) -> tuple[dict[str,
     return out, known
 
 
-def _modes(variant: Variant) -> dict[str, Any] | None:
-    track, _, _ = variant.to_core()
-    if not variant.outputs.absorber_modes or track.absorber is None:
+#: Absorber modes already computed, by variant content hash (a study keeps one: see `modes`).
+ModesCache = MutableMapping[str, dict[str, Any] | None]
+
+
+def _modes(variant: Variant, cache: ModesCache | None = None) -> dict[str, Any] | None:
+    if not variant.outputs.absorber_modes:
         return None
-    modes = absorber_modes(track.absorber, max_hz=float(variant.frequency_hz.max()))
+    if cache is not None and variant.content_hash in cache:
+        return cache[variant.content_hash]
+    track, _, _ = variant.to_core()
+    out = None if track.absorber is None else _modes_of(track.absorber, variant)
+    if cache is not None:
+        cache[variant.content_hash] = out
+    return out
+
+
+def _modes_of(absorber: Any, variant: Variant) -> dict[str, Any]:
+    modes = absorber_modes(absorber, max_hz=float(variant.frequency_hz.max()))
     return {"frequency_hz": modes.frequency_hz.tolist(), "bar": list(modes.bar),
             "kind": list(modes.kind), "rigid": [bool(r) for r in modes.rigid]}
 
 
 def build_variant_result(variant: Variant,
-                         chunks: Iterable[ChunkArrays] | ChunkArrays | None = None
-                         ) -> dict[str, Any]:
+                         chunks: Iterable[ChunkArrays] | ChunkArrays | None = None,
+                         modes: ModesCache | None = None) -> dict[str, Any]:
     """The JSON results of one variant from its solver arrays (one dict or several chunks).
 
-    Frequencies no chunk covers are null and listed in `missing`.
+    Frequencies no chunk covers are null and listed in `missing`. `modes` (by content hash)
+    keeps the absorber modes computed once for every later document of the same study.
     """
     if chunks is None:
         chunks = ()
@@ -293,7 +307,7 @@ def build_variant_result(variant: Variant,
         doc["rigid_bending"] = {
             f"{bar}_bar": {part: real(f"energy_{bar}_{part}") for part in ("rigid", "bending")}
             for bar in ("bottom", "upper")}
-    doc["absorber_modes"] = _modes(variant)
+    doc["absorber_modes"] = _modes(variant, modes)
     return doc
 
 
@@ -301,7 +315,8 @@ def build_results_document(
         request: StudyRequest,
         arrays: Mapping[int | str, Iterable[ChunkArrays] | ChunkArrays | None] | None = None,
         *, study_id: str | None = None, status: StudyState | None = None,
-        variants: Sequence[Variant] | None = None) -> dict[str, Any]:
+        variants: Sequence[Variant] | None = None,
+        modes: ModesCache | None = None) -> dict[str, Any]:
     """The results document of `request` (JSON-ready dict; validates as ResultsDocument).
 
     `arrays` maps a variant's index (or its content hash, shared by identical variants) to its
@@ -315,7 +330,7 @@ def build_results_document(
         source = arrays.get(v.index)
         if source is None:
             source = arrays.get(v.content_hash)
-        docs.append(build_variant_result(v, source))
+        docs.append(build_variant_result(v, source, modes))
     return {
         "version": RESULTS_VERSION,
         "study": {"id": study_id, "name": request.name, "status": status,

@@ -49,7 +49,15 @@ from schemas.messages import (
 )
 from schemas.status import StudyEvent, StudyStatus, WorkerInfo
 from schemas.variant import json_sha256
-from services.archive.reader import ArchiveError, archive_path, read_archive, scan_archive_dir
+from services.archive.reader import (
+    ArchivedStudy,
+    ArchiveError,
+    archive_path,
+    iter_chunks_in_time_order,
+    read_archive,
+    scan_archive_dir,
+)
+from services.archive.results import document_from_chunks
 from services.archive.writer import ArchiveWriter
 from services.bus.sessions import open_session, put
 from services.coordinator.planning import ChunkPlan, aligned_chunk_size, plan_chunks
@@ -178,7 +186,7 @@ class Coordinator:
         self._idempotency: dict[str, str] = {}
         self._workers: dict[str, _Worker] = {}
         self._lost: dict[str, None] = {}  # ids whose liveliness token went away (in order)
-        self._archive_cache: OrderedDict[str, dict[str, dict[str, np.ndarray]]] = OrderedDict()
+        self._archive_cache: OrderedDict[str, ArchivedStudy] = OrderedDict()
         self._cache_lock = threading.Lock()
         self._held: list[_HeldQuery] = []
         self._inbox: queue_mod.Queue[tuple[str, Any] | None] = queue_mod.Queue()
@@ -375,9 +383,13 @@ class Coordinator:
             study = self._study(study_id)
             if not study.released:
                 inputs = results_inputs(study)
-        if study.released:  # final: its arrays are read back from the finished archive
-            inputs = results_inputs(study, self._archived_arrays(study_id))
-        return results_document(inputs)
+        if not study.released:
+            return results_document(inputs)
+        # final: its arrays are read back from the finished archive
+        chunks = [c for c in iter_chunks_in_time_order(self._archived_study(study_id))
+                  if c.chunk_id in study.results]
+        return document_from_chunks(study.request, study.variants, chunks, study_id=study.id,
+                                    status=study.status, modes=study.modes)
 
     def events(self, study_id: str, after: int = 0,
                timeout: float = 15.0) -> builtins.list[StudyEvent]:
@@ -454,7 +466,11 @@ class Coordinator:
         return variant_arrays(study, index, self._archived_arrays(study_id))
 
     def _archived_arrays(self, study_id: str) -> dict[str, dict[str, np.ndarray]]:
-        """Chunk id -> arrays of a finished study, read from its archive (a few kept cached)."""
+        """Chunk id -> arrays of a finished study, read from its archive."""
+        return {cid: chunk.arrays for cid, chunk in self._archived_study(study_id).chunks.items()}
+
+    def _archived_study(self, study_id: str) -> ArchivedStudy:
+        """A finished study's archive, read back (the last ARCHIVE_CACHE read are kept)."""
         with self._cache_lock:
             hit = self._archive_cache.get(study_id)
             if hit is not None:
@@ -467,12 +483,11 @@ class Coordinator:
             raise ArchiveUnavailable(
                 f"the finished archive of study {study_id} cannot be read ({exc}); restore "
                 f"{path} from a copy") from exc
-        arrays = {chunk_id: chunk.arrays for chunk_id, chunk in archived.chunks.items()}
         with self._cache_lock:
-            self._archive_cache[study_id] = arrays
+            self._archive_cache[study_id] = archived
             while len(self._archive_cache) > ARCHIVE_CACHE:
                 self._archive_cache.popitem(last=False)
-        return arrays
+        return archived
 
     def chunk_log(self, study_id: str) -> builtins.list[ChunkResult]:
         """Accepted results of a study in arrival order (for tests and replay checks)."""

@@ -58,6 +58,8 @@ class Study:
     # id of the last chunk/progress event whose archive records are on disk; later chunk events
     # are not served yet, so an id a client saw is never given to another event after a crash
     archived_id: int = 0
+    # absorber modes of its variants, by content hash: computed by the first results document
+    modes: dict[str, dict[str, Any] | None] = field(default_factory=dict)
 
     @property
     def final(self) -> bool:
@@ -212,19 +214,15 @@ def variant_arrays(study: Study, index: int,
     return out
 
 
-def results_inputs(study: Study, chunk_arrays: ChunkArrays | None = None) -> dict[str, Any]:
-    """What `results_document` needs, gathered quickly (under the coordinator's lock).
-
-    `chunk_arrays` (chunk id -> arrays) replaces the study's own results once it was released.
-    """
-    source = study.results if chunk_arrays is None else chunk_arrays
+def results_inputs(study: Study) -> dict[str, Any]:
+    """What `results_document` needs from a study whose arrays are in memory (not released),
+    gathered quickly (under the coordinator's lock)."""
     by_hash: dict[str, list[Mapping[str, np.ndarray]]] = {}
-    for chunk_id in study.results:
-        arrays = source.get(chunk_id)
+    for chunk_id, arrays in study.results.items():
         if arrays is not None:
             by_hash.setdefault(study.plan[chunk_id].variant_id, []).append(arrays)
     return {"request": study.request, "arrays": by_hash, "study_id": study.id,
-            "status": study.status, "variants": list(study.variants)}
+            "status": study.status, "variants": list(study.variants), "modes": study.modes}
 
 
 def results_document(inputs: dict[str, Any]) -> dict[str, Any]:
@@ -233,7 +231,7 @@ def results_document(inputs: dict[str, Any]) -> dict[str, Any]:
 
     return build_results_document(inputs["request"], inputs["arrays"],
                                   study_id=inputs["study_id"], status=inputs["status"],
-                                  variants=inputs["variants"])
+                                  variants=inputs["variants"], modes=inputs["modes"])
 
 
 def _restore_chunk_size(archived: Any, variants: list[Any],

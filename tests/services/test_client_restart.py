@@ -12,8 +12,9 @@ from typing import Any
 import httpx
 import pytest
 
+from schemas.status import FINAL_STATES
 from services.api.main import create_app
-from services.client import FINAL_STATES, Client, SseEvent
+from services.client import Client, SseEvent
 from services.coordinator.engine import Coordinator
 from services.settings import Settings
 from services.worker import Worker

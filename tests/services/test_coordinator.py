@@ -61,6 +61,35 @@ def test_results_document_equals_the_in_process_one(bus_settings, start_coordina
     assert coord.results(status.id) == expected
 
 
+def test_results_compute_the_absorber_modes_once_per_study(bus_settings, start_coordinator,
+                                                            thread_workers, monkeypatch) -> None:
+    import schemas.results
+
+    calls: list[float] = []
+    real = schemas.results.absorber_modes
+
+    def counted(absorber, max_hz):  # the real eigenproblem, counted
+        calls.append(max_hz)
+        return real(absorber, max_hz=max_hz)
+
+    monkeypatch.setattr(schemas.results, "absorber_modes", counted)
+    settings = bus_settings()
+    coord = start_coordinator(settings)
+    request = StudyRequest.model_validate({
+        "name": "modes", "track": {"sleepers_each_side": 30}, "absorber": {"length": 1.2},
+        "frequencies": {"start": 50, "stop": 3000, "count": 64},
+        "outputs": {"absorber_modes": True}})
+    status = coord.submit(request)
+    live = coord.results(status.id)  # partial, from memory
+    thread_workers(settings)
+    assert coord.wait(status.id, timeout=60).status == "done"
+    final = [coord.results(status.id) for _ in range(3)]  # from the finished archive
+    assert len(calls) == 1
+    assert live["variants"][0]["absorber_modes"] == final[0]["variants"][0]["absorber_modes"]
+    assert final[0]["variants"][0]["absorber_modes"]["frequency_hz"]
+    assert final[0] == final[1] == final[2]
+
+
 def test_identical_variants_are_computed_once(bus_settings, start_coordinator,
                                               thread_workers) -> None:
     settings = bus_settings()
