@@ -14,7 +14,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from services.coordinator.engine import (
+from services.coordinator.registry import (
     CoordinatorNotRunning,
     IdempotencyConflict,
     StudyLimitExceeded,

@@ -24,7 +24,8 @@ from schemas.study import StudyRequest
 from services.api.deps import CoordinatorDep, SettingsDep, StudyId
 from services.api.models import Page
 from services.api.problems import NOT_FOUND_RESPONSE, problem
-from services.coordinator.engine import Coordinator, IdempotencyConflict, StudyLimitExceeded
+from services.coordinator.engine import Coordinator
+from services.coordinator.registry import IdempotencyConflict, StudyLimitExceeded
 from services.results.plots import QUANTITIES, plot_quantity
 from services.results.series import QuantityUnavailable
 from services.results.tables import results_csv

@@ -17,26 +17,25 @@ computes the user's study first). A resumed study keeps the event ids it served 
 (see `study_from_archive`): a chunk's events are served only once its records are on disk, so an
 id a client saw is never given to another event after a crash. A resumed study whose every chunk
 was archived is ended as done at once.
+
+The API side (submit, get, results, events, ...) is registry.Registry, which this extends. This
+module stays over 400 lines on purpose: its handlers (work queries, results, liveliness, leases,
+restore) are one state machine over the registry's state under one lock, read best together.
 """
 
 from __future__ import annotations
 
-import builtins
 import logging
 import queue as queue_mod
 import threading
 import time
-import uuid
-from collections import OrderedDict
 from dataclasses import dataclass
-from datetime import datetime
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import zenoh
 
-from schemas.keys import InvalidKeyChunk, Keys
+from schemas.keys import InvalidKeyChunk
 from schemas.messages import (
     CancelNotice,
     ChunkResult,
@@ -47,31 +46,21 @@ from schemas.messages import (
     StudySummary,
     WorkRequest,
 )
-from schemas.status import StudyEvent, StudyStatus, WorkerInfo
-from schemas.variant import json_sha256
 from services.archive.reader import (
-    ArchivedStudy,
     ArchiveError,
-    archive_path,
-    iter_chunks_in_time_order,
-    read_archive,
     scan_archive_dir,
 )
-from services.archive.results import document_from_chunks
 from services.archive.writer import ArchiveWriter
 from services.bus.sessions import open_session, put
-from services.coordinator.planning import ChunkPlan, aligned_chunk_size, plan_chunks
+from services.coordinator.archive_jobs import ArchiveJobs
+from services.coordinator.planning import ChunkPlan
+from services.coordinator.registry import Registry, _Worker
 from services.coordinator.study import (
     Study,
     chunk_event_data,
-    hydrate_events,
     now_utc,
-    results_document,
-    results_inputs,
     study_from_archive,
-    variant_arrays,
 )
-from services.coordinator.work_queue import WorkQueue
 from services.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -79,43 +68,8 @@ log = logging.getLogger(__name__)
 HOLD_S = 2.0  # longest a work query is held while there is nothing to hand out
 MAX_CAPACITY = 16  # most chunks one worker may hold, whatever it asks
 MAX_DEAD_WORKERS = 64  # lost workers remembered for GET /v1/workers
-ARCHIVE_CACHE = 4  # finished studies whose arrays are kept after reading them from the archive
+
 MAX_LOST_IDS = 4096  # lost worker ids remembered to refuse their stale queries
-STAT_NAMES = ("tasks_sent", "results_accepted", "results_duplicate", "results_late",
-              "results_foreign", "results_malformed", "results_mismatched", "queries_malformed",
-              "chunk_failures", "requeued_lost", "requeued_expired")
-
-
-class StudyNotFound(KeyError):
-    """No study with this id (neither live nor archived)."""
-
-    def __str__(self) -> str:
-        return f"no study with id {self.args[0]!r}" if self.args else "study not found"
-
-
-class IdempotencyConflict(ValueError):
-    """The Idempotency-Key was used before with a different study document."""
-
-
-class StudyLimitExceeded(ValueError):
-    """The study asks for more work (variants x frequencies) than `max_work` allows."""
-
-
-class CoordinatorNotRunning(RuntimeError):
-    """The coordinator was not started, or has stopped."""
-
-
-class ArchiveUnavailable(CoordinatorNotRunning):
-    """The archive directory refuses new files, so no study can be accepted now (503)."""
-
-
-@dataclass
-class _Worker:
-    id: str
-    alive: bool
-    chunks_done: int
-    first_seen: datetime
-    last_seen: datetime
 
 
 @dataclass(eq=False)  # compared and hashed by identity
@@ -126,77 +80,19 @@ class _HeldQuery:
     since: float
 
 
-class _ArchiveThread:
-    """Runs archive writes in order on one thread, so the engine never waits on disk per chunk.
-
-    `barrier()` waits until everything submitted so far is written (before finishing an archive).
-    A write that fails (disk full, I/O error) is recorded in `errors` by study id, reported through
-    `on_error(study_id, message)` (which must not take the coordinator's lock), and that study's
-    later writes are skipped.
-    """
-
-    def __init__(self, on_error: Any) -> None:
-        self._jobs: queue_mod.Queue[tuple[str, Any, tuple[Any, ...]] | None] = queue_mod.Queue()
-        self.errors: dict[str, str] = {}
-        self._on_error = on_error
-        self._thread = threading.Thread(target=self._run, name="coordinator-archive",
-                                        daemon=True)
-        self._thread.start()
-
-    def submit(self, study_id: str, fn: Any, *args: Any) -> None:
-        self._jobs.put((study_id, fn, args))
-
-    def barrier(self) -> None:
-        self._jobs.join()
-
-    def close(self) -> None:
-        self._jobs.put(None)
-        self._thread.join(timeout=30.0)
-
-    def _run(self) -> None:
-        while True:
-            job = self._jobs.get()
-            try:
-                if job is None:
-                    return
-                study_id, fn, args = job
-                if study_id in self.errors:
-                    continue
-                try:
-                    fn(*args)
-                except (OSError, ValueError) as exc:
-                    message = f"archive write failed: {exc}"
-                    log.error("study %s: %s", study_id, message)
-                    self.errors[study_id] = message
-                    self._on_error(study_id, message)
-            finally:
-                self._jobs.task_done()
-
-
-class Coordinator:
-    """Registry, work queue, leases and event fan-out of every study (see docs/contracts.md)."""
+class Coordinator(Registry):
+    """The registry (see registry.Registry) plus the bus threads, leases and archive writes that
+    change its state (see docs/contracts.md)."""
 
     def __init__(self, settings: Settings) -> None:
-        self.settings = settings
-        self.keys = Keys(settings.namespace)
-        self._lock = threading.RLock()
-        self._changed = threading.Condition(self._lock)
-        self._queue = WorkQueue(settings.lease_seconds)
-        self._studies: dict[str, Study] = {}
-        self._idempotency: dict[str, str] = {}
-        self._workers: dict[str, _Worker] = {}
+        super().__init__(settings)
         self._lost: dict[str, None] = {}  # ids whose liveliness token went away (in order)
-        self._archive_cache: OrderedDict[str, ArchivedStudy] = OrderedDict()
-        self._cache_lock = threading.Lock()
         self._held: list[_HeldQuery] = []
-        self._inbox: queue_mod.Queue[tuple[str, Any] | None] = queue_mod.Queue()
         self._threads: list[threading.Thread] = []
-        self._archive_jobs: _ArchiveThread | None = None
+        self._archive_jobs: ArchiveJobs | None = None
         self._session: zenoh.Session | None = None
         self._handlers: list[Any] = []
-        self._running = False
         self._draining = False
-        self._stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -230,7 +126,7 @@ class Coordinator:
         results = session.declare_subscriber(self.keys.results())
         liveliness = session.liveliness().declare_subscriber(self.keys.workers, history=True)
         self._handlers = [queryable, results, liveliness]
-        self._archive_jobs = _ArchiveThread(
+        self._archive_jobs = ArchiveJobs(
             lambda study_id, message: self._inbox.put(("archive-error", (study_id, message))))
         self._running = True
         for name, handler in (("query", queryable), ("result", results), ("live", liveliness)):
@@ -294,205 +190,6 @@ class Coordinator:
                     study.archive.close()
                     study.archive = None
 
-    # ------------------------------------------------------------------ API (docs/contracts.md)
-
-    def submit(self, request: Any, idempotency_key: str | None = None) -> StudyStatus:
-        """Plan and queue a study; the same idempotency key and document return the same study."""
-        self._require_running()
-        fingerprint = json_sha256(request.model_dump(mode="json"))
-        with self._lock:
-            if idempotency_key is not None and idempotency_key in self._idempotency:
-                existing = self._studies[self._idempotency[idempotency_key]]
-                if existing.fingerprint != fingerprint:
-                    raise IdempotencyConflict(
-                        "this Idempotency-Key was used for a different study document; use a "
-                        "new key for a new study")
-                return existing.snapshot()
-        variants = list(request.resolve())
-        work = request.work
-        # callers validate with context={"max_work": settings.max_work} (the API does); this
-        # guards those that did not, with the same one cap
-        if work > self.settings.max_work:
-            raise StudyLimitExceeded(
-                f"the study asks for {work} solved frequencies over {len(variants)} variants, "
-                f"more than max_work = {self.settings.max_work}; split it or coarsen the "
-                "frequency grid")
-        study_id = uuid.uuid4().hex
-        chunk_size = aligned_chunk_size(self.settings.chunk_size)
-        plan = plan_chunks([v.content_hash for v in variants], [v.frequency_hz for v in variants],
-                           chunk_size)
-        study = Study(id=study_id, request=request, variants=variants,
-                      plan={c.chunk_id: c for c in plan}, name=getattr(request, "name", None),
-                      tags=list(getattr(request, "tags", None) or []),
-                      idempotency_key=idempotency_key, fingerprint=fingerprint)
-        meta = {"name": study.name, "tags": study.tags, "created": study.created.isoformat(),
-                "idempotency_key": idempotency_key, "fingerprint": fingerprint,
-                "chunk_size": chunk_size}
-        try:
-            writer = ArchiveWriter.create(
-                self.settings.archive, study_id, request, variants, [c.chunk_id for c in plan],
-                meta=meta)
-        except OSError as exc:
-            raise ArchiveUnavailable(
-                f"cannot create the study's archive in {self.settings.archive}: "
-                f"{exc.strerror or exc}; make the directory writable (RAILSWEEP_ARCHIVE)"
-            ) from exc
-        with self._lock:
-            if idempotency_key is not None and idempotency_key in self._idempotency:
-                writer.close()
-                archive_path(self.settings.archive, study_id).unlink(missing_ok=True)
-                return self.submit(request, idempotency_key)
-            study.archive = writer
-            self._studies[study_id] = study
-            if idempotency_key is not None:
-                self._idempotency[idempotency_key] = study_id
-            study.set_status("queued")
-            self._queue.add(study_id, study.plan)
-            self._changed.notify_all()
-            snapshot = study.snapshot()
-        self._inbox.put(("wake", None))
-        log.info("study %s (%s) queued: %d variants, %d solved frequencies, %d chunks", study_id,
-                 study.name, len(variants), work, len(plan))
-        return snapshot
-
-    def get(self, study_id: str) -> StudyStatus:
-        with self._lock:
-            return self._study(study_id).snapshot()
-
-    def list(self, status: str | None = None, tag: str | None = None, offset: int = 0,
-             limit: int = 50) -> tuple[list[StudyStatus], int]:
-        """Studies in submission order, filtered by status and tag; (page, total matching)."""
-        with self._lock:
-            matching = [s for s in self._studies.values()
-                        if (status is None or s.status == status)
-                        and (tag is None or tag in s.tags)]
-            page = matching[max(offset, 0):max(offset, 0) + max(limit, 0)]
-            return [s.snapshot() for s in page], len(matching)
-
-    def cancel(self, study_id: str) -> StudyStatus:
-        """Cancel a queued or running study (a final one is returned unchanged)."""
-        with self._lock:
-            study = self._study(study_id)
-            if not study.final:
-                self._end_study(study, "cancelled", None)
-            return study.snapshot()
-
-    def results(self, study_id: str) -> dict[str, Any]:
-        """The results document (partial while the study runs)."""
-        with self._lock:
-            study = self._study(study_id)
-            if not study.released:
-                inputs = results_inputs(study)
-        if not study.released:
-            return results_document(inputs)
-        # final: its arrays are read back from the finished archive
-        chunks = [c for c in iter_chunks_in_time_order(self._archived_study(study_id))
-                  if c.chunk_id in study.results]
-        return document_from_chunks(study.request, study.variants, chunks, study_id=study.id,
-                                    status=study.status, modes=study.modes)
-
-    def events(self, study_id: str, after: int = 0,
-               timeout: float = 15.0) -> builtins.list[StudyEvent]:
-        """Events with id > `after`; blocks until one exists, the study is final, or `timeout`."""
-        deadline = time.monotonic() + max(timeout, 0.0)
-        with self._lock:
-            study = self._study(study_id)
-            # chunk events are served once archived, so their ids survive a crash and restart
-            while study.served_events() <= after and not study.final and self._running:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    break
-                self._changed.wait(remaining)
-            events = list(study.events[max(after, 0):study.served_events()])
-            released = study.released
-        if released and any(e.kind == "chunk" for e in events):
-            events = hydrate_events(study, events, self._archived_arrays(study_id))
-        return events
-
-    def workers(self) -> builtins.list[WorkerInfo]:
-        """Known workers: alive ones first, with the chunks they hold."""
-        with self._lock:
-            holders = self._queue.holders()
-            out = [WorkerInfo(id=w.id, alive=w.alive,
-                              chunks_held=[f"{s}/{c}" for s, c in holders.get(w.id, [])],
-                              chunks_done=w.chunks_done, first_seen=w.first_seen,
-                              last_seen=w.last_seen)
-                   for w in self._workers.values()]
-        out.sort(key=lambda w: (not w.alive, w.id))
-        return out
-
-    def archive_path(self, study_id: str) -> Path:
-        with self._lock:
-            self._study(study_id)
-        return archive_path(self.settings.archive, study_id)
-
-    # ------------------------------------------------------------------ helpers for callers
-
-    def wait(self, study_id: str, timeout: float = 60.0) -> StudyStatus:
-        """Block until the study is final or `timeout` s pass; its status."""
-        deadline = time.monotonic() + timeout
-        with self._lock:
-            study = self._study(study_id)
-            while not study.final and time.monotonic() < deadline and self._running:
-                self._changed.wait(max(deadline - time.monotonic(), 0.0))
-            return study.snapshot()
-
-    def wait_for(self, predicate: Any, timeout: float = 30.0) -> bool:
-        """Block until `predicate(coordinator)` is true (re-checked on every change) or timeout."""
-        deadline = time.monotonic() + timeout
-        with self._lock:
-            while not predicate(self):
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    return False
-                self._changed.wait(remaining)
-            return True
-
-    def stats(self) -> dict[str, int]:
-        """Counters of what the coordinator did and dropped (see STAT_NAMES), plus the gauges
-        queries_held, chunks_pending and chunks_leased."""
-        with self._lock:
-            return {**self._stats, "queries_held": len(self._held),
-                    "chunks_pending": self._queue.pending, "chunks_leased": self._queue.leased}
-
-    def variant_arrays(self, study_id: str, index: int) -> dict[str, np.ndarray] | None:
-        """Variant `index`'s output arrays over the chunks accepted so far (frequency order)."""
-        with self._lock:
-            study = self._study(study_id)
-            if not 0 <= index < len(study.variants):
-                raise IndexError(f"study {study_id} has no variant {index}")
-            if not study.released:
-                return variant_arrays(study, index)
-        return variant_arrays(study, index, self._archived_arrays(study_id))
-
-    def _archived_arrays(self, study_id: str) -> dict[str, dict[str, np.ndarray]]:
-        """Chunk id -> arrays of a finished study, read from its archive."""
-        return {cid: chunk.arrays for cid, chunk in self._archived_study(study_id).chunks.items()}
-
-    def _archived_study(self, study_id: str) -> ArchivedStudy:
-        """A finished study's archive, read back (the last ARCHIVE_CACHE read are kept)."""
-        with self._cache_lock:
-            hit = self._archive_cache.get(study_id)
-            if hit is not None:
-                self._archive_cache.move_to_end(study_id)
-                return hit
-        path = archive_path(self.settings.archive, study_id)
-        try:
-            archived = read_archive(path)
-        except (ArchiveError, OSError) as exc:
-            raise ArchiveUnavailable(
-                f"the finished archive of study {study_id} cannot be read ({exc}); restore "
-                f"{path} from a copy") from exc
-        with self._cache_lock:
-            self._archive_cache[study_id] = archived
-            while len(self._archive_cache) > ARCHIVE_CACHE:
-                self._archive_cache.popitem(last=False)
-        return archived
-
-    def chunk_log(self, study_id: str) -> builtins.list[ChunkResult]:
-        """Accepted results of a study in arrival order (for tests and replay checks)."""
-        with self._lock:
-            return list(self._study(study_id).accepted)
 
     # ------------------------------------------------------------------ receive loops
 
@@ -552,8 +249,7 @@ class Coordinator:
             self.keys.worker(request.worker_id)
         except (MalformedMessage, InvalidKeyChunk) as exc:
             log.warning("dropped malformed work query: %s", exc)
-            self._stats["queries_malformed"] += 1
-            self._changed.notify_all()
+            self._count("queries_malformed")
             query.drop()
             return
         if request.worker_id in self._lost:
@@ -609,7 +305,7 @@ class Coordinator:
                          frequency_hz=study.frequencies(chunk))
         with held.query as query:
             query.reply(self.keys.work, task.to_bytes())
-        self._stats["tasks_sent"] += 1
+        self._count("tasks_sent")
         if study.status == "queued":
             study.started = time.monotonic()
             study.done_at_start = study.chunks_done
@@ -668,7 +364,7 @@ class Coordinator:
 
     def _accept(self, study: Study, chunk: ChunkPlan, result: ChunkResult) -> None:
         self._queue.complete(study.id, chunk.chunk_id)
-        self._stats["results_accepted"] += 1
+        self._count("results_accepted")
         study.results[chunk.chunk_id] = dict(result.arrays)
         study.accepted.append(result)
         worker = self._workers.get(result.worker_id)
@@ -701,7 +397,7 @@ class Coordinator:
             log.info("ignored stale failure of %s/%s attempt %d", study.id, chunk.chunk_id,
                      result.attempt)
             return
-        self._stats["chunk_failures"] += 1
+        self._count("chunk_failures")
         failures = study.failures.get(chunk.chunk_id, 0) + 1
         study.failures[chunk.chunk_id] = failures
         log.warning("chunk %s/%s failed on %s (attempt %d, %d of %d allowed): %s", study.id,
@@ -765,7 +461,7 @@ class Coordinator:
                 self._held.remove(held)
                 held.query.drop()
             lost = self._queue.requeue_worker(worker_id)
-            self._stats["requeued_lost"] += len(lost)
+            self._count("requeued_lost", len(lost))
             log.warning("worker %s lost; %d chunks requeued: %s", worker_id, len(lost),
                         [f"{lease.study_id}/{lease.chunk_id}" for lease in lost])
             self._forget_dead_workers()
@@ -778,7 +474,7 @@ class Coordinator:
 
     def _expire_leases(self) -> None:
         for lease in self._queue.expire():
-            self._stats["requeued_expired"] += 1
+            self._count("requeued_expired")
             log.warning("lease of %s/%s held by %s expired; requeued", lease.study_id,
                         lease.chunk_id, lease.worker_id)
 
@@ -845,20 +541,6 @@ class Coordinator:
         study = self._studies.get(study_id)
         if study is not None and not study.final:
             self._end_study(study, "failed", message)
-
-    def _count(self, name: str) -> None:
-        self._stats[name] += 1
-        self._changed.notify_all()
-
-    def _study(self, study_id: str) -> Study:
-        study = self._studies.get(study_id)
-        if study is None:
-            raise StudyNotFound(study_id)
-        return study
-
-    def _require_running(self) -> None:
-        if not self._running:
-            raise CoordinatorNotRunning("the coordinator is not running: call start() first")
 
 
 def _check_arrays(result: ChunkResult, frequency_hz: np.ndarray) -> str | None:

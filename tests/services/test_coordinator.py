@@ -14,9 +14,9 @@ from schemas.results import build_results_document
 from schemas.study import StudyRequest
 from services.archive.reader import read_archive
 from services.bus.sessions import open_session, put
-from services.coordinator.engine import (
+from services.coordinator.engine import Coordinator
+from services.coordinator.registry import (
     ArchiveUnavailable,
-    Coordinator,
     CoordinatorNotRunning,
     IdempotencyConflict,
     StudyLimitExceeded,

@@ -1,0 +1,324 @@
+"""The coordinator's API side: submit, get, list, cancel, results, events, workers, waits, stats.
+
+`Registry` holds the state every study lives in and answers the API's calls under the shared lock;
+`engine.Coordinator` extends it with the bus threads that change that state. Domain errors here
+are mapped to HTTP problems in services.api.problems.
+"""
+
+from __future__ import annotations
+
+import builtins
+import logging
+import queue as queue_mod
+import threading
+import time
+import uuid
+from collections import OrderedDict
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from schemas.keys import Keys
+from schemas.messages import (
+    ChunkResult,
+)
+from schemas.status import StudyEvent, StudyStatus, WorkerInfo
+from schemas.variant import json_sha256
+from services.archive.reader import (
+    ArchivedStudy,
+    ArchiveError,
+    archive_path,
+    iter_chunks_in_time_order,
+    read_archive,
+)
+from services.archive.results import document_from_chunks
+from services.archive.writer import ArchiveWriter
+from services.coordinator.planning import aligned_chunk_size, plan_chunks
+from services.coordinator.study import (
+    Study,
+    hydrate_events,
+    results_document,
+    results_inputs,
+    variant_arrays,
+)
+from services.coordinator.work_queue import WorkQueue
+from services.settings import Settings
+
+log = logging.getLogger(__name__)
+
+STAT_NAMES = ("tasks_sent", "results_accepted", "results_duplicate", "results_late",
+              "results_foreign", "results_malformed", "results_mismatched", "queries_malformed",
+              "chunk_failures", "requeued_lost", "requeued_expired")
+
+
+ARCHIVE_CACHE = 4  # finished studies whose arrays are kept after reading them from the archive
+
+
+class StudyNotFound(KeyError):
+    """No study with this id (neither live nor archived)."""
+
+    def __str__(self) -> str:
+        return f"no study with id {self.args[0]!r}" if self.args else "study not found"
+
+
+class IdempotencyConflict(ValueError):
+    """The Idempotency-Key was used before with a different study document."""
+
+
+class StudyLimitExceeded(ValueError):
+    """The study asks for more work (variants x frequencies) than `max_work` allows."""
+
+
+class CoordinatorNotRunning(RuntimeError):
+    """The coordinator was not started, or has stopped."""
+
+
+class ArchiveUnavailable(CoordinatorNotRunning):
+    """The archive directory refuses new files, so no study can be accepted now (503)."""
+
+
+@dataclass
+class _Worker:
+    id: str
+    alive: bool
+    chunks_done: int
+    first_seen: datetime
+    last_seen: datetime
+
+
+class Registry:
+    """Studies, idempotency keys, known workers and the work queue, changed under one lock."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self.keys = Keys(settings.namespace)
+        self._lock = threading.RLock()
+        self._changed = threading.Condition(self._lock)
+        self._queue = WorkQueue(settings.lease_seconds)
+        self._studies: dict[str, Study] = {}
+        self._idempotency: dict[str, str] = {}
+        self._workers: dict[str, _Worker] = {}
+        self._archive_cache: OrderedDict[str, ArchivedStudy] = OrderedDict()
+        self._cache_lock = threading.Lock()
+        self._held: list[Any] = []  # the engine's held work queries (counted in stats)
+        self._inbox: queue_mod.Queue[tuple[str, Any] | None] = queue_mod.Queue()
+        self._running = False
+        self._stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
+
+    def submit(self, request: Any, idempotency_key: str | None = None) -> StudyStatus:
+        """Plan and queue a study; the same idempotency key and document return the same study."""
+        self._require_running()
+        fingerprint = json_sha256(request.model_dump(mode="json"))
+        with self._lock:
+            if idempotency_key is not None and idempotency_key in self._idempotency:
+                existing = self._studies[self._idempotency[idempotency_key]]
+                if existing.fingerprint != fingerprint:
+                    raise IdempotencyConflict(
+                        "this Idempotency-Key was used for a different study document; use a "
+                        "new key for a new study")
+                return existing.snapshot()
+        variants = list(request.resolve())
+        work = request.work
+        # callers validate with context={"max_work": settings.max_work} (the API does); this
+        # guards those that did not, with the same one cap
+        if work > self.settings.max_work:
+            raise StudyLimitExceeded(
+                f"the study asks for {work} solved frequencies over {len(variants)} variants, "
+                f"more than max_work = {self.settings.max_work}; split it or coarsen the "
+                "frequency grid")
+        study_id = uuid.uuid4().hex
+        chunk_size = aligned_chunk_size(self.settings.chunk_size)
+        plan = plan_chunks([v.content_hash for v in variants], [v.frequency_hz for v in variants],
+                           chunk_size)
+        study = Study(id=study_id, request=request, variants=variants,
+                      plan={c.chunk_id: c for c in plan}, name=getattr(request, "name", None),
+                      tags=list(getattr(request, "tags", None) or []),
+                      idempotency_key=idempotency_key, fingerprint=fingerprint)
+        meta = {"name": study.name, "tags": study.tags, "created": study.created.isoformat(),
+                "idempotency_key": idempotency_key, "fingerprint": fingerprint,
+                "chunk_size": chunk_size}
+        try:
+            writer = ArchiveWriter.create(
+                self.settings.archive, study_id, request, variants, [c.chunk_id for c in plan],
+                meta=meta)
+        except OSError as exc:
+            raise ArchiveUnavailable(
+                f"cannot create the study's archive in {self.settings.archive}: "
+                f"{exc.strerror or exc}; make the directory writable (RAILSWEEP_ARCHIVE)"
+            ) from exc
+        with self._lock:
+            if idempotency_key is not None and idempotency_key in self._idempotency:
+                writer.close()
+                archive_path(self.settings.archive, study_id).unlink(missing_ok=True)
+                return self.submit(request, idempotency_key)
+            study.archive = writer
+            self._studies[study_id] = study
+            if idempotency_key is not None:
+                self._idempotency[idempotency_key] = study_id
+            study.set_status("queued")
+            self._queue.add(study_id, study.plan)
+            self._changed.notify_all()
+            snapshot = study.snapshot()
+        self._inbox.put(("wake", None))
+        log.info("study %s (%s) queued: %d variants, %d solved frequencies, %d chunks", study_id,
+                 study.name, len(variants), work, len(plan))
+        return snapshot
+
+    def get(self, study_id: str) -> StudyStatus:
+        with self._lock:
+            return self._study(study_id).snapshot()
+
+    def list(self, status: str | None = None, tag: str | None = None, offset: int = 0,
+             limit: int = 50) -> tuple[list[StudyStatus], int]:
+        """Studies in submission order, filtered by status and tag; (page, total matching)."""
+        with self._lock:
+            matching = [s for s in self._studies.values()
+                        if (status is None or s.status == status)
+                        and (tag is None or tag in s.tags)]
+            page = matching[max(offset, 0):max(offset, 0) + max(limit, 0)]
+            return [s.snapshot() for s in page], len(matching)
+
+    def cancel(self, study_id: str) -> StudyStatus:
+        """Cancel a queued or running study (a final one is returned unchanged)."""
+        with self._lock:
+            study = self._study(study_id)
+            if not study.final:
+                self._end_study(study, "cancelled", None)
+            return study.snapshot()
+
+    def results(self, study_id: str) -> dict[str, Any]:
+        """The results document (partial while the study runs)."""
+        with self._lock:
+            study = self._study(study_id)
+            if not study.released:
+                inputs = results_inputs(study)
+        if not study.released:
+            return results_document(inputs)
+        # final: its arrays are read back from the finished archive
+        chunks = [c for c in iter_chunks_in_time_order(self._archived_study(study_id))
+                  if c.chunk_id in study.results]
+        return document_from_chunks(study.request, study.variants, chunks, study_id=study.id,
+                                    status=study.status, modes=study.modes)
+
+    def events(self, study_id: str, after: int = 0,
+               timeout: float = 15.0) -> builtins.list[StudyEvent]:
+        """Events with id > `after`; blocks until one exists, the study is final, or `timeout`."""
+        deadline = time.monotonic() + max(timeout, 0.0)
+        with self._lock:
+            study = self._study(study_id)
+            # chunk events are served once archived, so their ids survive a crash and restart
+            while study.served_events() <= after and not study.final and self._running:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                self._changed.wait(remaining)
+            events = list(study.events[max(after, 0):study.served_events()])
+            released = study.released
+        if released and any(e.kind == "chunk" for e in events):
+            events = hydrate_events(study, events, self._archived_arrays(study_id))
+        return events
+
+    def workers(self) -> builtins.list[WorkerInfo]:
+        """Known workers: alive ones first, with the chunks they hold."""
+        with self._lock:
+            holders = self._queue.holders()
+            out = [WorkerInfo(id=w.id, alive=w.alive,
+                              chunks_held=[f"{s}/{c}" for s, c in holders.get(w.id, [])],
+                              chunks_done=w.chunks_done, first_seen=w.first_seen,
+                              last_seen=w.last_seen)
+                   for w in self._workers.values()]
+        out.sort(key=lambda w: (not w.alive, w.id))
+        return out
+
+    def archive_path(self, study_id: str) -> Path:
+        with self._lock:
+            self._study(study_id)
+        return archive_path(self.settings.archive, study_id)
+
+    def wait(self, study_id: str, timeout: float = 60.0) -> StudyStatus:
+        """Block until the study is final or `timeout` s pass; its status."""
+        deadline = time.monotonic() + timeout
+        with self._lock:
+            study = self._study(study_id)
+            while not study.final and time.monotonic() < deadline and self._running:
+                self._changed.wait(max(deadline - time.monotonic(), 0.0))
+            return study.snapshot()
+
+    def wait_for(self, predicate: Any, timeout: float = 30.0) -> bool:
+        """Block until `predicate(coordinator)` is true (re-checked on every change) or timeout."""
+        deadline = time.monotonic() + timeout
+        with self._lock:
+            while not predicate(self):
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._changed.wait(remaining)
+            return True
+
+    def stats(self) -> dict[str, int]:
+        """Counters of what the coordinator did and dropped (see STAT_NAMES), plus the gauges
+        queries_held, chunks_pending and chunks_leased."""
+        with self._lock:
+            return {**self._stats, "queries_held": len(self._held),
+                    "chunks_pending": self._queue.pending, "chunks_leased": self._queue.leased}
+
+    def variant_arrays(self, study_id: str, index: int) -> dict[str, np.ndarray] | None:
+        """Variant `index`'s output arrays over the chunks accepted so far (frequency order)."""
+        with self._lock:
+            study = self._study(study_id)
+            if not 0 <= index < len(study.variants):
+                raise IndexError(f"study {study_id} has no variant {index}")
+            if not study.released:
+                return variant_arrays(study, index)
+        return variant_arrays(study, index, self._archived_arrays(study_id))
+
+    def _archived_arrays(self, study_id: str) -> dict[str, dict[str, np.ndarray]]:
+        """Chunk id -> arrays of a finished study, read from its archive."""
+        return {cid: chunk.arrays for cid, chunk in self._archived_study(study_id).chunks.items()}
+
+    def _archived_study(self, study_id: str) -> ArchivedStudy:
+        """A finished study's archive, read back (the last ARCHIVE_CACHE read are kept)."""
+        with self._cache_lock:
+            hit = self._archive_cache.get(study_id)
+            if hit is not None:
+                self._archive_cache.move_to_end(study_id)
+                return hit
+        path = archive_path(self.settings.archive, study_id)
+        try:
+            archived = read_archive(path)
+        except (ArchiveError, OSError) as exc:
+            raise ArchiveUnavailable(
+                f"the finished archive of study {study_id} cannot be read ({exc}); restore "
+                f"{path} from a copy") from exc
+        with self._cache_lock:
+            self._archive_cache[study_id] = archived
+            while len(self._archive_cache) > ARCHIVE_CACHE:
+                self._archive_cache.popitem(last=False)
+        return archived
+
+    def chunk_log(self, study_id: str) -> builtins.list[ChunkResult]:
+        """Accepted results of a study in arrival order (for tests and replay checks)."""
+        with self._lock:
+            return list(self._study(study_id).accepted)
+
+    def _count(self, name: str, n: int = 1) -> None:
+        """Add `n` to the counter `name` (one of STAT_NAMES), wake the waiters; under the lock."""
+        self._stats[name] += n
+        self._changed.notify_all()
+
+    def _study(self, study_id: str) -> Study:
+        study = self._studies.get(study_id)
+        if study is None:
+            raise StudyNotFound(study_id)
+        return study
+
+    def _require_running(self) -> None:
+        if not self._running:
+            raise CoordinatorNotRunning("the coordinator is not running: call start() first")
+
+
+    def _end_study(self, study: Study, status: str, error: str | None) -> None:
+        raise NotImplementedError  # the engine ends studies (cancel notice, archive summary)
