@@ -1,9 +1,8 @@
-"""`railsweep paper`: the paper's Figs. 3, 4, 6-10 and Tables 1-2 recomputed, with a report.
+"""The paper's findings (physics.md section 5) checked against the numbers `railsweep paper`
+computed, each a Finding with the criterion it was held to.
 
-Every figure's data comes from studies run through the same embedded path as `railsweep run`
-(coordinator, zenoh router, local workers, archive), Table 1 from the absorber modes in the
-results document of Fig. 3 (`core.modes.absorber_modes`, rail fixed). The
-report checks each finding of physics.md section 5 against the numbers computed here.
+CRITERIA is the one source of those criteria's values: the checks and the criterion texts in
+report.md both read it (changing a value is a physics decision; it shows in the report digest).
 """
 
 from __future__ import annotations
@@ -25,17 +24,27 @@ from services.results.series import VariantSeries
 log = logging.getLogger(__name__)
 
 
+@dataclass(frozen=True)
+class Criteria:
+    """The tolerances each finding is held to (Hz, dB, dB/m, fractions)."""
 
-# --------------------------------------------------------------------------- the studies
+    resonance_tolerance: float = 0.25  # relative distance of each receptance peak to the paper's
+    pinned_pinned_drop_db: float = 3.0  # receptance drop at the bare pinned-pinned peak
+    dr_peak_db_per_m: tuple[float, float] = (12, 30)  # DR5 maximum over 200-450 Hz ...
+    dr_peak_hz: tuple[float, float] = (200, 400)  # ... and where it lies
+    dr_rise_factor: float = 2.0  # mean DR5 over 600-1100 Hz, with / without absorber
+    rail_energy_drop_db: float = 3.0  # mean rail energy over 600-1100 Hz, without / with
+    upper_above_fraction: float = 0.8  # upper bar above the rail at f <= 250 Hz
+    upper_below_fraction: float = 0.95  # upper bar below the rail at f >= 450 Hz
+    upper_crossing_hz: tuple[float, float] = (200, 600)  # last upper/rail crossing
+    bottom_above_db: float = 6.0  # bottom bar over the rail at 697 Hz
+    spread_rail_db: float = 3.0  # rail-energy spread between variants, one-third-octave bands
+    spread_dr_fraction: float = 0.3  # band DR5 spread between variants, of its mean
+    bending_peak_tolerance: float = 0.05  # bar-energy peaks near 1580 and 1859 Hz
+    table1_tolerance_percent: float = 5.0  # each Table 1 value to its nearest computed mode
 
 
-
-
-# --------------------------------------------------------------------------- figures and CSV
-
-
-
-
+CRITERIA = Criteria()
 
 
 # --------------------------------------------------------------------------- findings
@@ -91,11 +100,13 @@ def receptance_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSer
     mag = np.abs(bare_mid.point_receptance)
     found = {hz: _peak_in(f, mag, lo, hi)
              for hz, lo, hi in ((80, 50, 150), (500, 300, 800), (1100, 900, 1300))}
-    ok = all(v is not None and abs(v - hz) / hz <= 0.25 for hz, v in found.items())
+    c = CRITERIA
+    ok = all(v is not None and abs(v - hz) / hz <= c.resonance_tolerance for hz, v in found.items())
     out = [Finding("Receptance resonances near 80 Hz (track on ballast), 500 Hz (rail on pads), "
                    "1100 Hz (pinned-pinned) [bare track, mid-span force]",
                    ", ".join(f"{_fmt_hz(v)} (paper {hz} Hz)" for hz, v in found.items()), ok,
-                   "a local maximum of |receptance| within 25 % of each")]
+                   f"a local maximum of |receptance| within {100 * c.resonance_tolerance:g} % "
+                   "of each")]
     pp_peak = found[1100]
     sl_mag = np.abs(bare_sl.point_receptance)
     pp_dip = _dip_in(bare_sl.frequency_hz, sl_mag, 900, 1300)
@@ -114,14 +125,17 @@ def receptance_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSer
             f"at {pp_peak:.0f} Hz the receptance with absorber is {drop:.1f} dB below the bare "
             f"track's (bare peak {height:.1f} dB above its 800-1300 Hz median); with absorber "
             f"{'a local peak remains at ' + _fmt_hz(abs_peak) if abs_peak else 'no local peak'}"
-            " within +-10 %", drop >= 3.0,
-            "receptance with absorber at least 3 dB below the bare track's at its peak"))
+            " within +-10 %", drop >= c.pinned_pinned_drop_db,
+            f"receptance with absorber at least {c.pinned_pinned_drop_db:g} dB below the bare "
+            "track's at its peak"))
     return out
 
 
 def decay_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
                    ) -> list[Finding]:
     """DR peak near 20 dB/m around 300 Hz; DR rises and rail energy falls over 600-1100 Hz."""
+    c = CRITERIA
+    (p_lo, p_hi), (hz_lo, hz_hi) = c.dr_peak_db_per_m, c.dr_peak_hz
     out = []
     for name, (bare, treated) in (("mid-span", fig3), ("above a sleeper", fig4)):
         f = bare.frequency_hz
@@ -131,34 +145,37 @@ def decay_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
             dr = _dr5(v)
             i = int(np.argmax(np.where(sel, dr, -np.inf)))
             peaks.append((float(dr[i]), float(f[i])))
-        ok = all(12 <= p <= 30 and 200 <= hz <= 400 for p, hz in peaks)
+        ok = all(p_lo <= p <= p_hi and hz_lo <= hz <= hz_hi for p, hz in peaks)
         out.append(Finding(
             f"Decay rate peaks near 20 dB/m around 300 Hz, with and without absorber "
             f"[{name}, DR\u2085]",
             f"without: {peaks[0][0]:.1f} dB/m at {peaks[0][1]:.0f} Hz; with: {peaks[1][0]:.1f} "
             f"dB/m at {peaks[1][1]:.0f} Hz", ok,
-            "both maxima over 200-450 Hz within 12-30 dB/m at 200-400 Hz"))
+            f"both maxima over 200-450 Hz within {p_lo:g}-{p_hi:g} dB/m at {hz_lo:g}-{hz_hi:g} Hz"))
         sel = _band(f, 600, 1100)
         dr_bare = float(np.mean(_dr5(bare)[sel]))
         dr_abs = float(np.mean(_dr5(treated)[sel]))
         out.append(Finding(
             f"With the absorber the decay rate rises markedly over 600-1100 Hz [{name}]",
             f"mean DR\u2085 over 600-1100 Hz: {dr_bare:.2f} dB/m without, {dr_abs:.2f} dB/m "
-            f"with ({dr_abs / dr_bare:.1f}x)", dr_abs >= 2 * dr_bare,
-            "mean DR\u2085 at least doubled"))
+            f"with ({dr_abs / dr_bare:.1f}x)", dr_abs >= c.dr_rise_factor * dr_bare,
+            "mean DR\u2085 at least " + ("doubled" if c.dr_rise_factor == 2
+                                        else f"{c.dr_rise_factor:g} times as high")))
         e_bare = float(np.mean(bare.energy["rail"][sel]))
         e_abs = float(np.mean(treated.energy["rail"][sel]))
         drop = 10 * math.log10(e_bare / e_abs)
         out.append(Finding(
             f"... and the rail energy falls there [{name}]",
             f"mean rail energy over 600-1100 Hz {drop:.1f} dB lower with the absorber",
-            drop >= 3.0, "at least 3 dB lower"))
+            drop >= c.rail_energy_drop_db, f"at least {c.rail_energy_drop_db:g} dB lower"))
     return out
 
 
 def bar_energy_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
                         ) -> list[Finding]:
     """Upper bar above the rail up to ~300 Hz and below it above; bottom bar far above ~700 Hz."""
+    c = CRITERIA
+    x_lo, x_hi = c.upper_crossing_hz
     out = []
     for name, (_, v) in (("mid-span", fig3), ("above a sleeper", fig4)):
         f = v.frequency_hz
@@ -172,16 +189,18 @@ def bar_energy_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSer
                 break
         frac_above_low = float(np.mean(above[f <= 250]))
         frac_below_high = float(np.mean(~above[f >= 450]))
-        ok = (below_from is not None and 200 <= below_from <= 600 and frac_above_low > 0.8
-              and frac_below_high > 0.95)
+        ok = (below_from is not None and x_lo <= below_from <= x_hi
+              and frac_above_low > c.upper_above_fraction
+              and frac_below_high > c.upper_below_fraction)
         out.append(Finding(
             f"Upper-bar energy above the rail's up to about 300 Hz, below it at higher "
             f"frequencies [{name}]",
             f"upper bar above the rail at {100 * frac_above_low:.0f} % of frequencies <= 250 Hz; "
             f"below it from {_fmt_hz(below_from)} on ({100 * frac_below_high:.0f} % of "
             f"frequencies >= 450 Hz)", ok,
-            "upper above rail at > 80 % of f <= 250 Hz, below at > 95 % of f >= 450 Hz, "
-            "last crossing in 200-600 Hz"))
+            f"upper above rail at > {100 * c.upper_above_fraction:g} % of f <= 250 Hz, below at "
+            f"> {100 * c.upper_below_fraction:g} % of f >= 450 Hz, last crossing in "
+            f"{x_lo:g}-{x_hi:g} Hz"))
         i = nearest_index(f, 697.0)
         d = float(energy_level_db(v.energy["bottom_bar"])[i] - energy_level_db(v.energy["rail"])[i])
         sel = _band(f, 600, 800)
@@ -191,7 +210,8 @@ def bar_energy_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSer
             f"Bottom-bar energy far above the rail's near the second rigid-body resonance "
             f"(~700 Hz) [{name}]",
             f"bottom bar {d:.1f} dB above the rail at {f[i]:.0f} Hz (at most {dmax:.1f} dB over "
-            "600-800 Hz)", d >= 6.0, "at least 6 dB above the rail at 697 Hz"))
+            "600-800 Hz)", d >= c.bottom_above_db,
+            f"at least {c.bottom_above_db:g} dB above the rail at 697 Hz"))
     return out
 
 
@@ -248,13 +268,16 @@ def spread_findings(study: PaperStudy, variants: Sequence[VariantSeries],
         f"[{study.key}: {', '.join(study.labels)}]",
         f"largest spread between variants over the 63-2500 Hz one-third-octave bands: rail "
         f"energy {rail_spread:.1f} dB (in the {centres[iband]:g} Hz band), band-mean DR\u2085 "
-        f"{100 * dr_spread:.0f} % of its mean", rail_spread <= 3.0 and dr_spread <= 0.3,
-        "band rail-energy spread <= 3 dB and band DR\u2085 spread <= 30 % of the mean")]
+        f"{100 * dr_spread:.0f} % of its mean",
+        rail_spread <= CRITERIA.spread_rail_db and dr_spread <= CRITERIA.spread_dr_fraction,
+        f"band rail-energy spread <= {CRITERIA.spread_rail_db:g} dB and band DR\u2085 spread "
+        f"<= {100 * CRITERIA.spread_dr_fraction:g} % of the mean")]
 
 
 def bending_peak_findings(fig7: Sequence[VariantSeries], fig8: Sequence[VariantSeries]
                           ) -> list[Finding]:
     """Bending modes add peaks to the bars' energy, e.g. at 1580 and 1859 Hz for 1.2 m."""
+    tol = CRITERIA.bending_peak_tolerance
     out = []
     for name, variants in (("mid-span", fig7), ("above a sleeper", fig8)):
         rigid, _, beam12, _ = variants
@@ -262,7 +285,8 @@ def bending_peak_findings(fig7: Sequence[VariantSeries], fig8: Sequence[VariantS
         for hz in (1580.0, 1859.0):
             best = None
             for key in ("bottom_bar", "upper_bar"):
-                p = _peak_in(beam12.frequency_hz, beam12.energy[key], 0.95 * hz, 1.05 * hz)
+                p = _peak_in(beam12.frequency_hz, beam12.energy[key], (1 - tol) * hz,
+                             (1 + tol) * hz)
                 if p is not None and (best is None or abs(p - hz) < abs(best[0] - hz)):
                     best = (p, key)
             found.append((hz, best))
@@ -271,13 +295,14 @@ def bending_peak_findings(fig7: Sequence[VariantSeries], fig8: Sequence[VariantS
             for k in ("bottom_bar", "upper_bar"))
         text = "; ".join(
             f"{hz:.0f} Hz: " + (f"peak at {b[0]:.0f} Hz ({b[1].replace('_', ' ')})" if b else
-                                "no peak within 5 %") for hz, b in found)
+                                f"no peak within {100 * tol:g} %") for hz, b in found)
         text += (f"; mass-spring model: {'no' if rigid_peaks == 0 else rigid_peaks} bar-energy "
                  "peak(s) over 1400-2100 Hz")
         out.append(Finding(
             f"Bending modes add peaks to the bars' energy, e.g. 1580 and 1859 Hz for 1.2 m "
             f"[{name}]", text, all(b is not None for _, b in found),
-            "a local maximum of a bar's energy within 5 % of both, 1.2 m beam model"))
+            f"a local maximum of a bar's energy within {100 * tol:g} % of both, 1.2 m beam "
+            "model"))
     return out
 
 
@@ -308,8 +333,6 @@ def noise_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
 # --------------------------------------------------------------------------- tables
 
 
-
-
 def table1_findings(matched: Sequence[Sequence[Any]],
                     computed: Sequence[Sequence[Any]]) -> list[Finding]:
     """How close the computed rail-fixed modes come to Table 1."""
@@ -325,15 +348,6 @@ def table1_findings(matched: Sequence[Sequence[Any]],
         f"(worst); one-to-one match within {np.median(one):.1f} % (median), {one.max():.1f} % "
         f"(worst); mode 1 -> {rigid[0][4]:.0f} Hz {rigid[0][6]} {rigid[0][7]}, mode 5 -> "
         f"{rigid[1][4]:.0f} Hz {rigid[1][6]} {rigid[1][7]}; we find {n_below} modes below "
-        "2200 Hz", bool(near.max() <= 5.0 and rigid_ok),
-        "every listed value within 5 % of a computed mode; modes 1 and 5 rigid-body")]
-
-
-# --------------------------------------------------------------------------- report
-
-
-
-
-# --------------------------------------------------------------------------- driver
-
-
+        "2200 Hz", bool(near.max() <= CRITERIA.table1_tolerance_percent and rigid_ok),
+        f"every listed value within {CRITERIA.table1_tolerance_percent:g} % of a computed mode; "
+        "modes 1 and 5 rigid-body")]
