@@ -314,8 +314,6 @@ def scan_archive_dir(archive_dir: str | os.PathLike[str]) -> list[ArchivedStudy]
 # --------------------------------------------------------------------------- writing
 
 
-
-
 def iter_chunks_in_time_order(study: ArchivedStudy) -> Iterator[ArchivedChunk]:
     """The study's chunks in the order they were archived (by log time)."""
     return iter(sorted(study.chunks.values(), key=lambda c: c.log_time_ns))

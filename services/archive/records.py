@@ -86,8 +86,6 @@ class ArrayRecord(_Record):
         return self
 
 
-
-
 def _float_list(values: np.ndarray) -> list[Any]:
     out: list[Any] = values.tolist()
     bad = ~np.isfinite(values)

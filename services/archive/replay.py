@@ -21,8 +21,6 @@ from services.archive.reader import ArchivedChunk, ArchivedStudy, iter_chunks_in
 log = logging.getLogger(__name__)
 
 
-
-
 def _iso(ns: int) -> str:
     return datetime.fromtimestamp(ns / 1e9, tz=UTC).isoformat(timespec="seconds")
 
@@ -107,11 +105,3 @@ def publish(study: ArchivedStudy, session: Any, keys: Keys, speed: float | None 
         log.info("replay %s: published chunk %s (%d/%d)", study.study_id, item.chunk.chunk_id,
                  sent, len(study.chunks))
     return sent
-
-
-# --------------------------------------------------------------------------- results
-
-
-
-
-# --------------------------------------------------------------------------- command

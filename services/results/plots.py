@@ -34,24 +34,11 @@ DPI = 100
 PNG_SIZE = (int(FIGSIZE_IN[0] * DPI), int(FIGSIZE_IN[1] * DPI))
 
 
-
 _ENERGY_UNIT = "m\u00b3 s\u207b\u00b2 N\u207b\u00b2"
 
 
 class UnknownQuantity(KeyError):
     """The plot name is not one of QUANTITIES."""
-
-
-
-
-# --------------------------------------------------------------------------- reading the document
-
-
-
-
-# --------------------------------------------------------------------------- derived numbers
-
-
 
 
 # --------------------------------------------------------------------------- drawing
