@@ -236,6 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(Liu, Wu & Li 2009 model) on zenoh workers.")
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output on stderr (-vv for debug)")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("run", help="compute a study locally (embedded router and workers)")
@@ -243,7 +244,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out", help="output directory (default ./out)")
     p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
     p.add_argument("--no-plots", action="store_true", help="skip the plots")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_bus_flags(p)
     p.set_defaults(func=cmd_run)
 
@@ -271,7 +271,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait", action="store_true", help="wait for the studies and download "
                    "results and archives")
     p.add_argument("--out", help="directory for the downloads of --wait (default ./out)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_api_flags(p)
     p.set_defaults(func=cmd_submit)
 
@@ -308,9 +307,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=int, default=800,
                    help="log-spaced frequencies from 50 to 3000 Hz per variant (default 800)")
     p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_bus_flags(p)
     p.set_defaults(func=cmd_paper)
+    for command in sub.choices.values():
+        # -v/-vv and -q are accepted after the subcommand too: counts add up; -q's SUPPRESS
+        # means "not given here", so one given before the subcommand stands
+        command.add_argument("-v", "--verbose", action="count", dest="verbose_after",
+                             default=0, help="more log output on stderr (-vv for debug)")
+        command.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                             help="no progress bar")
     return parser
 
 
@@ -347,7 +352,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `railsweep` console script; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    configure_logging(log_level(args.verbose))
+    configure_logging(log_level(args.verbose + args.verbose_after))
     try:
         return _run_command(args)
     except UsageError as exc:

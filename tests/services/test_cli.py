@@ -19,6 +19,7 @@ from mcap.reader import make_reader
 from schemas.results import ResultsDocument
 from services.cli.documents import read_study_documents
 from services.cli.errors import UsageError
+from services.cli.main import build_parser
 from services.ids import idempotency_key
 from services.results.plots import PNG_SIZE, QUANTITIES
 
@@ -237,3 +238,18 @@ def test_study_over_the_work_cap_exits_2(tmp_path: Path) -> None:
                           "RAILSWEEP_MAX_WORK": "10"})
     assert proc.returncode == 2, proc.stderr
     assert "max_work" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(("argv", "verbosity", "quiet"), [
+    (["run", "x.json"], 0, False),
+    (["-vv", "run", "x.json"], 2, False),
+    (["run", "x.json", "-vv"], 2, False),
+    (["-v", "submit", "a.json", "-v"], 2, False),
+    (["-q", "paper"], 0, True),
+    (["paper", "-q"], 0, True),
+    (["router", "-v", "--listen", "tcp/127.0.0.1:0"], 1, False),
+], ids=["none", "before", "after", "both", "quiet-before", "quiet-after", "router"])
+def test_verbose_and_quiet_are_accepted_before_or_after_the_subcommand(
+        argv: list[str], verbosity: int, quiet: bool) -> None:
+    args = build_parser().parse_args(argv)
+    assert (args.verbose + args.verbose_after, args.quiet) == (verbosity, quiet)
