@@ -55,12 +55,8 @@ from services.bus.sessions import open_session, put
 from services.coordinator.archive_jobs import ArchiveJobs
 from services.coordinator.planning import ChunkPlan
 from services.coordinator.registry import Registry, _Worker
-from services.coordinator.study import (
-    Study,
-    chunk_event_data,
-    now_utc,
-    study_from_archive,
-)
+from services.coordinator.restore import study_from_archive
+from services.coordinator.study import Study, chunk_event_data, now_utc
 from services.settings import Settings
 
 log = logging.getLogger(__name__)

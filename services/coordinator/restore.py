@@ -1,0 +1,93 @@
+"""A study rebuilt from its archive on coordinator start: request, plan, accepted chunks, events."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any
+
+from schemas.study import StudyRequest
+from schemas.variant import Variant
+from services.archive.reader import ArchivedStudy, iter_chunks_in_time_order
+from services.coordinator.planning import ChunkPlan, aligned_chunk_size, plan_chunks
+from services.coordinator.study import Study, chunk_event_data, now_utc
+
+
+def _restore_chunk_size(archived: ArchivedStudy, variants: list[Variant],
+                        default: int) -> tuple[int, list[ChunkPlan]]:
+    """The chunk size whose plan reproduces the archive's recorded chunk ids, and that plan."""
+    recorded = archived.study.chunk_ids
+    meta = archived.study.meta or {}
+    candidates = [meta.get("chunk_size"), aligned_chunk_size(default), default]
+    candidates += sorted({len(c.frequency_hz) for c in archived.chunks.values()}, reverse=True)
+    ids = [v.content_hash for v in variants]
+    freqs = [v.frequency_hz for v in variants]
+    first: list[ChunkPlan] | None = None
+    for size in candidates:
+        if not isinstance(size, int) or size < 1:
+            continue
+        plan = plan_chunks(ids, freqs, size)
+        if first is None:
+            first = plan
+        if recorded is None or [c.chunk_id for c in plan] == list(recorded):
+            return size, plan
+    assert first is not None
+    return default, first
+
+
+def study_from_archive(archived: ArchivedStudy, chunk_size: int) -> Study:
+    """Rebuild a Study (request, variants, plan, accepted chunks, events) from its archive.
+
+    The events get the ids they had when served live: "queued" (1), "running" (2, when a chunk
+    or a summary's worker shows it was leased), a "chunk" and a "progress" event per archived
+    chunk in archive order (the archived progress record's data when there is one), then the
+    final status of a finished archive. A resumed study appends its new events after these.
+
+    ValueError (e.g. pydantic's ValidationError) when the archived request or variants are no
+    longer valid documents.
+    """
+    from schemas.base import ACCEPTED_MAX_WORK
+    # a study accepted once is restored whatever today's max_work
+    request = StudyRequest.model_validate(archived.request, context={"max_work": ACCEPTED_MAX_WORK})
+    variants = [Variant.model_validate(v) for v in archived.variants]
+    _, plan = _restore_chunk_size(archived, variants, chunk_size)
+    meta = archived.study.meta or {}
+    created = (datetime.fromisoformat(meta["created"]) if meta.get("created")
+               else datetime.fromtimestamp(archived.start_ns / 1e9, UTC))
+    study = Study(id=archived.study_id, request=request, variants=variants,
+                  plan={c.chunk_id: c for c in plan},
+                  name=meta.get("name", getattr(request, "name", None)),
+                  tags=list(meta.get("tags") or getattr(request, "tags", None) or []),
+                  created=created, idempotency_key=meta.get("idempotency_key"),
+                  fingerprint=meta.get("fingerprint"))
+    study.set_status("queued")
+    chunks = [c for c in iter_chunks_in_time_order(archived)
+              if c.chunk_id in study.plan]
+    summary = archived.summary if archived.complete else None
+    if chunks or (summary is not None and summary.workers):
+        study.set_status("running")
+    progress: dict[int, dict[str, Any]] = {}
+    for record in archived.progress:
+        if record.study_id == study.id:
+            progress.setdefault(record.chunks_done, record.model_dump(
+                mode="json", exclude={"schema_version"}))
+    for chunk in chunks:
+        planned = study.plan[chunk.chunk_id]
+        result = chunk.to_result(study.id)
+        study.results[chunk.chunk_id] = dict(result.arrays)
+        study.accepted.append(result)
+        study.workers.add(chunk.worker_id)
+        study.add_event("chunk", chunk_event_data(study, planned, result.arrays))
+        study.add_event("progress", progress.get(study.chunks_done) or {
+            "study_id": study.id, "chunks_done": study.chunks_done,
+            "chunks_total": study.chunks_total, "elapsed_s": 0.0, "eta_seconds": None})
+    if summary is not None:
+        study.workers.update(summary.workers)
+        study.set_status(summary.status, summary.error)
+    elif archived.complete:
+        study.set_status("done" if not study.missing() else "failed",
+                         None if not study.missing() else "archive finished without a summary")
+    if archived.complete:
+        study.release()
+    study.updated = now_utc()
+    study.archived_id = len(study.events)
+    return study
