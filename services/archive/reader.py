@@ -6,8 +6,8 @@ One file per study, ``<archive_dir>/<study_id>.mcap`` (the id is server-generate
 ========== ============================ ===============================================
 topic      schema (pydantic model)       messages
 ========== ============================ ===============================================
-/study     archive_records.StudyRecord   one: the request, its resolved variants, plan
-/chunk     archive_records.ChunkRecord   one per accepted chunk result (each chunk once)
+/study     records.StudyRecord           one: the request, its resolved variants, plan
+/chunk     records.ChunkRecord           one per accepted chunk result (each chunk once)
 /progress  schemas.messages.ProgressEvent progress events
 /summary   schemas.messages.StudySummary one, written by `ArchiveWriter.finish`
 ========== ============================ ===============================================

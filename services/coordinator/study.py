@@ -155,7 +155,7 @@ def chunk_event_data(study: Study, chunk: ChunkPlan, arrays: Mapping[str, np.nda
                      chunks_done: int | None = None) -> dict[str, Any]:
     """JSON data of a "chunk" event: which variants, which frequencies, every output array.
 
-    Arrays use the archive's JSON encoding (services.archive_records.encode_array: flat C-order
+    Arrays use the archive's JSON encoding (services.archive.records.encode_array: flat C-order
     values, complex as re/im lists, non-finite values as "NaN"/"Infinity" strings).
     `chunks_done` (default: the study's count now) is the count once this chunk was accepted.
     """
