@@ -16,11 +16,9 @@ from datetime import UTC, datetime
 from typing import Any
 
 from schemas.keys import Keys
-from services.archive.reader import ArchivedChunk, ArchivedStudy
+from services.archive.reader import ArchivedChunk, ArchivedStudy, iter_chunks_in_time_order
 
 log = logging.getLogger(__name__)
-
-
 
 
 def _iso(ns: int) -> str:
@@ -73,7 +71,7 @@ def schedule(study: ArchivedStudy, speed: float | None = 1.0) -> list[Scheduled]
     """
     if speed is not None and not speed > 0:
         raise ValueError(f"speed must be a positive factor (2 = twice as fast), got {speed!r}")
-    chunks = sorted(study.chunks.values(), key=lambda c: c.log_time_ns)
+    chunks = list(iter_chunks_in_time_order(study))
     if not chunks:
         return []
     t0 = chunks[0].log_time_ns
@@ -107,11 +105,3 @@ def publish(study: ArchivedStudy, session: Any, keys: Keys, speed: float | None 
         log.info("replay %s: published chunk %s (%d/%d)", study.study_id, item.chunk.chunk_id,
                  sent, len(study.chunks))
     return sent
-
-
-# --------------------------------------------------------------------------- results
-
-
-
-
-# --------------------------------------------------------------------------- command

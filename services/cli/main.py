@@ -27,6 +27,13 @@ from services.cli.submit import submit_batch
 from services.cli.terminal import ProgressBar, say
 from services.ids import safe_name
 from services.runs import run_study
+from services.settings import (
+    InvalidSettings,
+    Settings,
+    configure_logging,
+    log_level,
+    settings_from_flags,
+)
 
 log = logging.getLogger("railsweep.cli")
 
@@ -34,24 +41,12 @@ log = logging.getLogger("railsweep.cli")
 # --------------------------------------------------------------------------- settings
 
 
-def build_settings(args: argparse.Namespace) -> Any:
+def build_settings(args: argparse.Namespace) -> Settings:
     """One Settings object from the environment, overridden by the flags given."""
-    from pydantic import ValidationError
-
-    from services.settings import Settings
-
-    overrides: dict[str, Any] = {}
-    for flag in ("listen", "connect", "namespace", "workers", "chunk_size", "archive", "host",
-                 "port", "api_token"):
-        value = getattr(args, flag, None)
-        if value is not None:
-            overrides[flag] = value
     try:
-        return Settings(**overrides)
-    except ValidationError as exc:
-        msgs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
-                         for e in exc.errors(include_url=False))
-        raise UsageError(f"invalid settings: {msgs}") from exc
+        return settings_from_flags(vars(args))
+    except InvalidSettings as exc:
+        raise UsageError(str(exc)) from exc
 
 
 def local_worker_settings(args: argparse.Namespace) -> Any:
@@ -67,12 +62,6 @@ def local_worker_settings(args: argparse.Namespace) -> Any:
     return settings
 
 
-# --------------------------------------------------------------------------- the embedded run
-
-
-# --------------------------------------------------------------------------- batch submission
-
-
 # --------------------------------------------------------------------------- subcommands
 
 
@@ -81,8 +70,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     (source, doc), *rest = read_study_documents(args.study)
     if rest:
         raise UsageError(f"{args.study}: `run` takes one study; use `submit` for batches")
-    request = validate_study(doc, source)
     settings = local_worker_settings(args)
+    request = validate_study(doc, source, settings.max_work)
     if settings.workers == 0:
         log.warning("no local workers (--workers 0): the study waits for workers started with "
                     "`railsweep worker --connect %s`",
@@ -140,8 +129,9 @@ def cmd_submit(args: argparse.Namespace) -> int:
     docs: list[tuple[str, dict[str, Any]]] = []
     for path in args.studies:
         docs.extend(read_study_documents(path))
+    max_work = build_settings(args).max_work  # RAILSWEEP_MAX_WORK here; the server has its own
     for source, doc in docs:
-        validate_study(doc, source)  # fail before anything is sent
+        validate_study(doc, source, max_work)  # fail before anything is sent
     with _client(args) as client:
         ok = submit_batch(client, docs, wait=args.wait,
                           out_dir=Path(args.out) if args.out else None, progress=not args.quiet)
@@ -246,6 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(Liu, Wu & Li 2009 model) on zenoh workers.")
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output on stderr (-vv for debug)")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("run", help="compute a study locally (embedded router and workers)")
@@ -253,7 +244,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out", help="output directory (default ./out)")
     p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
     p.add_argument("--no-plots", action="store_true", help="skip the plots")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_bus_flags(p)
     p.set_defaults(func=cmd_run)
 
@@ -281,7 +271,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait", action="store_true", help="wait for the studies and download "
                    "results and archives")
     p.add_argument("--out", help="directory for the downloads of --wait (default ./out)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_api_flags(p)
     p.set_defaults(func=cmd_submit)
 
@@ -318,9 +307,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=int, default=800,
                    help="log-spaced frequencies from 50 to 3000 Hz per variant (default 800)")
     p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_bus_flags(p)
     p.set_defaults(func=cmd_paper)
+    for command in sub.choices.values():
+        # -v/-vv and -q are accepted after the subcommand too: counts add up; -q's SUPPRESS
+        # means "not given here", so one given before the subcommand stands
+        command.add_argument("-v", "--verbose", action="count", dest="verbose_after",
+                             default=0, help="more log output on stderr (-vv for debug)")
+        command.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                             help="no progress bar")
     return parser
 
 
@@ -357,9 +352,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `railsweep` console script; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    level = {0: logging.WARNING, 1: logging.INFO}.get(args.verbose, logging.DEBUG)
-    logging.basicConfig(level=level, stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    configure_logging(log_level(args.verbose + args.verbose_after))
     try:
         return _run_command(args)
     except UsageError as exc:

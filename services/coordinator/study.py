@@ -1,4 +1,5 @@
-"""One study as the coordinator tracks it: its chunk plan, accepted results, events and state.
+"""One study as the coordinator tracks it: its chunk plan, accepted results, events and state
+(its rebuild from an archive is in restore.py).
 
 Chunks are variant x block of frequencies. Variants with the same content hash share their chunks
 (computed once, their results serve every such variant). Chunk ids are derived from content
@@ -16,8 +17,12 @@ from typing import Any
 
 import numpy as np
 
+from schemas.messages import ChunkResult
 from schemas.status import FINAL_STATES, StudyEvent, StudyState, StudyStatus
-from services.coordinator.planning import ChunkPlan, aligned_chunk_size, plan_chunks
+from schemas.study import StudyRequest
+from schemas.variant import Variant
+from services.archive.writer import ArchiveWriter
+from services.coordinator.planning import ChunkPlan
 
 
 def now_utc() -> datetime:
@@ -29,8 +34,8 @@ class Study:
     """Mutable state of one study; the coordinator changes it under its lock."""
 
     id: str
-    request: Any  # schemas.study.StudyRequest
-    variants: list[Any]  # schemas.variant.Variant
+    request: StudyRequest
+    variants: list[Variant]
     plan: dict[str, ChunkPlan]
     name: str | None = None
     tags: list[str] = field(default_factory=list)
@@ -40,19 +45,21 @@ class Study:
     updated: datetime = field(default_factory=now_utc)
     # accepted chunk id -> its arrays (None once released: the finished archive holds them)
     results: dict[str, dict[str, np.ndarray] | None] = field(default_factory=dict)
-    accepted: list[Any] = field(default_factory=list)  # ChunkResult in arrival order
+    accepted: list[ChunkResult] = field(default_factory=list)  # in arrival order
     released: bool = False
     failures: dict[str, int] = field(default_factory=dict)
     events: list[StudyEvent] = field(default_factory=list)
     workers: set[str] = field(default_factory=set)
     idempotency_key: str | None = None
     fingerprint: str | None = None
-    archive: Any = None  # services.archive.ArchiveWriter while the study is open
+    archive: ArchiveWriter | None = None  # while the study is open
     started: float | None = None  # monotonic s when this process began computing it
     done_at_start: int = 0  # chunks already done when this process began (resume)
     # id of the last chunk/progress event whose archive records are on disk; later chunk events
     # are not served yet, so an id a client saw is never given to another event after a crash
     archived_id: int = 0
+    # absorber modes of its variants, by content hash: computed by the first results document
+    modes: dict[str, dict[str, Any] | None] = field(default_factory=dict)
 
     @property
     def final(self) -> bool:
@@ -148,7 +155,7 @@ def chunk_event_data(study: Study, chunk: ChunkPlan, arrays: Mapping[str, np.nda
                      chunks_done: int | None = None) -> dict[str, Any]:
     """JSON data of a "chunk" event: which variants, which frequencies, every output array.
 
-    Arrays use the archive's JSON encoding (services.archive_records.encode_array: flat C-order
+    Arrays use the archive's JSON encoding (services.archive.records.encode_array: flat C-order
     values, complex as re/im lists, non-finite values as "NaN"/"Infinity" strings).
     `chunks_done` (default: the study's count now) is the count once this chunk was accepted.
     """
@@ -207,19 +214,15 @@ def variant_arrays(study: Study, index: int,
     return out
 
 
-def results_inputs(study: Study, chunk_arrays: ChunkArrays | None = None) -> dict[str, Any]:
-    """What `results_document` needs, gathered quickly (under the coordinator's lock).
-
-    `chunk_arrays` (chunk id -> arrays) replaces the study's own results once it was released.
-    """
-    source = study.results if chunk_arrays is None else chunk_arrays
+def results_inputs(study: Study) -> dict[str, Any]:
+    """What `results_document` needs from a study whose arrays are in memory (not released),
+    gathered quickly (under the coordinator's lock)."""
     by_hash: dict[str, list[Mapping[str, np.ndarray]]] = {}
-    for chunk_id in study.results:
-        arrays = source.get(chunk_id)
+    for chunk_id, arrays in study.results.items():
         if arrays is not None:
             by_hash.setdefault(study.plan[chunk_id].variant_id, []).append(arrays)
     return {"request": study.request, "arrays": by_hash, "study_id": study.id,
-            "status": study.status, "variants": list(study.variants)}
+            "status": study.status, "variants": list(study.variants), "modes": study.modes}
 
 
 def results_document(inputs: dict[str, Any]) -> dict[str, Any]:
@@ -228,87 +231,6 @@ def results_document(inputs: dict[str, Any]) -> dict[str, Any]:
 
     return build_results_document(inputs["request"], inputs["arrays"],
                                   study_id=inputs["study_id"], status=inputs["status"],
-                                  variants=inputs["variants"])
+                                  variants=inputs["variants"], modes=inputs["modes"])
 
 
-def _restore_chunk_size(archived: Any, variants: list[Any],
-                        default: int) -> tuple[int, list[ChunkPlan]]:
-    """The chunk size whose plan reproduces the archive's recorded chunk ids, and that plan."""
-    recorded = archived.study.chunk_ids
-    meta = archived.study.meta or {}
-    candidates = [meta.get("chunk_size"), aligned_chunk_size(default), default]
-    candidates += sorted({len(c.frequency_hz) for c in archived.chunks.values()}, reverse=True)
-    ids = [v.content_hash for v in variants]
-    freqs = [v.frequency_hz for v in variants]
-    first: list[ChunkPlan] | None = None
-    for size in candidates:
-        if not isinstance(size, int) or size < 1:
-            continue
-        plan = plan_chunks(ids, freqs, size)
-        if first is None:
-            first = plan
-        if recorded is None or [c.chunk_id for c in plan] == list(recorded):
-            return size, plan
-    assert first is not None
-    return default, first
-
-
-def study_from_archive(archived: Any, chunk_size: int) -> Study:
-    """Rebuild a Study (request, variants, plan, accepted chunks, events) from its archive.
-
-    The events get the ids they had when served live: "queued" (1), "running" (2, when a chunk
-    or a summary's worker shows it was leased), a "chunk" and a "progress" event per archived
-    chunk in archive order (the archived progress record's data when there is one), then the
-    final status of a finished archive. A resumed study appends its new events after these.
-
-    ValueError (e.g. pydantic's ValidationError) when the archived request or variants are no
-    longer valid documents.
-    """
-    from schemas.study import StudyRequest
-    from schemas.variant import Variant
-
-    # a study accepted once is restored whatever today's max_work
-    request = StudyRequest.model_validate(archived.request, context={"max_work": 2**62})
-    variants = [Variant.model_validate(v) for v in archived.variants]
-    _, plan = _restore_chunk_size(archived, variants, chunk_size)
-    meta = archived.study.meta or {}
-    created = (datetime.fromisoformat(meta["created"]) if meta.get("created")
-               else datetime.fromtimestamp(archived.start_ns / 1e9, UTC))
-    study = Study(id=archived.study_id, request=request, variants=variants,
-                  plan={c.chunk_id: c for c in plan},
-                  name=meta.get("name", getattr(request, "name", None)),
-                  tags=list(meta.get("tags") or getattr(request, "tags", None) or []),
-                  created=created, idempotency_key=meta.get("idempotency_key"),
-                  fingerprint=meta.get("fingerprint"))
-    study.set_status("queued")
-    chunks = [c for c in sorted(archived.chunks.values(), key=lambda c: c.log_time_ns)
-              if c.chunk_id in study.plan]
-    summary = archived.summary if archived.complete else None
-    if chunks or (summary is not None and summary.workers):
-        study.set_status("running")
-    progress: dict[int, dict[str, Any]] = {}
-    for record in archived.progress:
-        if record.study_id == study.id:
-            progress.setdefault(record.chunks_done, record.model_dump(
-                mode="json", exclude={"schema_version"}))
-    for chunk in chunks:
-        planned = study.plan[chunk.chunk_id]
-        result = chunk.to_result(study.id)
-        study.results[chunk.chunk_id] = dict(result.arrays)
-        study.accepted.append(result)
-        study.workers.add(chunk.worker_id)
-        study.add_event("chunk", chunk_event_data(study, planned, result.arrays))
-        study.add_event("progress", progress.get(study.chunks_done) or {
-            "study_id": study.id, "chunks_done": study.chunks_done,
-            "chunks_total": study.chunks_total, "elapsed_s": 0.0, "eta_seconds": None})
-    if summary is not None:
-        study.workers.update(summary.workers)
-        study.set_status(summary.status, summary.error)
-    elif archived.complete:
-        study.set_status("done" if not study.missing() else "failed",
-                         None if not study.missing() else "archive finished without a summary")
-    if archived.complete:
-        study.release()
-    study.updated = now_utc()
-    study.archived_id = len(study.events)
-    return study
