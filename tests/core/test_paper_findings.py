@@ -67,10 +67,15 @@ def test_absorber_suppresses_the_pinned_pinned_peak(runs):
 @pytest.mark.parametrize("case", ["bare", "beam"])
 @pytest.mark.parametrize("z", [MIDSPAN, SLEEPER], ids=["midspan", "sleeper"])
 def test_decay_rate_peaks_near_20_db_per_m_around_300_hz(runs, case, z):
+    """Figs. 3-4 (section 3): "reach a peak about 20 dB/m at 300 Hz", with and without absorber.
+
+    Read as 20 +- 10 % and 300 Hz +- 10 %; computed 21.0-21.3 dB/m at 285-289 Hz. (Measured over
+    four spans instead of five, the peak falls to 0.8 of itself, ~17 dB/m: outside.)
+    """
     dr = runs[case, z].decay_rate_5span
     s = band(150, 500)
-    assert 16 < dr[s].max() < 26
-    assert abs(F[s][np.argmax(dr[s])] / 300 - 1) < 0.15
+    assert 18 < dr[s].max() < 22
+    assert abs(F[s][np.argmax(dr[s])] / 300 - 1) < 0.10
 
 
 @pytest.mark.parametrize("z", [MIDSPAN, SLEEPER], ids=["midspan", "sleeper"])
