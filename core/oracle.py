@@ -10,8 +10,9 @@ implementation then cannot move both. Slow and plain by design.
 - alpha: partial fractions of the wavenumber-domain solution of Eqs. (1-2), roots by `np.roots`
   (production: the closed form of physics.md section 2 from its own stable quadratic roots).
 - pad stiffness: Eq. (10) through the sleeper displacement of Eq. (6), K_p (1 - U_s / U_r).
-- layout: supports n D; tiled centres every ceil(L_a / D) bays; stations L_a/2 + (j - (M_p+1)/2) d,
-  j = 1..M_p (the paper's (j - 1/2) d when L_a = M_p d).
+- layout: supports n D; tiled centres every ceil(L_a / D) bays; M_p = L_a / d stations (unless
+  given) at L_a/2 + (j - (M_p+1)/2) d, j = 1..M_p (the paper's (j - 1/2) d when L_a = M_p d);
+  K_3 = K_2 / 4 unless given.
 - beta: the Appendix's modal sum (A.9) with modes written symmetric / antisymmetric about the bar
   centre, roots by bisection, normalised by quadrature, and the elastic modes' static part summed
   exactly by the inertia-relief flexibility of the free-free bar (mode acceleration).
@@ -110,7 +111,8 @@ def centres(track: Track) -> list[float]:
 
 def local_stations(ab: Absorber) -> np.ndarray:
     """Station positions (m) on the bar, 0..L_a: L_a/2 + (j - (M_p + 1)/2) d, j = 1..M_p."""
-    mp = ab.n_stations
+    # M_p = L_a / d unless given (physics.md: 8 for the paper's bar), written again here
+    mp = ab.stations if ab.stations is not None else max(1, round(ab.length / ab.station_spacing))
     return np.array(
         [ab.length / 2 + (j - (mp + 1) / 2) * ab.station_spacing for j in range(1, mp + 1)]
     )
@@ -309,7 +311,8 @@ def solve_dense(
         if m:
             assert ab is not None
             c = 1 + 1j * ab.loss_factor
-            k1, k2, k3 = ab.k1 * c, ab.k2 * c, ab.k3_value * c
+            k3_real = ab.k2 / 4 if ab.k3 is None else ab.k3  # the paper's K_3 = K_2 / 4
+            k1, k2, k3 = ab.k1 * c, ab.k2 * c, k3_real * c
             b1 = bar_receptance(ab.bottom, ab.length, wi, xs, xs, ab.model)
             b2 = bar_receptance(ab.upper, ab.length, wi, xs, xs, ab.model)
             bb1 = np.kron(np.eye(ma), b1)  # block diagonal: each absorber's bars act alone
