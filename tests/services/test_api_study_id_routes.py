@@ -9,11 +9,13 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
+import pytest
 from fastapi.dependencies.models import Dependant
 from fastapi.routing import APIRoute, iter_route_contexts
 
 from services.api import deps
 from services.api.main import create_app
+from services.coordinator.engine import StudyNotFound
 from services.settings import Settings
 
 # the routes the API documents for one study (README, docs/contracts.md)
@@ -64,3 +66,12 @@ def test_no_study_id_route_reads_the_raw_path_segment():
                 continue
             raw = [p.name for p in node.path_params if p.name == "study_id"]
             assert not raw, f"{path}: {getattr(node.call, '__name__', node.call)} reads it"
+
+
+def test_the_validator_refuses_a_valid_id_with_whitespace_around_it():
+    """A trailing newline is what a `$`-anchored pattern lets through; none may pass."""
+    valid = "0123456789abcdef0123456789abcdef"
+    assert deps.study_id(valid) == valid
+    for bad in (valid + "\n", valid + " ", "\t" + valid, valid[:8] + " " + valid[8:]):
+        with pytest.raises(StudyNotFound):
+            deps.study_id(bad)
