@@ -93,6 +93,11 @@ class TrackParams(Model):
                                   description="sleeper spacing D, m")
 
     @property
+    def track_model(self) -> Literal["infinite", "truncated"]:
+        """Which track model this layout runs: "infinite" or "truncated"."""
+        return "infinite" if self.sleepers_each_side == core.INFINITE else "truncated"
+
+    @property
     def supported_half_length(self) -> float:
         """Distance (m) from z = 0 to the outermost support (inf on the infinite track)."""
         if self.sleepers_each_side == core.INFINITE:

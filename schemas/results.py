@@ -9,7 +9,7 @@ and non-finite solver values (JSON has no NaN). Pad and spring forces are kept i
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, MutableMapping, Sequence
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field, ValidationInfo, field_validator, model_validator
@@ -93,6 +93,9 @@ class VariantResult(Model):
     content_hash: str = Field(pattern=r"^[0-9a-f]{64}$")
     overrides: dict[str, Any] = Field(default_factory=dict)
     parameters: ResolvedParameters
+    track_model: Literal["infinite", "truncated"] = Field(
+        description="infinite: exact periodic track without end; truncated: 2 Ns + 1 supports "
+                    "with free rail beyond (the paper's model)")
     outputs: OutputOptions
     complete: bool = Field(description="every frequency computed")
     missing: list[list[int]] = Field(
@@ -280,6 +283,7 @@ def build_variant_result(variant: Variant,
         "index": variant.index, "label": variant.label, "content_hash": variant.content_hash,
         "overrides": variant.overrides,
         "parameters": variant.parameters.model_dump(mode="json"),
+        "track_model": variant.parameters.track.track_model,
         "outputs": opts.model_dump(mode="json"),
         "complete": bool(known.all()), "missing": _ranges(known),
         "frequency_hz": variant.frequency_hz.tolist(),

@@ -191,3 +191,16 @@ def test_results_of_a_study_accepted_above_the_default_work_cap_stay_readable() 
     request = StudyRequest.model_validate(doc, context={"max_work": 2_000_000})
     results = build_results_document(request, {})
     assert ResultsDocument.model_validate(results).study.request == request
+
+
+@pytest.mark.parametrize(("sleepers", "model"), [("infinite", "infinite"), (40, "truncated")])
+def test_each_variant_says_which_track_model_ran(small: dict[str, Any], sleepers: Any,
+                                                 model: str) -> None:
+    small["track"] = {"sleepers_each_side": sleepers}
+    (variant,) = StudyRequest.model_validate(small).resolve()
+    arrays = _solve(variant)
+    doc = build_variant_result(variant, arrays)
+    assert doc["track_model"] == model
+    track, _, _ = variant.to_core()
+    assert solve(track, variant.frequency_hz[:1], 0.3).track_model == model
+    assert VariantResult.model_validate(doc).track_model == model
