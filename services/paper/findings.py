@@ -26,22 +26,38 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class Criteria:
-    """The tolerances each finding is held to (Hz, dB, dB/m, fractions)."""
+    """One tolerance per finding (Hz, dB, dB/m, fractions), held by report.md and by
+    tests/core/test_paper_findings.py alike.
 
-    resonance_tolerance: float = 0.25  # relative distance of each receptance peak to the paper's
-    pinned_pinned_drop_db: float = 3.0  # receptance drop at the bare pinned-pinned peak
-    dr_peak_db_per_m: tuple[float, float] = (12, 30)  # DR5 maximum over 200-450 Hz ...
-    dr_peak_hz: tuple[float, float] = (200, 400)  # ... and where it lies
-    dr_rise_factor: float = 2.0  # mean DR5 over 600-1100 Hz, with / without absorber
-    rail_energy_drop_db: float = 3.0  # mean rail energy over 600-1100 Hz, without / with
-    upper_above_fraction: float = 0.8  # upper bar above the rail at f <= 250 Hz
-    upper_below_fraction: float = 0.95  # upper bar below the rail at f >= 450 Hz
-    upper_crossing_hz: tuple[float, float] = (200, 600)  # last upper/rail crossing
-    bottom_above_db: float = 6.0  # bottom bar over the rail at 697 Hz
-    spread_rail_db: float = 3.0  # rail-energy spread between variants, one-third-octave bands
-    spread_dr_fraction: float = 0.3  # band DR5 spread between variants, of its mean
-    bending_peak_tolerance: float = 0.05  # bar-energy peaks near 1580 and 1859 Hz
+    Where the paper states a number ("about 80, 500 and 1100 Hz", "a peak about 20 dB/m at
+    300 Hz", section 3 on Figs. 3-4) it is read as that number +- `about`. Where it states only a
+    direction ("suppressed", "significantly increased", "much higher", "dominant", "almost the
+    same") the value is the strictest one either check held before this table was shared: the
+    paper's text gives no number to narrow it to. Frequencies located on a sampled grid get
+    `resolution_allowance(f)` on top (half the grid's largest relative step), not a second value.
+    """
+
+    about: float = 0.10  # "about X" / "at X" read as X +- 10 %
+    resonances_hz: tuple[float, float, float] = (80, 500, 1100)  # ballast, pad, pinned-pinned
+    pinned_pinned_drop_db: float = 5.0  # bare pinned-pinned peak over the absorber's, same band
+    dr_peak_db_per_m: float = 20.0  # DR5 maximum over 150-500 Hz: 20 +- `about` ...
+    dr_peak_hz: float = 300.0  # ... at 300 Hz +- `about`
+    dr_rise_factor: float = 2.5  # mean decay rate over 600-1100 Hz, with / without absorber
+    rail_energy_drop_db: float = 4.0  # rail energy over 600-1100 Hz, without / with
+    upper_crossing_hz: tuple[float, float] = (250, 450)  # upper bar above the rail at every f
+    # below, below it at every f above (the paper's "about 300 Hz": we compute 380 Hz, see below)
+    bottom_above_db: float = 7.0  # bottom bar over the rail, maximum over 650-750 Hz
+    rigid_over_bending: float = 1.5  # rigid-body / bending energy of each bar at 697 Hz
+    bending_peak_tolerance: float = 0.03  # bar-energy peaks near 1580 and 1859 Hz
+    length_spread_rail_db: float = 2.0  # Figs. 7-8: rail energy, any variant to any other
+    length_spread_dr_db_per_m: float = 3.0  # ... and DR5
+    section_spread_rail_db: float = 1.5  # Figs. 9-10, the same for the cross-sections
+    section_spread_dr_db_per_m: float = 2.5
     table1_tolerance_percent: float = 5.0  # each Table 1 value to its nearest computed mode
+
+    def within_about(self, value: float, paper: float, allowance: float = 0.0) -> bool:
+        """Whether `value` is within `about` (+ `allowance`, a fraction) of the paper's number."""
+        return abs(value / paper - 1) <= self.about + allowance
 
 
 CRITERIA = Criteria()
@@ -58,6 +74,22 @@ class Finding:
     computed: str
     holds: bool
     criterion: str = ""
+
+
+def resolution_allowance(f: np.ndarray) -> float:
+    """Half the largest relative step of the frequency grid `f` (a fraction).
+
+    A maximum or a crossing located on the grid lies within half a step of the sampled one, so a
+    tolerance on where it lies widens by this much: 0.7 % on the 300-point test grid (40-3000 Hz),
+    2.1 % for `railsweep paper --count 100` (50-3000 Hz). Values (dB, dB/m) get no allowance.
+    """
+    f = np.asarray(f, dtype=float)
+    return float(np.max(f[1:] / f[:-1]) - 1) / 2
+
+
+RESONANCE_SEARCH_HZ = ((50, 150), (300, 800), (800, 1300))  # where each resonance is looked for
+DR_PEAK_SEARCH_HZ = (150, 500)
+BOTTOM_ABOVE_BAND_HZ = (650, 750)  # around the second rigid-body resonance (697 Hz)
 
 
 def _dr5(v: VariantSeries) -> np.ndarray:
@@ -98,23 +130,26 @@ def receptance_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSer
     bare_sl, _ = fig4
     f = bare_mid.frequency_hz
     mag = np.abs(bare_mid.point_receptance)
-    found = {hz: _peak_in(f, mag, lo, hi)
-             for hz, lo, hi in ((80, 50, 150), (500, 300, 800), (1100, 900, 1300))}
     c = CRITERIA
-    ok = all(v is not None and abs(v - hz) / hz <= c.resonance_tolerance for hz, v in found.items())
+    res = resolution_allowance(f)
+    found = {hz: _peak_in(f, mag, lo, hi)
+             for hz, (lo, hi) in zip(c.resonances_hz, RESONANCE_SEARCH_HZ, strict=True)}
+    ok = all(v is not None and c.within_about(v, hz, res) for hz, v in found.items())
     out = [Finding("Receptance resonances near 80 Hz (track on ballast), 500 Hz (rail on pads), "
                    "1100 Hz (pinned-pinned) [bare track, mid-span force]",
                    ", ".join(f"{_fmt_hz(v)} (paper {hz} Hz)" for hz, v in found.items()), ok,
-                   f"a local maximum of |receptance| within {100 * c.resonance_tolerance:g} % "
-                   "of each")]
-    pp_peak = found[1100]
+                   f"a local maximum of |receptance| within {100 * c.about:g} % of each "
+                   f"(+ {100 * res:.1f} % grid resolution)")]
+    pp_hz = c.resonances_hz[2]
+    pp_peak = found[pp_hz]
     sl_mag = np.abs(bare_sl.point_receptance)
-    pp_dip = _dip_in(bare_sl.frequency_hz, sl_mag, 900, 1300)
+    pp_dip = _dip_in(bare_sl.frequency_hz, sl_mag, *RESONANCE_SEARCH_HZ[2])
     out.append(Finding(
         "Pinned-pinned: a peak for mid-span forcing, a dip above a sleeper [bare track]",
         f"mid-span peak at {_fmt_hz(pp_peak)}; above-sleeper dip at {_fmt_hz(pp_dip)}",
-        pp_peak is not None and pp_dip is not None,
-        "a local maximum (mid-span) and a local minimum (sleeper) of |receptance| in 900-1300 Hz"))
+        pp_peak is not None and pp_dip is not None and c.within_about(pp_dip, pp_hz, res),
+        "a local maximum (mid-span) and a local minimum (sleeper) of |receptance|, the minimum "
+        f"within {100 * c.about:g} % of {pp_hz:g} Hz (+ {100 * res:.1f} % grid resolution)"))
     if pp_peak is not None:
         i = nearest_index(f, pp_peak)
         drop = 20 * math.log10(mag[i] / abs(abs_mid.point_receptance[i]))
@@ -126,8 +161,7 @@ def receptance_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSer
             f"track's (bare peak {height:.1f} dB above its 800-1300 Hz median); with absorber "
             f"{'a local peak remains at ' + _fmt_hz(abs_peak) if abs_peak else 'no local peak'}"
             " within +-10 %", drop >= c.pinned_pinned_drop_db,
-            f"receptance with absorber at least {c.pinned_pinned_drop_db:g} dB below the bare "
-            "track's at its peak"))
+            f"at least {c.pinned_pinned_drop_db:g} dB lower"))
     return out
 
 
@@ -135,23 +169,26 @@ def decay_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
                    ) -> list[Finding]:
     """DR peak near 20 dB/m around 300 Hz; DR rises and rail energy falls over 600-1100 Hz."""
     c = CRITERIA
-    (p_lo, p_hi), (hz_lo, hz_hi) = c.dr_peak_db_per_m, c.dr_peak_hz
     out = []
     for name, (bare, treated) in (("mid-span", fig3), ("above a sleeper", fig4)):
         f = bare.frequency_hz
-        sel = _band(f, 200, 450)
+        res = resolution_allowance(f)
+        sel = _band(f, *DR_PEAK_SEARCH_HZ)
         peaks = []
         for v in (bare, treated):
             dr = _dr5(v)
             i = int(np.argmax(np.where(sel, dr, -np.inf)))
             peaks.append((float(dr[i]), float(f[i])))
-        ok = all(p_lo <= p <= p_hi and hz_lo <= hz <= hz_hi for p, hz in peaks)
+        ok = all(c.within_about(p, c.dr_peak_db_per_m)
+                 and c.within_about(hz, c.dr_peak_hz, res) for p, hz in peaks)
         out.append(Finding(
             f"Decay rate peaks near 20 dB/m around 300 Hz, with and without absorber "
             f"[{name}, DR\u2085]",
             f"without: {peaks[0][0]:.1f} dB/m at {peaks[0][1]:.0f} Hz; with: {peaks[1][0]:.1f} "
             f"dB/m at {peaks[1][1]:.0f} Hz", ok,
-            f"both maxima over 200-450 Hz within {p_lo:g}-{p_hi:g} dB/m at {hz_lo:g}-{hz_hi:g} Hz"))
+            f"both maxima over {DR_PEAK_SEARCH_HZ[0]:g}-{DR_PEAK_SEARCH_HZ[1]:g} Hz within "
+            f"{100 * c.about:g} % of {c.dr_peak_db_per_m:g} dB/m and of {c.dr_peak_hz:g} Hz "
+            f"(+ {100 * res:.1f} % grid resolution)"))
         sel = _band(f, 600, 1100)
         dr_bare = float(np.mean(_dr5(bare)[sel]))
         dr_abs = float(np.mean(_dr5(treated)[sel]))
@@ -159,8 +196,7 @@ def decay_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
             f"With the absorber the decay rate rises markedly over 600-1100 Hz [{name}]",
             f"mean DR\u2085 over 600-1100 Hz: {dr_bare:.2f} dB/m without, {dr_abs:.2f} dB/m "
             f"with ({dr_abs / dr_bare:.1f}x)", dr_abs >= c.dr_rise_factor * dr_bare,
-            "mean DR\u2085 at least " + ("doubled" if c.dr_rise_factor == 2
-                                        else f"{c.dr_rise_factor:g} times as high")))
+            f"mean DR\u2085 at least {c.dr_rise_factor:g} times as high"))
         e_bare = float(np.mean(bare.energy["rail"][sel]))
         e_abs = float(np.mean(treated.energy["rail"][sel]))
         drop = 10 * math.log10(e_bare / e_abs)
@@ -187,31 +223,29 @@ def bar_energy_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSer
             if above[i]:
                 below_from = float(f[i + 1]) if i + 1 < f.size else None
                 break
-        frac_above_low = float(np.mean(above[f <= 250]))
-        frac_below_high = float(np.mean(~above[f >= 450]))
-        ok = (below_from is not None and x_lo <= below_from <= x_hi
-              and frac_above_low > c.upper_above_fraction
-              and frac_below_high > c.upper_below_fraction)
+        frac_above_low = float(np.mean(above[f < x_lo]))
+        frac_below_high = float(np.mean(~above[f > x_hi]))
+        ok = frac_above_low == 1 and frac_below_high == 1
         out.append(Finding(
             f"Upper-bar energy above the rail's up to about 300 Hz, below it at higher "
             f"frequencies [{name}]",
-            f"upper bar above the rail at {100 * frac_above_low:.0f} % of frequencies <= 250 Hz; "
-            f"below it from {_fmt_hz(below_from)} on ({100 * frac_below_high:.0f} % of "
-            f"frequencies >= 450 Hz)", ok,
-            f"upper above rail at > {100 * c.upper_above_fraction:g} % of f <= 250 Hz, below at "
-            f"> {100 * c.upper_below_fraction:g} % of f >= 450 Hz, last crossing in "
-            f"{x_lo:g}-{x_hi:g} Hz"))
-        i = nearest_index(f, 697.0)
-        d = float(energy_level_db(v.energy["bottom_bar"])[i] - energy_level_db(v.energy["rail"])[i])
-        sel = _band(f, 600, 800)
-        dmax = float(np.max(energy_level_db(v.energy["bottom_bar"][sel])
-                            - energy_level_db(v.energy["rail"][sel])))
+            f"upper bar above the rail at {100 * frac_above_low:.0f} % of frequencies < "
+            f"{x_lo:g} Hz; below it from {_fmt_hz(below_from)} on ({100 * frac_below_high:.0f} % "
+            f"of frequencies > {x_hi:g} Hz)", ok,
+            f"upper above rail at every f < {x_lo:g} Hz, below it at every f > {x_hi:g} Hz (the "
+            "paper's 'about 300 Hz'; we compute the crossing near 380 Hz)"))
+        sel = _band(f, *BOTTOM_ABOVE_BAND_HZ)
+        over = (energy_level_db(v.energy["bottom_bar"][sel])
+                - energy_level_db(v.energy["rail"][sel]))
+        i = int(np.argmax(over))
+        dmax = float(over[i])
         out.append(Finding(
             f"Bottom-bar energy far above the rail's near the second rigid-body resonance "
             f"(~700 Hz) [{name}]",
-            f"bottom bar {d:.1f} dB above the rail at {f[i]:.0f} Hz (at most {dmax:.1f} dB over "
-            "600-800 Hz)", d >= c.bottom_above_db,
-            f"at least {c.bottom_above_db:g} dB above the rail at 697 Hz"))
+            f"bottom bar at most {dmax:.1f} dB above the rail over {BOTTOM_ABOVE_BAND_HZ[0]:g}-"
+            f"{BOTTOM_ABOVE_BAND_HZ[1]:g} Hz (at {f[sel][i]:.0f} Hz)", dmax >= c.bottom_above_db,
+            f"at least {c.bottom_above_db:g} dB above the rail somewhere in "
+            f"{BOTTOM_ABOVE_BAND_HZ[0]:g}-{BOTTOM_ABOVE_BAND_HZ[1]:g} Hz"))
     return out
 
 
@@ -244,8 +278,10 @@ def rigid_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
         "Rigid-body motion dominates the absorber's response (Fig. 6, 697 Hz)",
         "rigid-body over bending energy at 697 Hz: " + ", ".join(parts)
         + f"; summed over 50-1500 Hz (mid-span): upper {total['upper']:.1f} dB, bottom "
-        f"{total['bottom']:.1f} dB" + crossover, worst > 0,
-        "rigid-body energy above bending energy for both bars and forcings at 697 Hz")]
+        f"{total['bottom']:.1f} dB" + crossover,
+        worst >= 10 * math.log10(CRITERIA.rigid_over_bending),
+        f"rigid-body energy at least {CRITERIA.rigid_over_bending:g} times the bending energy "
+        "for both bars and forcings at 697 Hz")]
 
 
 def _band_levels(v: VariantSeries, key: str, centres: np.ndarray) -> np.ndarray:
@@ -253,34 +289,43 @@ def _band_levels(v: VariantSeries, key: str, centres: np.ndarray) -> np.ndarray:
 
 
 def spread_findings(study: PaperStudy, variants: Sequence[VariantSeries],
-                    what: str) -> list[Finding]:
-    """Decay rate and rail energy barely change between the variants of a parametric study."""
+                    what: str, *, rail_db: float, dr_db_per_m: float,
+                    reference: int | None = None) -> list[Finding]:
+    """Decay rate and rail energy barely change between the variants of a parametric study.
+
+    The spread is the largest difference between any two variants at any computed frequency
+    (rail energy in dB, DR5 in dB/m), or, given `reference`, between each variant and that one;
+    held to `rail_db` and `dr_db_per_m` (from CRITERIA).
+    """
     f = variants[0].frequency_hz
-    centres = third_octave_centres(63, 2500)
-    rail = np.array([_band_levels(v, "rail", centres) for v in variants])
-    dr = np.array([band_average(f, _dr5(v), centres) for v in variants])
-    rail_spread = float(np.nanmax(rail.max(axis=0) - rail.min(axis=0)))
-    rel_dr = (dr.max(axis=0) - dr.min(axis=0)) / np.nanmean(dr, axis=0)
-    dr_spread = float(np.nanmax(rel_dr))
-    iband = int(np.nanargmax(rail.max(axis=0) - rail.min(axis=0)))
+    rail = np.array([energy_level_db(v.energy["rail"]) for v in variants])
+    dr = np.array([_dr5(v) for v in variants])
+    if reference is None:
+        rail_ptp, dr_ptp = np.ptp(rail, axis=0), np.ptp(dr, axis=0)
+    else:
+        rail_ptp = np.max(np.abs(rail - rail[reference]), axis=0)
+        dr_ptp = np.max(np.abs(dr - dr[reference]), axis=0)
+    rail_spread, dr_spread = float(rail_ptp.max()), float(dr_ptp.max())
     return [Finding(
         f"{what} barely changes decay rate and rail energy "
         f"[{study.key}: {', '.join(study.labels)}]",
-        f"largest spread between variants over the 63-2500 Hz one-third-octave bands: rail "
-        f"energy {rail_spread:.1f} dB (in the {centres[iband]:g} Hz band), band-mean DR\u2085 "
-        f"{100 * dr_spread:.0f} % of its mean",
-        rail_spread <= CRITERIA.spread_rail_db and dr_spread <= CRITERIA.spread_dr_fraction,
-        f"band rail-energy spread <= {CRITERIA.spread_rail_db:g} dB and band DR\u2085 spread "
-        f"<= {100 * CRITERIA.spread_dr_fraction:g} % of the mean")]
+        "largest spread between variants" + ("" if reference is None else
+                                             f" and {study.labels[reference]}")
+        + f" at any frequency: rail energy {rail_spread:.1f} dB "
+        f"(at {f[int(np.argmax(rail_ptp))]:.0f} Hz), DR\u2085 {dr_spread:.1f} dB/m (at "
+        f"{f[int(np.argmax(dr_ptp))]:.0f} Hz)",
+        rail_spread <= rail_db and dr_spread <= dr_db_per_m,
+        f"rail-energy spread <= {rail_db:g} dB and DR\u2085 spread <= {dr_db_per_m:g} dB/m at "
+        "every frequency")]
 
 
 def bending_peak_findings(fig7: Sequence[VariantSeries], fig8: Sequence[VariantSeries]
                           ) -> list[Finding]:
     """Bending modes add peaks to the bars' energy, e.g. at 1580 and 1859 Hz for 1.2 m."""
-    tol = CRITERIA.bending_peak_tolerance
     out = []
     for name, variants in (("mid-span", fig7), ("above a sleeper", fig8)):
         rigid, _, beam12, _ = variants
+        tol = CRITERIA.bending_peak_tolerance + resolution_allowance(beam12.frequency_hz)
         found = []
         for hz in (1580.0, 1859.0):
             best = None
@@ -295,14 +340,15 @@ def bending_peak_findings(fig7: Sequence[VariantSeries], fig8: Sequence[VariantS
             for k in ("bottom_bar", "upper_bar"))
         text = "; ".join(
             f"{hz:.0f} Hz: " + (f"peak at {b[0]:.0f} Hz ({b[1].replace('_', ' ')})" if b else
-                                f"no peak within {100 * tol:g} %") for hz, b in found)
+                                f"no peak within {100 * tol:.1f} %") for hz, b in found)
         text += (f"; mass-spring model: {'no' if rigid_peaks == 0 else rigid_peaks} bar-energy "
                  "peak(s) over 1400-2100 Hz")
         out.append(Finding(
             f"Bending modes add peaks to the bars' energy, e.g. 1580 and 1859 Hz for 1.2 m "
             f"[{name}]", text, all(b is not None for _, b in found),
-            f"a local maximum of a bar's energy within {100 * tol:g} % of both, 1.2 m beam "
-            "model"))
+            f"a local maximum of a bar's energy within {100 * CRITERIA.bending_peak_tolerance:g}"
+            f" % of both (+ {100 * (tol - CRITERIA.bending_peak_tolerance):.1f} % grid "
+            "resolution), 1.2 m beam model"))
     return out
 
 
