@@ -16,7 +16,6 @@ from typing import Any
 import numpy as np
 from scipy.signal import find_peaks
 
-from core.metrics import band_average, third_octave_centres
 from services.paper.studies import PaperStudy
 from services.results.analysis import energy_level_db, noise_reductions
 from services.results.series import VariantSeries
@@ -282,10 +281,6 @@ def rigid_findings(fig3: Sequence[VariantSeries], fig4: Sequence[VariantSeries]
         worst >= 10 * math.log10(CRITERIA.rigid_over_bending),
         f"rigid-body energy at least {CRITERIA.rigid_over_bending:g} times the bending energy "
         "for both bars and forcings at 697 Hz")]
-
-
-def _band_levels(v: VariantSeries, key: str, centres: np.ndarray) -> np.ndarray:
-    return 10 * np.log10(band_average(v.frequency_hz, v.energy[key], centres))
 
 
 def spread_findings(study: PaperStudy, variants: Sequence[VariantSeries],

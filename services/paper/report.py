@@ -205,23 +205,24 @@ def analyse(results: Mapping[str, Mapping[str, Any]], out_dir: Path, *, count: i
     t2 = table2_rows()
     files.append(write_csv(out_dir / "table2.csv", TABLE2_HEADER, t2))
 
-    length = {"rail_db": CRITERIA.length_spread_rail_db,
-              "dr_db_per_m": CRITERIA.length_spread_dr_db_per_m,
-              "reference": studies["fig7"].labels.index("1.2 m")}
-    section = {"rail_db": CRITERIA.section_spread_rail_db,
-               "dr_db_per_m": CRITERIA.section_spread_dr_db_per_m}
+    length_rail, length_dr = CRITERIA.length_spread_rail_db, CRITERIA.length_spread_dr_db_per_m
+    section_rail, section_dr = (CRITERIA.section_spread_rail_db,
+                                CRITERIA.section_spread_dr_db_per_m)
+    ref = studies["fig7"].labels.index("1.2 m")
     findings = [*receptance_findings(v["fig3"], v["fig4"]),
                 *decay_findings(v["fig3"], v["fig4"]),
                 *bar_energy_findings(v["fig3"], v["fig4"]),
                 *rigid_findings(v["fig3"], v["fig4"]),
                 *spread_findings(studies["fig7"], v["fig7"], "Absorber length (and the "
-                                 "mass-spring model)", **length),
+                                 "mass-spring model)", rail_db=length_rail,
+                                 dr_db_per_m=length_dr, reference=ref),
                 *spread_findings(studies["fig8"], v["fig8"], "Absorber length (and the "
-                                 "mass-spring model)", **length),
+                                 "mass-spring model)", rail_db=length_rail,
+                                 dr_db_per_m=length_dr, reference=ref),
                 *spread_findings(studies["fig9"], v["fig9"], "Bottom-bar cross-section",
-                                 **section),
+                                 rail_db=section_rail, dr_db_per_m=section_dr),
                 *spread_findings(studies["fig10"], v["fig10"], "Upper-bar cross-section",
-                                 **section),
+                                 rail_db=section_rail, dr_db_per_m=section_dr),
                 *bending_peak_findings(v["fig7"], v["fig8"]),
                 *table1_findings(matched, computed)]
     noise, noise_rows = noise_findings(v["fig3"], v["fig4"])

@@ -1,4 +1,6 @@
-"""The findings of Liu, Wu & Li (2009) section 3-4 (physics.md section 5), with stated tolerances.
+"""The findings of Liu, Wu & Li (2009) section 3-4 (physics.md section 5), held to the tolerances
+of services.paper.findings.CRITERIA, the one source report.md reads too (the only services import
+core tests make). Frequencies located on the grid get its resolution_allowance.
 
 Computed on the default track (150 sleepers each side, tiled 1.2 m absorbers) from 40 to 3000 Hz.
 """
@@ -11,8 +13,17 @@ from scipy.signal import find_peaks
 
 from core.params import Absorber, Bar, Track
 from core.solver import solve
+from services.paper.findings import (
+    BOTTOM_ABOVE_BAND_HZ,
+    CRITERIA,
+    DR_PEAK_SEARCH_HZ,
+    RESONANCE_SEARCH_HZ,
+    resolution_allowance,
+)
 
 F = np.geomspace(40, 3000, 300)
+C = CRITERIA
+RES = resolution_allowance(F)
 MIDSPAN, SLEEPER = 0.3, 0.0
 
 
@@ -42,26 +53,26 @@ def peak_frequency(values, lo, hi):
 
 
 @pytest.mark.parametrize(
-    ("lo", "hi", "expected"),
-    [(50, 150, 80), (300, 800, 500), (800, 1300, 1100)],
+    ("expected", "search"),
+    list(zip(C.resonances_hz, RESONANCE_SEARCH_HZ, strict=True)),
     ids=["ballast", "pad", "pinned-pinned"],
 )
-def test_bare_track_resonances_near_80_500_1100_hz(runs, lo, hi, expected):
-    f_peak = peak_frequency(np.abs(runs["bare", MIDSPAN].point_receptance), lo, hi)
-    assert abs(f_peak / expected - 1) < 0.12
+def test_bare_track_resonances_near_80_500_1100_hz(runs, expected, search):
+    f_peak = peak_frequency(np.abs(runs["bare", MIDSPAN].point_receptance), *search)
+    assert C.within_about(f_peak, expected, RES)  # 74, 523, 1061 Hz computed
 
 
 def test_pinned_pinned_is_a_dip_above_a_sleeper(runs):
-    s = band(900, 1300)
+    s = band(*RESONANCE_SEARCH_HZ[2])
     f_dip = F[s][np.argmin(np.abs(runs["bare", SLEEPER].point_receptance[s]))]
-    assert abs(f_dip / 1100 - 1) < 0.05
+    assert C.within_about(f_dip, C.resonances_hz[2], RES)  # 1092 Hz computed
 
 
 def test_absorber_suppresses_the_pinned_pinned_peak(runs):
     s = band(900, 1200)
     bare = np.abs(runs["bare", MIDSPAN].point_receptance[s]).max()
     treated = np.abs(runs["beam", MIDSPAN].point_receptance[s]).max()
-    assert 20 * np.log10(bare / treated) > 5.0  # 7.2 dB computed
+    assert 20 * np.log10(bare / treated) >= C.pinned_pinned_drop_db  # 7.2 dB computed
 
 
 @pytest.mark.parametrize("case", ["bare", "beam"])
@@ -73,9 +84,9 @@ def test_decay_rate_peaks_near_20_db_per_m_around_300_hz(runs, case, z):
     four spans instead of five, the peak falls to 0.8 of itself, ~17 dB/m: outside.)
     """
     dr = runs[case, z].decay_rate_5span
-    s = band(150, 500)
-    assert 18 < dr[s].max() < 22
-    assert abs(F[s][np.argmax(dr[s])] / 300 - 1) < 0.10
+    s = band(*DR_PEAK_SEARCH_HZ)
+    assert C.within_about(dr[s].max(), C.dr_peak_db_per_m)
+    assert C.within_about(F[s][np.argmax(dr[s])], C.dr_peak_hz, RES)
 
 
 @pytest.mark.parametrize("z", [MIDSPAN, SLEEPER], ids=["midspan", "sleeper"])
@@ -83,26 +94,26 @@ def test_absorber_raises_decay_rate_and_cuts_rail_energy_over_600_1100_hz(runs, 
     s = band(600, 1100)
     for key in ("decay_rate_5span", "decay_rate_en15461"):
         ratio = getattr(runs["beam", z], key)[s].mean() / getattr(runs["bare", z], key)[s].mean()
-        assert ratio > 2.5, key  # 3.4-4.7x computed
+        assert ratio >= C.dr_rise_factor, key  # 3.4-4.7x computed
     drop = 10 * np.log10(
         runs["bare", z].energy_rail[s].sum() / runs["beam", z].energy_rail[s].sum()
     )
-    assert drop > 4.0  # 6.4 (sleeper) and 8.0 dB (midspan) computed
+    assert drop >= C.rail_energy_drop_db  # 6.4 (sleeper) and 8.0 dB (midspan) computed
 
 
 def test_upper_bar_energy_exceeds_rail_up_to_about_300_hz_then_falls_below(runs):
     r = runs["beam", MIDSPAN]
     ratio = r.energy_upper / r.energy_rail
-    assert np.all(ratio[F < 250] > 1)
-    assert np.all(ratio[F > 450] < 1)
-    crossing = F[np.argmax(ratio < 1)]
-    assert 250 < crossing < 450  # 380 Hz computed (the paper reads "about 300 Hz")
+    lo, hi = C.upper_crossing_hz
+    assert np.all(ratio[F < lo] > 1)
+    assert np.all(ratio[F > hi] < 1)  # crossing at 380 Hz computed (the paper: "about 300 Hz")
 
 
 def test_bottom_bar_energy_far_above_rail_near_second_rigid_resonance(runs):
     r = runs["beam", MIDSPAN]
-    s = band(650, 750)
-    assert (r.energy_bottom / r.energy_rail)[s].max() > 5  # 14.6x computed
+    s = band(*BOTTOM_ABOVE_BAND_HZ)
+    over_db = 10 * np.log10((r.energy_bottom / r.energy_rail)[s].max())
+    assert over_db >= C.bottom_above_db  # 11.6 dB computed
 
 
 @pytest.mark.parametrize("z", [MIDSPAN, SLEEPER], ids=["midspan", "sleeper"])
@@ -110,7 +121,9 @@ def test_rigid_body_motion_dominates_the_absorber_response_at_697_hz(runs, z):
     r = runs["beam", z]
     i = np.argmin(np.abs(F - 697))
     for bar in ("bottom", "upper"):
-        assert getattr(r, f"energy_{bar}_rigid")[i] > 1.5 * getattr(r, f"energy_{bar}_bending")[i]
+        rigid = getattr(r, f"energy_{bar}_rigid")[i]
+        bending = getattr(r, f"energy_{bar}_bending")[i]
+        assert rigid >= C.rigid_over_bending * bending  # 2.1x (upper, sleeper) and more computed
 
 
 def test_bending_modes_add_peaks_to_bar_energy_near_1580_and_1859_hz():
@@ -118,8 +131,9 @@ def test_bending_modes_add_peaks_to_bar_energy_near_1580_and_1859_hz():
     r = solve(Track(absorber=Absorber()), f, MIDSPAN)
     bottom_peaks = f[find_peaks(r.energy_bottom)[0]]
     upper_peaks = f[find_peaks(r.energy_upper)[0]]
-    assert np.min(np.abs(bottom_peaks / 1580 - 1)) < 0.03
-    assert np.min(np.abs(upper_peaks / 1859 - 1)) < 0.01
+    tol = C.bending_peak_tolerance + resolution_allowance(f)
+    assert np.min(np.abs(bottom_peaks / 1580 - 1)) <= tol  # 1598 Hz computed
+    assert np.min(np.abs(upper_peaks / 1859 - 1)) <= tol  # 1861 Hz computed
 
 
 @pytest.mark.parametrize("case", ["0.6 m", "2.4 m", "rigid"])
@@ -127,8 +141,9 @@ def test_bending_modes_add_peaks_to_bar_energy_near_1580_and_1859_hz():
 def test_length_and_bar_model_barely_change_decay_and_rail_energy(runs, case, z):
     ref, other = runs["beam", z], runs[case, z]
     energy_db = np.abs(10 * np.log10(other.energy_rail / ref.energy_rail))
-    assert energy_db.max() < 2.0  # <= 1.5 dB computed
-    assert np.abs(other.decay_rate_5span - ref.decay_rate_5span).max() < 3.0  # <= 2.4 dB/m
+    assert energy_db.max() <= C.length_spread_rail_db  # <= 1.5 dB computed
+    dr_diff = np.abs(other.decay_rate_5span - ref.decay_rate_5span).max()
+    assert dr_diff <= C.length_spread_dr_db_per_m  # <= 2.4 dB/m computed
 
 
 TABLE2 = {  # width x height (m) per side of the web: bottom, upper
@@ -152,8 +167,8 @@ def test_cross_section_barely_changes_decay_and_rail_energy():
         results.append(solve(Track(absorber=ab), f, MIDSPAN))
     energy = np.array([10 * np.log10(r.energy_rail) for r in results])
     dr = np.array([r.decay_rate_5span for r in results])
-    assert np.ptp(energy, axis=0).max() < 1.5
-    assert np.ptp(dr, axis=0).max() < 2.5
+    assert np.ptp(energy, axis=0).max() <= C.section_spread_rail_db
+    assert np.ptp(dr, axis=0).max() <= C.section_spread_dr_db_per_m
     # ... while the bars' own energy does change with the second moment of area
     bars = np.array([10 * np.log10(r.energy_bottom) for r in results])
     assert np.ptp(bars, axis=0).max() > 1.0
