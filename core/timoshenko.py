@@ -8,9 +8,11 @@ E(1 + i eta), G(1 + i eta). All functions are vectorised over angular frequency 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
+from core import segment_kernels
 from core.params import Rail
 
 
@@ -93,8 +95,7 @@ def segment_basis(wv: RailWaves, length: float) -> tuple[np.ndarray, np.ndarray]
     right end), j = 1, 2; this keeps the basis well conditioned for long or damped segments.
     DOFs [u0, phi0, u1, phi1]; forces [-Q(0), -M(0), Q(L), M(L)] applied to the segment ends.
     """
-    if not length > 0:
-        raise ValueError(f"segment length must be positive, got {length!r}")
+    _check_length(length)
     lam, r = wv.lam, wv.r
     e = np.exp(-lam * length)  # (nf, 2)
     nf = lam.shape[0]
@@ -115,10 +116,12 @@ def segment_basis(wv: RailWaves, length: float) -> tuple[np.ndarray, np.ndarray]
 
 
 def segment_stiffness(wv: RailWaves, length: float) -> np.ndarray:
-    """Exact dynamic stiffness (nf, 4, 4) of a rail segment of `length` (m): K = P H^-1."""
-    h, p = segment_basis(wv, length)
-    kt = np.linalg.solve(np.swapaxes(h, 1, 2), np.swapaxes(p, 1, 2))  # H^T K^T = P^T
-    return np.swapaxes(kt, 1, 2)
+    """Exact dynamic stiffness (nf, 4, 4) of a rail segment of `length` (m): K = P H^-1.
+
+    P and H of `segment_basis`, built and solved per frequency in a compiled kernel.
+    """
+    _check_length(length)
+    return segment_kernels.stiffness(wv.lam, wv.r, wv.a, wv.ei, length)
 
 
 def semi_infinite_stiffness(wv: RailWaves, side: str) -> np.ndarray:
@@ -163,21 +166,29 @@ def segment_energy_form(wv: RailWaves, length: float) -> np.ndarray:
     form integral of psi^H psi, sandwiched between two inverses, loses digits to cancellation
     (1e-3 at 0.1 Hz). Points: 8 plus 2 per radian of the fastest wave across the segment.
     """
-    h, _ = segment_basis(wv, length)
+    _check_length(length)
     n = 8 + int(np.ceil(2 * float(np.max(np.abs(wv.lam))) * length))
-    x, wq = np.polynomial.legendre.leggauss(n)
-    z = 0.5 * length * (x + 1)
-    lam = wv.lam[:, None, :]
-    zz = z[None, :, None]
-    psi = np.concatenate([np.exp(-lam * zz), np.exp(-lam * (length - zz))], axis=-1)  # (nf, nq, 4)
-    shape = np.swapaxes(np.linalg.solve(np.swapaxes(h, 1, 2), np.swapaxes(psi, 1, 2)), 1, 2)
-    return np.conj(np.swapaxes(shape, 1, 2)) @ (shape * (0.5 * length * wq)[None, :, None])
+    x, wq = _gauss(n)
+    return segment_kernels.energy_form(
+        wv.lam, wv.r, length, 0.5 * length * (x + 1), 0.5 * length * wq
+    )
 
 
 def segment_shape(wv: RailWaves, length: float, x: np.ndarray) -> np.ndarray:
     """Shape functions (nf, nx, 4): u(x) = N(x) [u0, phi0, u1, phi1] in a segment, 0 <= x <= L."""
-    h, _ = segment_basis(wv, length)
-    xx = np.asarray(x, dtype=float)[None, :, None]
-    lam = wv.lam[:, None, :]
-    psi = np.concatenate([np.exp(-lam * xx), np.exp(-lam * (length - xx))], axis=-1)
-    return np.swapaxes(np.linalg.solve(np.swapaxes(h, 1, 2), np.swapaxes(psi, 1, 2)), 1, 2)
+    _check_length(length)
+    return segment_kernels.shapes(wv.lam, wv.r, length, np.asarray(x, dtype=float))
+
+
+@lru_cache(maxsize=256)
+def _gauss(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on [-1, 1] (cached: computing them costs an eigensolve)."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
+
+
+def _check_length(length: float) -> None:
+    if not length > 0:
+        raise ValueError(f"segment length must be positive, got {length!r}")

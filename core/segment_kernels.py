@@ -1,0 +1,221 @@
+"""Compiled per-frequency work on exact Timoshenko segments and small dense systems (numba).
+
+One kernel goes from the rail waves of a frequency straight to a segment's dynamic stiffness,
+its shape functions at given points and its |u|^2 energy form: the 4x4 wave basis H is built and
+LU-factorised once per frequency in registers, instead of a dozen batched numpy calls on
+(nf, 4, 4) arrays whose per-call overhead dominated. The algebra is the one of
+`core.timoshenko.segment_basis` (same basis, same partial-pivoting solve of H^T), so results
+agree with it to round-off. `solve_batched` is LU with partial pivoting over a frequency axis for
+the small dense systems elsewhere (NaN and a mask where a matrix is singular).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True)
+def _lu(a, piv):  # pragma: no cover - compiled
+    """In-place LU with partial pivoting of the square a; False if a pivot is exactly 0."""
+    n = a.shape[0]
+    ok = True
+    for c in range(n):
+        p = c
+        best = abs(a[c, c].real) + abs(a[c, c].imag)
+        for r in range(c + 1, n):
+            v = abs(a[r, c].real) + abs(a[r, c].imag)
+            if v > best:
+                best, p = v, r
+        piv[c] = p
+        if p != c:
+            for j in range(n):
+                a[c, j], a[p, j] = a[p, j], a[c, j]
+        d = a[c, c]
+        if d == 0 or not np.isfinite(d.real) or not np.isfinite(d.imag):
+            ok = False
+            continue
+        inv = 1.0 / d
+        for r in range(c + 1, n):
+            m = a[r, c] * inv
+            a[r, c] = m
+            if m != 0:
+                for j in range(c + 1, n):
+                    a[r, j] -= m * a[c, j]
+    return ok
+
+
+@numba.njit(cache=True, nogil=True)
+def _lu_solve(lu, piv, b):  # pragma: no cover - compiled
+    """Solve in place for the columns of b (n, k) given _lu's factors."""
+    n, k = b.shape
+    for c in range(n):
+        p = piv[c]
+        if p != c:
+            for j in range(k):
+                b[c, j], b[p, j] = b[p, j], b[c, j]
+    for r in range(1, n):
+        for c in range(r):
+            m = lu[r, c]
+            if m != 0:
+                for j in range(k):
+                    b[r, j] -= m * b[c, j]
+    for r in range(n - 1, -1, -1):
+        inv = 1.0 / lu[r, r]
+        for c in range(r + 1, n):
+            m = lu[r, c]
+            if m != 0:
+                for j in range(k):
+                    b[r, j] -= m * b[c, j]
+        for j in range(k):
+            b[r, j] *= inv
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve_all(a, b, out, bad):  # pragma: no cover - compiled
+    nf, n = a.shape[0], a.shape[1]
+    k = b.shape[2]
+    lu = np.empty((n, n), dtype=np.complex128)
+    x = np.empty((n, k), dtype=np.complex128)
+    piv = np.empty(n, dtype=np.int64)
+    for f in range(nf):
+        lu[:, :] = a[f]
+        x[:, :] = b[f]
+        if not _lu(lu, piv):
+            bad[f] = True
+            out[f] = np.nan
+            continue
+        _lu_solve(lu, piv, x)
+        out[f] = x
+        for i in range(n):
+            for j in range(k):
+                v = x[i, j]
+                if not (np.isfinite(v.real) and np.isfinite(v.imag)):
+                    bad[f] = True
+
+
+def solve_batched(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x with a[f] x[f] = b[f] for every f: a (nf, n, n), b (nf, n, k) complex.
+
+    Returns x (nf, n, k), NaN where a[f] is singular, and that mask (nf,) bool.
+    """
+    nf, n = a.shape[0], a.shape[1]
+    out = np.empty((nf, n, b.shape[2]), dtype=np.complex128)
+    bad = np.zeros(nf, dtype=np.bool_)
+    _solve_all(
+        np.ascontiguousarray(a, dtype=np.complex128),
+        np.ascontiguousarray(b, dtype=np.complex128),
+        out,
+        bad,
+    )
+    return out, bad
+
+
+@numba.njit(cache=True, nogil=True)
+def _basis_t(lam, r, length, ht):  # pragma: no cover - compiled
+    """H^T of `timoshenko.segment_basis` for one frequency (rows: waves, columns: DOFs)."""
+    for j in range(2):
+        e = np.exp(-lam[j] * length)
+        ht[j, 0], ht[j, 1], ht[j, 2], ht[j, 3] = 1.0, r[j], e, r[j] * e
+        ht[2 + j, 0], ht[2 + j, 1], ht[2 + j, 2], ht[2 + j, 3] = e, -r[j] * e, 1.0, -r[j]
+
+
+@numba.njit(cache=True, nogil=True)
+def _stiffness(lam, r, a, ei, length, out, bad):  # pragma: no cover - compiled
+    nf = lam.shape[0]
+    ht = np.empty((4, 4), dtype=np.complex128)
+    pt = np.empty((4, 4), dtype=np.complex128)
+    piv = np.empty(4, dtype=np.int64)
+    for f in range(nf):
+        _basis_t(lam[f], r[f], length, ht)
+        for j in range(2):
+            lj, rj = lam[f, j], r[f, j]
+            e = np.exp(-lj * length)
+            qa = a[f] * (-lj - rj)  # left-decaying wave: s = -lam, rotation r
+            ma = ei[f] * rj * (-lj)
+            qb = a[f] * (lj + rj)  # right-decaying wave: s = +lam, rotation -r
+            mb = ei[f] * (-rj) * lj
+            pt[j, 0], pt[j, 1], pt[j, 2], pt[j, 3] = -qa, -ma, qa * e, ma * e
+            pt[2 + j, 0], pt[2 + j, 1], pt[2 + j, 2], pt[2 + j, 3] = -qb * e, -mb * e, qb, mb
+        if not _lu(ht, piv):
+            bad[f] = True
+        _lu_solve(ht, piv, pt)  # H^T K^T = P^T
+        for i in range(4):
+            for j in range(4):
+                out[f, i, j] = pt[j, i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _shapes(lam, r, length, x, out):  # pragma: no cover - compiled
+    nf, nx = lam.shape[0], x.size
+    ht = np.empty((4, 4), dtype=np.complex128)
+    psi = np.empty((4, nx), dtype=np.complex128)
+    piv = np.empty(4, dtype=np.int64)
+    for f in range(nf):
+        _basis_t(lam[f], r[f], length, ht)
+        for j in range(2):
+            for q in range(nx):
+                psi[j, q] = np.exp(-lam[f, j] * x[q])
+                psi[2 + j, q] = np.exp(-lam[f, j] * (length - x[q]))
+        _lu(ht, piv)
+        _lu_solve(ht, piv, psi)  # H^T N^T = psi^T
+        for q in range(nx):
+            for i in range(4):
+                out[f, q, i] = psi[i, q]
+
+
+@numba.njit(cache=True, nogil=True)
+def _energy_form(lam, r, length, x, wq, out):  # pragma: no cover - compiled
+    nf, nx = lam.shape[0], x.size
+    ht = np.empty((4, 4), dtype=np.complex128)
+    psi = np.empty((4, nx), dtype=np.complex128)
+    piv = np.empty(4, dtype=np.int64)
+    for f in range(nf):
+        _basis_t(lam[f], r[f], length, ht)
+        for j in range(2):
+            for q in range(nx):
+                psi[j, q] = np.exp(-lam[f, j] * x[q])
+                psi[2 + j, q] = np.exp(-lam[f, j] * (length - x[q]))
+        _lu(ht, piv)
+        _lu_solve(ht, piv, psi)
+        for i in range(4):
+            for j in range(i, 4):
+                acc = 0j
+                for q in range(nx):
+                    acc += psi[i, q].conjugate() * (psi[j, q] * wq[q])
+                out[f, i, j] = acc
+                out[f, j, i] = acc.conjugate()
+
+
+def _c(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.complex128)
+
+
+def stiffness(lam, r, a, ei, length: float) -> np.ndarray:
+    """K (nf, 4, 4) = P H^-1 of `timoshenko.segment_basis`; NaN rows where H is singular."""
+    out = np.empty((lam.shape[0], 4, 4), dtype=np.complex128)
+    bad = np.zeros(lam.shape[0], dtype=np.bool_)
+    _stiffness(_c(lam), _c(r), _c(a), _c(ei), float(length), out, bad)
+    return out
+
+
+def shapes(lam, r, length: float, x: np.ndarray) -> np.ndarray:
+    """Shape functions N (nf, nx, 4) at 0 <= x <= length (m): u(x) = N(x) [u0, phi0, u1, phi1]."""
+    x = np.ascontiguousarray(x, dtype=np.float64).ravel()
+    out = np.empty((lam.shape[0], x.size, 4), dtype=np.complex128)
+    _shapes(_c(lam), _c(r), float(length), x, out)
+    return out
+
+
+def energy_form(lam, r, length: float, x: np.ndarray, wq: np.ndarray) -> np.ndarray:
+    """Hermitian Q (nf, 4, 4) = sum_q wq N(x_q)^H N(x_q): quadrature of |u|^2 on the segment."""
+    out = np.empty((lam.shape[0], 4, 4), dtype=np.complex128)
+    _energy_form(
+        _c(lam),
+        _c(r),
+        float(length),
+        np.ascontiguousarray(x, dtype=np.float64),
+        np.ascontiguousarray(wq, dtype=np.float64),
+        out,
+    )
+    return out
