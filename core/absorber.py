@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial.legendre import leggauss
 
-from core import bar_kernels, bars
+from core import absorber_kernels, bar_kernels, bars
 from core.params import Absorber
 
 
@@ -90,32 +90,20 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
     order = np.argsort(z_all, kind="stable")
     where = np.empty_like(order)
     where[order] = np.arange(order.size)
-    r1, r2 = (
-        bars.receptance(b, length, w, z_all[order], xs, absorber.model)
-        for b in (absorber.bottom, absorber.upper)
-    )
-    b1, f1 = r1[:, where[:mp]], r1[:, where[mp:]]
-    b2, f2 = r2[:, where[:mp]], r2[:, where[mp:]]
-    eye = np.eye(mp)
+    nq = qz.size
+    field = np.empty((2, w.size, nq, mp), dtype=complex)
+    b12 = []
+    for i, bar in enumerate((absorber.bottom, absorber.upper)):
+        r = bars.receptance(bar, length, w, z_all[order], xs, absorber.model)
+        b12.append(np.take(r, where[:mp], axis=1))
+        np.take(r, where[mp:], axis=1, out=field[i])
     # Net bar loads P (on bottom, upper bar) for rail displacement u at the stations; U = beta P:
     #   P1 = K1 (u - U1) + K2 (U2 - U1),   P2 = K3 (u - U2) + K2 (U1 - U2)
-    s = np.empty((w.size, 2 * mp, 2 * mp), dtype=complex)
-    s[:, :mp, :mp] = eye + (k1 + k2) * b1
-    s[:, :mp, mp:] = -k2 * b2
-    s[:, mp:, :mp] = -k2 * b1
-    s[:, mp:, mp:] = eye + (k2 + k3) * b2
-    rhs = np.concatenate(
-        [np.broadcast_to(k1 * eye, b1.shape), np.broadcast_to(k3 * eye, b1.shape)], axis=1
-    )
-    lo = np.linalg.solve(s, rhs)  # (nf, 2Mp, Mp)
-    l1, l2 = lo[:, :mp], lo[:, mp:]
-    t1, t2 = b1 @ l1, b2 @ l2
-    stiff = l1 + l2  # the rail carries the sum of the bars' loads
+    stiff, transfer, loads = absorber_kernels.condense_stations(b12[0], b12[1], k1, k2, k3)
     rig = np.stack([bars.mode_shapes(b, length, 2, qz) for b in (absorber.bottom, absorber.upper)])
     rig_s = np.stack(
         [bars.mode_shapes(b, length, 2, xs) for b in (absorber.bottom, absorber.upper)]
     )
-    field = np.stack([f1, f2])
     return CondensedAbsorber(
         omega=w,
         stations=xs,
@@ -123,8 +111,8 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
         k2=k2,
         k3=k3,
         stiffness=stiff,
-        transfer=np.stack([t1, t2], axis=1),
-        loads=np.stack([l1, l2], axis=1),
+        transfer=transfer,
+        loads=loads,
         quad_z=qz,
         quad_w=qw,
         field=field,

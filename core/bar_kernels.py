@@ -11,6 +11,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from core.segment_kernels import _lu, _lu_solve
+
 
 @numba.njit(cache=True, nogil=True)
 def _fill(k, amp, coef, z, z1, length, out):  # pragma: no cover - compiled
@@ -66,6 +68,52 @@ def _fill(k, amp, coef, z, z1, length, out):  # pragma: no cover - compiled
                     vk *= gk[q + 1]
                     vi *= gi[q + 1]
                     out[f, q, j] += a * (vk + 1j * vi)
+
+
+@numba.njit(cache=True, nogil=True)
+def _free_end_coefficients(k, amp, z1, length, coef):  # pragma: no cover - compiled
+    nf, n1 = k.size, z1.size
+    m = np.empty((4, 4), dtype=np.complex128)
+    rhs = np.empty((4, n1), dtype=np.complex128)
+    piv = np.empty(4, dtype=np.int64)
+    for f in range(nf):
+        kf, a = k[f], amp[f]
+        e = np.exp(-kf * length)
+        ei = np.exp(-1j * kf * length)
+        # columns: psi1 = e^{-kz}, psi2 = e^{-k(L-z)}, psi3 = e^{-ikz}, psi4 = e^{-ik(L-z)}
+        m[0, 0], m[0, 1], m[0, 2], m[0, 3] = 1.0, e, -1.0, -ei  # u''/k^2 at 0
+        m[1, 0], m[1, 1], m[1, 2], m[1, 3] = -1.0, e, 1j, -1j * ei  # u'''/k^3 at 0
+        m[2, 0], m[2, 1], m[2, 2], m[2, 3] = e, 1.0, -ei, -1.0  # u''/k^2 at L
+        m[3, 0], m[3, 1], m[3, 2], m[3, 3] = -e, 1.0, 1j * ei, -1j  # u'''/k^3 at L
+        for j in range(n1):
+            # Green's function derivatives wrt distance d, scaled by k^2 (g2) and k^3 (g3);
+            # d/dz = -d/dd on the left end
+            d0, dl = z1[j], length - z1[j]
+            x0, y0 = np.exp(-kf * d0), np.exp(-1j * kf * d0)
+            xl, yl = np.exp(-kf * dl), np.exp(-1j * kf * dl)
+            rhs[0, j] = -(a * (x0 - 1j * y0))  # -g2(d0)
+            rhs[1, j] = a * (-x0 - y0)  # +g3(d0)
+            rhs[2, j] = -(a * (xl - 1j * yl))  # -g2(dl)
+            rhs[3, j] = -(a * (-xl - yl))  # -g3(dl)
+        _lu(m, piv)
+        _lu_solve(m, piv, rhs)
+        coef[f] = rhs
+
+
+def free_end_coefficients(
+    k: np.ndarray, amp: np.ndarray, z1: np.ndarray, length: float
+) -> np.ndarray:
+    """Amplitudes (nf, 4, n1) of the four free waves that cancel the moment and shear of the
+    infinite bar's Green's function (unit force at each z1, amplitude amp) at both ends."""
+    coef = np.empty((k.size, 4, z1.size), dtype=np.complex128)
+    _free_end_coefficients(
+        np.ascontiguousarray(k, dtype=np.complex128),
+        np.ascontiguousarray(amp, dtype=np.complex128),
+        np.ascontiguousarray(z1, dtype=np.float64),
+        float(length),
+        coef,
+    )
+    return coef
 
 
 def green_plus_waves(

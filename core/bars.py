@@ -124,27 +124,8 @@ def exact_receptance(
     k = (bar.mass_per_length * w**2 / ei) ** 0.25  # principal root: Re k > 0, Im k < 0
     amp = -1.0 / (4 * ei * k**3)
     kk = k[:, None]
-
-    # Green's function derivatives wrt distance d, scaled by k^2 and k^3 (rows scaled alike below).
-    def g2(d: np.ndarray) -> np.ndarray:
-        return amp[:, None] * (np.exp(-kk * d) - 1j * np.exp(-1j * kk * d))
-
-    def g3(d: np.ndarray) -> np.ndarray:
-        return amp[:, None] * (-np.exp(-kk * d) - np.exp(-1j * kk * d))
-
-    d0, dl = z1[None, :], (length - z1)[None, :]
-    # BCs (u''/k^2, u'''/k^3 at z=0 and z=L) of the Green's part; d/dz = -d/dd on the left end.
-    rhs = -np.stack([g2(d0), -g3(d0), g2(dl), g3(dl)], axis=1)  # (nf, 4, n1)
-    e = np.exp(-k * length)
-    ei_ = np.exp(-1j * k * length)
-    one = np.ones_like(k)
-    # Columns: psi1 = e^{-kz}, psi2 = e^{-k(L-z)}, psi3 = e^{-ikz}, psi4 = e^{-ik(L-z)}
-    m = np.empty((w.size, 4, 4), dtype=complex)
-    m[:, 0] = np.stack([one, e, -one, -ei_], axis=-1)  # u''/k^2 at 0
-    m[:, 1] = np.stack([-one, e, 1j * one, -1j * ei_], axis=-1)  # u'''/k^3 at 0
-    m[:, 2] = np.stack([e, one, -ei_, -one], axis=-1)  # u''/k^2 at L
-    m[:, 3] = np.stack([-e, one, 1j * ei_, -1j * one], axis=-1)  # u'''/k^3 at L
-    coef = np.linalg.solve(m, rhs)  # (nf, 4, n1)
+    # BCs (u''/k^2, u'''/k^3 at z=0 and z=L) of the Green's part cancelled by the four waves
+    coef = bar_kernels.free_end_coefficients(k, amp, z1, length)  # (nf, 4, n1)
     if z.size > 1 and np.all(np.diff(z) >= 0):  # sorted: compiled, gap-factor exponentials
         return bar_kernels.green_plus_waves(k, amp, coef, z, z1, length)
     zz = z[None, :, None]
