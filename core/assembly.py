@@ -15,6 +15,9 @@ from core.absorber import CondensedAbsorber
 from core.layout import KEY, Layout
 
 SegmentStiffness = Callable[[int], np.ndarray]
+# cells with up to this many internal DOFs are condensed by a compiled kernel (unblocked LU);
+# larger ones (fine absorbers) by the blocked LAPACK solve
+MAX_COMPILED_INTERNAL = 48
 
 
 def segment_cache(wv: timoshenko.RailWaves) -> SegmentStiffness:
@@ -65,6 +68,8 @@ def condense_cell(sig: tuple, nf: int, seg: SegmentStiffness, kd: np.ndarray, ca
     kbb = k[:, bdof[:, None], bdof[None, :]]
     if not idof.size:
         return kbb, None, None, np.zeros((nf, 4), dtype=complex), np.zeros(nf, dtype=bool)
+    if idof.size <= MAX_COMPILED_INTERNAL:
+        return kernels.condense_ends(k, fvec)
     kbi = k[:, bdof[:, None], idof[None, :]]
     kib = k[:, idof[:, None], bdof[None, :]]
     kii = k[:, idof[:, None], idof[None, :]]

@@ -11,6 +11,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from core.segment_kernels import _lu, _lu_solve
+
 
 @numba.njit(cache=True, nogil=True)
 def _thomas(diag, upper, lower, rhs, out, bad):  # pragma: no cover - compiled
@@ -139,3 +141,72 @@ def add_quadratic_forms(dofs: np.ndarray, segs: np.ndarray, q: np.ndarray, out: 
         np.ascontiguousarray(q, dtype=np.complex128),
         out,
     )
+
+
+@numba.njit(cache=True, nogil=True)
+def _condense_ends(k, fvec, kc, x_ib, y, feq, bad):  # pragma: no cover - compiled
+    nf, n = k.shape[0], k.shape[1]
+    ni = n - 4
+    lu = np.empty((ni, ni), dtype=np.complex128)
+    rhs = np.empty((ni, 5), dtype=np.complex128)
+    piv = np.empty(ni, dtype=np.int64)
+    bdof = np.array([0, 1, n - 2, n - 1])
+    for f in range(nf):
+        for i in range(ni):
+            for j in range(ni):
+                lu[i, j] = k[f, 2 + i, 2 + j]
+            for j in range(4):
+                rhs[i, j] = k[f, 2 + i, bdof[j]]
+            rhs[i, 4] = fvec[f, 2 + i]
+        if not _lu(lu, piv):
+            bad[f] = True
+        _lu_solve(lu, piv, rhs)
+        for i in range(ni):
+            for j in range(4):
+                x_ib[f, i, j] = rhs[i, j]
+                v = rhs[i, j]
+                if not (np.isfinite(v.real) and np.isfinite(v.imag)):
+                    bad[f] = True
+            y[f, i] = rhs[i, 4]
+        for a in range(4):
+            acc_f = 0j
+            for i in range(ni):
+                acc_f += k[f, bdof[a], 2 + i] * rhs[i, 4]
+            feq[f, a] = -acc_f
+            for b in range(4):
+                acc = 0j
+                for i in range(ni):
+                    acc += k[f, bdof[a], 2 + i] * rhs[i, b]
+                kc[f, a, b] = k[f, bdof[a], bdof[b]] - acc
+        if bad[f]:  # as the LAPACK path: nothing of a singular frequency is finite
+            kc[f] = np.nan
+            feq[f] = np.nan
+            for i in range(ni):
+                y[f, i] = np.nan
+                for j in range(4):
+                    x_ib[f, i, j] = np.nan
+
+
+def condense_ends(k: np.ndarray, fvec: np.ndarray):
+    """Static condensation of a cell onto its end DOFs [0, 1, n-2, n-1], per frequency.
+
+    k (nf, n, n), fvec (nf, n) with n > 4. Returns kc (nf, 4, 4), X (nf, n-4, 4), y (nf, n-4) with
+    internal DOFs = y - X d_b, the equivalent end load feq (nf, 4) = -K_bi y, and a mask (nf,) of
+    frequencies where the internal block is singular (all NaN there). LU with partial pivoting.
+    """
+    nf, n = k.shape[0], k.shape[1]
+    kc = np.empty((nf, 4, 4), dtype=np.complex128)
+    x_ib = np.empty((nf, n - 4, 4), dtype=np.complex128)
+    y = np.empty((nf, n - 4), dtype=np.complex128)
+    feq = np.empty((nf, 4), dtype=np.complex128)
+    bad = np.zeros(nf, dtype=np.bool_)
+    _condense_ends(
+        np.ascontiguousarray(k, dtype=np.complex128),
+        np.ascontiguousarray(fvec, dtype=np.complex128),
+        kc,
+        x_ib,
+        y,
+        feq,
+        bad,
+    )
+    return kc, x_ib, y, feq, bad
