@@ -24,7 +24,8 @@ class CondensedAbsorber:
     loads (nf, 2, Mp, Mp): net spring force on the bottom/upper bar at the stations per rail
     displacement (solved for directly: forming it from spring elongations cancels at low frequency).
     k1, k2, k3: complex spring stiffnesses (N/m). quad_z, quad_w: quadrature nodes/weights (m) along
-    the bar; field (2, nf, nq, Mp): bar displacement at quad_z per unit force at each station.
+    the bar; field (bottom, upper), each (nf, nq, Mp): bar displacement at quad_z per unit force
+    at each station.
     rigid (2, 2, nq): the two rigid-body mode shapes (mass-normalised) of each bar at quad_z;
     rigid_at_stations (2, 2, Mp). Energies are integrated for given station loads
     (`energy_forms`): cost nq Mp per load vector, never an Mp x Mp Gram matrix (500 stations).
@@ -40,7 +41,7 @@ class CondensedAbsorber:
     loads: np.ndarray
     quad_z: np.ndarray
     quad_w: np.ndarray
-    field: np.ndarray
+    field: tuple[np.ndarray, np.ndarray]
     rigid: np.ndarray
     rigid_at_stations: np.ndarray
     mass_per_length: tuple[float, float]
@@ -85,18 +86,15 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
     c = 1 + 1j * absorber.loss_factor
     k1, k2, k3 = absorber.k1 * c, absorber.k2 * c, absorber.k3_value * c
     qz, qw = _bar_quadrature(length, xs, _points_per_interval(absorber, xs, float(w.max())))
-    # one evaluation per bar at the stations and the quadrature nodes together (sorted: compiled)
+    # one evaluation per bar at the stations and the quadrature nodes together
     z_all = np.concatenate([xs, qz])
-    order = np.argsort(z_all, kind="stable")
-    where = np.empty_like(order)
-    where[order] = np.arange(order.size)
-    nq = qz.size
-    field = np.empty((2, w.size, nq, mp), dtype=complex)
-    b12 = []
-    for i, bar in enumerate((absorber.bottom, absorber.upper)):
-        r = bars.receptance(bar, length, w, z_all[order], xs, absorber.model)
-        b12.append(np.take(r, where[:mp], axis=1))
-        np.take(r, where[mp:], axis=1, out=field[i])
+    b12, fields = zip(
+        *(
+            bars.receptance_split(b, length, w, z_all, xs, mp, absorber.model)
+            for b in (absorber.bottom, absorber.upper)
+        ),
+        strict=True,
+    )
     # Net bar loads P (on bottom, upper bar) for rail displacement u at the stations; U = beta P:
     #   P1 = K1 (u - U1) + K2 (U2 - U1),   P2 = K3 (u - U2) + K2 (U1 - U2)
     stiff, transfer, loads = absorber_kernels.condense_stations(b12[0], b12[1], k1, k2, k3)
@@ -115,7 +113,7 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
         loads=loads,
         quad_z=qz,
         quad_w=qw,
-        field=field,
+        field=tuple(fields),
         rigid=rig,
         rigid_at_stations=rig_s,
         mass_per_length=(absorber.bottom.mass_per_length, absorber.upper.mass_per_length),

@@ -1,4 +1,4 @@
-"""Compiled evaluation of the free-free bar's closed-form receptance on sorted points (numba).
+"""Compiled evaluation of the free-free bar's closed-form receptance (numba).
 
 Every wave of the closed form is exp(-s d) with Re s >= 0 and d >= 0 a distance along the bar.
 On points z sorted ascending, exp(-s (z_q - x)) for all z_q >= x follows from one exponential and
@@ -15,8 +15,11 @@ from core.segment_kernels import _lu, _lu_solve
 
 
 @numba.njit(cache=True, nogil=True)
-def _fill(k, amp, coef, z, z1, length, out):  # pragma: no cover - compiled
-    nf, nz, n1 = out.shape
+def _fill(k, amp, coef, z, z1, length, dest, first, rest):  # pragma: no cover - compiled
+    nf, n1 = k.size, z1.size
+    nz = z.size
+    n_first = first.shape[1]
+    out = np.empty((nz, n1), dtype=np.complex128)  # one frequency, sorted points
     gk = np.empty(nz, dtype=np.complex128)
     gi = np.empty(nz, dtype=np.complex128)
     psi = np.empty((4, nz), dtype=np.complex128)
@@ -42,7 +45,7 @@ def _fill(k, amp, coef, z, z1, length, out):  # pragma: no cover - compiled
         for j in range(n1):
             x = z1[j]
             for q in range(nz):
-                out[f, q, j] = (
+                out[q, j] = (
                     psi[0, q] * coef[f, 0, j]
                     + psi[1, q] * coef[f, 1, j]
                     + psi[2, q] * coef[f, 2, j]
@@ -55,19 +58,25 @@ def _fill(k, amp, coef, z, z1, length, out):  # pragma: no cover - compiled
             if m < nz:
                 vk = np.exp(-s_k * (z[m] - x))
                 vi = np.exp(-s_i * (z[m] - x))
-                out[f, m, j] += a * (vk + 1j * vi)
+                out[m, j] += a * (vk + 1j * vi)
                 for q in range(m + 1, nz):
                     vk *= gk[q]
                     vi *= gi[q]
-                    out[f, q, j] += a * (vk + 1j * vi)
+                    out[q, j] += a * (vk + 1j * vi)
             if m > 0:
                 vk = np.exp(-s_k * (x - z[m - 1]))
                 vi = np.exp(-s_i * (x - z[m - 1]))
-                out[f, m - 1, j] += a * (vk + 1j * vi)
+                out[m - 1, j] += a * (vk + 1j * vi)
                 for q in range(m - 2, -1, -1):
                     vk *= gk[q + 1]
                     vi *= gi[q + 1]
-                    out[f, q, j] += a * (vk + 1j * vi)
+                    out[q, j] += a * (vk + 1j * vi)
+        for q in range(nz):
+            d = dest[q]
+            if d < n_first:
+                first[f, d] = out[q]
+            else:
+                rest[f, d - n_first] = out[q]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -117,23 +126,37 @@ def free_end_coefficients(
 
 
 def green_plus_waves(
-    k: np.ndarray, amp: np.ndarray, coef: np.ndarray, z: np.ndarray, z1: np.ndarray, length: float
-) -> np.ndarray:
-    """amp (e^{-k|z-z1|} + i e^{-ik|z-z1|}) + sum_p psi_p(z) coef_p; z sorted ascending.
+    k: np.ndarray,
+    amp: np.ndarray,
+    coef: np.ndarray,
+    z: np.ndarray,
+    z1: np.ndarray,
+    length: float,
+    split: int | None = None,
+):
+    """amp (e^{-k|z-z1|} + i e^{-ik|z-z1|}) + sum_p psi_p(z) coef_p, for z in any order.
 
-    k, amp (nf,); coef (nf, 4, n1); z (nz,), z1 (n1,) in [0, length] -> (nf, nz, n1) complex.
+    k, amp (nf,); coef (nf, 4, n1); z (nz,), z1 (n1,) in [0, length] -> (nf, nz, n1) complex,
+    or with `split` the two contiguous parts (points z[:split], points z[split:]).
+    The points are swept in ascending order (gap factors) and written back in the given order.
     """
-    out = np.empty((k.size, z.size, z1.size), dtype=np.complex128)
+    z = np.ascontiguousarray(z, dtype=np.float64)
+    order = np.argsort(z, kind="stable")
+    n_first = z.size if split is None else int(split)
+    first = np.empty((k.size, n_first, z1.size), dtype=np.complex128)
+    rest = np.empty((k.size, z.size - n_first, z1.size), dtype=np.complex128)
     _fill(
         np.ascontiguousarray(k, dtype=np.complex128),
         np.ascontiguousarray(amp, dtype=np.complex128),
         np.ascontiguousarray(coef, dtype=np.complex128),
-        np.ascontiguousarray(z, dtype=np.float64),
+        np.ascontiguousarray(z[order]),
         np.ascontiguousarray(z1, dtype=np.float64),
         float(length),
-        out,
+        order.astype(np.int64),
+        first,
+        rest,
     )
-    return out
+    return first if split is None else (first, rest)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -123,27 +123,9 @@ def exact_receptance(
     ei = bar.bending_stiffness * (1 + 1j * bar.loss_factor)
     k = (bar.mass_per_length * w**2 / ei) ** 0.25  # principal root: Re k > 0, Im k < 0
     amp = -1.0 / (4 * ei * k**3)
-    kk = k[:, None]
     # BCs (u''/k^2, u'''/k^3 at z=0 and z=L) of the Green's part cancelled by the four waves
     coef = bar_kernels.free_end_coefficients(k, amp, z1, length)  # (nf, 4, n1)
-    if z.size > 1 and np.all(np.diff(z) >= 0):  # sorted: compiled, gap-factor exponentials
-        return bar_kernels.green_plus_waves(k, amp, coef, z, z1, length)
-    zz = z[None, :, None]
-    psi = np.stack(
-        [
-            np.exp(-kk[..., None] * zz),
-            np.exp(-kk[..., None] * (length - zz)),
-            np.exp(-1j * kk[..., None] * zz),
-            np.exp(-1j * kk[..., None] * (length - zz)),
-        ],
-        axis=1,
-    )  # (nf, 4, nz, 1)
-    hom = np.swapaxes(psi[..., 0], 1, 2) @ coef
-    d = np.abs(z[:, None] - z1[None, :])[None]
-    green = amp[:, None, None] * (
-        np.exp(-k[:, None, None] * d) + 1j * np.exp(-1j * k[:, None, None] * d)
-    )
-    return green + hom
+    return bar_kernels.green_plus_waves(k, amp, coef, z, z1, length)
 
 
 LOW_FREQUENCY_MODES = 80
@@ -179,3 +161,29 @@ def receptance(
     if model == "rigid":
         return rigid_receptance(bar, length, omega, z, z1)
     raise ValueError(f"absorber.model must be 'beam' or 'rigid', got {model!r}")
+
+
+def receptance_split(
+    bar: Bar,
+    length: float,
+    omega: np.ndarray,
+    z: np.ndarray,
+    z1: np.ndarray,
+    split: int,
+    model: str = "beam",
+) -> tuple[np.ndarray, np.ndarray]:
+    """`receptance` at z[:split] and at z[split:], as two contiguous arrays.
+
+    The usual case (the beam bar above its low-frequency range) is written straight into the two
+    parts, without a full-size temporary (large fresh arrays cost page faults per block).
+    """
+    w = np.atleast_1d(np.asarray(omega, dtype=float))
+    if model == "beam" and not np.any(w < 0.1 * natural_frequencies(bar, length, 3)[2]):
+        ei = bar.bending_stiffness * (1 + 1j * bar.loss_factor)
+        k = (bar.mass_per_length * w**2 / ei) ** 0.25
+        amp = -1.0 / (4 * ei * k**3)
+        z1 = np.atleast_1d(np.asarray(z1, dtype=float))
+        coef = bar_kernels.free_end_coefficients(k, amp, z1, length)
+        return bar_kernels.green_plus_waves(k, amp, coef, np.asarray(z, float), z1, length, split)
+    r = receptance(bar, length, w, z, z1, model)
+    return np.ascontiguousarray(r[:, :split]), np.ascontiguousarray(r[:, split:])
