@@ -61,21 +61,44 @@ def condense_cell(sig: tuple, nf: int, seg: SegmentStiffness, kd: np.ndarray, ca
     with internal DOFs = y - X d_b (None for a cell without internal nodes), the equivalent end
     load feq (nf, 4), and a mask (nf,) of frequencies where the internal block is singular.
     """
-    k, fvec = cell_matrix(sig, nf, seg, kd, ca)
     nn = len(sig)
+    if 0 < 2 * nn - 4 <= MAX_COMPILED_INTERNAL:
+        return _compiled_condense(sig, seg, kd, ca)
+    k, fvec = cell_matrix(sig, nf, seg, kd, ca)
     bdof = np.array([0, 1, 2 * nn - 2, 2 * nn - 1])
     idof = np.arange(2, 2 * nn - 2)
     kbb = k[:, bdof[:, None], bdof[None, :]]
     if not idof.size:
         return kbb, None, None, np.zeros((nf, 4), dtype=complex), np.zeros(nf, dtype=bool)
-    if idof.size <= MAX_COMPILED_INTERNAL:
-        return kernels.condense_ends(k, fvec)
     kbi = k[:, bdof[:, None], idof[None, :]]
     kib = k[:, idof[:, None], bdof[None, :]]
     kii = k[:, idof[:, None], idof[None, :]]
     sol, bad = kernels.batched_solve(kii, np.concatenate([kib, fvec[:, idof, None]], axis=2))
     x_ib, y = sol[..., :4], sol[..., 4]
     return kbb - kbi @ x_ib, x_ib, y, -(kbi @ y[..., None])[..., 0], bad
+
+
+def _compiled_condense(sig: tuple, seg: SegmentStiffness, kd: np.ndarray, ca):
+    """`condense_cell` by one compiled assemble-and-eliminate pass (no (nf, n, n) temporaries)."""
+    lengths = [sig[a + 1][0] - sig[a][0] for a in range(len(sig) - 1)]
+    distinct = sorted(set(lengths))
+    segk = np.stack([seg(lk) for lk in distinct])
+    seg_of = np.array([distinct.index(lk) for lk in lengths])
+    pads = np.array([a for a, node in enumerate(sig) if node[1]], dtype=np.int64)
+    force = np.array([a for a, node in enumerate(sig) if node[3]], dtype=np.int64)
+    stations_by_slot: dict[int, dict[int, int]] = defaultdict(dict)
+    for a, (_, _, st, _) in enumerate(sig):
+        for slot, j in st:
+            stations_by_slot[slot][j] = a
+    if stations_by_slot:
+        station_nodes = np.array(
+            [[m[j] for j in range(len(m))] for m in stations_by_slot.values()], dtype=np.int64
+        )
+        ka = ca.stiffness
+    else:
+        station_nodes = np.zeros((0, 1), dtype=np.int64)
+        ka = np.zeros((kd.shape[0], 1, 1), dtype=complex)
+    return kernels.assemble_condense(segk, seg_of, pads, kd, force, station_nodes, ka)
 
 
 class Chain:

@@ -144,65 +144,113 @@ def add_quadratic_forms(dofs: np.ndarray, segs: np.ndarray, q: np.ndarray, out: 
 
 
 @numba.njit(cache=True, nogil=True)
-def _condense_ends(k, fvec, kc, x_ib, y, feq, bad):  # pragma: no cover - compiled
-    nf, n = k.shape[0], k.shape[1]
+def _condense_one(k, fvec, lu, rhs, piv, kc, x_ib, y, feq):  # pragma: no cover - compiled
+    """Condense one frequency's cell k (n, n), load fvec (n,) onto DOFs [0, 1, n-2, n-1]."""
+    n = k.shape[0]
     ni = n - 4
+    ok = True
+    for i in range(ni):
+        for j in range(ni):
+            lu[i, j] = k[2 + i, 2 + j]
+        rhs[i, 0], rhs[i, 1] = k[2 + i, 0], k[2 + i, 1]
+        rhs[i, 2], rhs[i, 3] = k[2 + i, n - 2], k[2 + i, n - 1]
+        rhs[i, 4] = fvec[2 + i]
+    if not _lu(lu, piv):
+        ok = False
+    _lu_solve(lu, piv, rhs)
+    for i in range(ni):
+        for j in range(4):
+            x_ib[i, j] = rhs[i, j]
+            v = rhs[i, j]
+            if not (np.isfinite(v.real) and np.isfinite(v.imag)):
+                ok = False
+        y[i] = rhs[i, 4]
+    for a in range(4):
+        ra = a if a < 2 else n - 4 + a
+        acc_f = 0j
+        for i in range(ni):
+            acc_f += k[ra, 2 + i] * rhs[i, 4]
+        feq[a] = -acc_f
+        for b in range(4):
+            cb = b if b < 2 else n - 4 + b
+            acc = 0j
+            for i in range(ni):
+                acc += k[ra, 2 + i] * rhs[i, b]
+            kc[a, b] = k[ra, cb] - acc
+    if not ok:  # as the LAPACK path: nothing of a singular frequency is finite
+        kc[:, :] = np.nan
+        feq[:] = np.nan
+        x_ib[:, :] = np.nan
+        y[:] = np.nan
+    return ok
+
+
+@numba.njit(cache=True, nogil=True)
+def _assemble_condense(
+    segk, seg_of, pad_nodes, kd, force_nodes, station_nodes, ka, kc, x_ib, y, feq, bad
+):  # pragma: no cover - compiled
+    nf = kd.shape[0]
+    nn = seg_of.size + 1
+    n = 2 * nn
+    ni = n - 4
+    k = np.empty((n, n), dtype=np.complex128)
+    fvec = np.empty(n, dtype=np.complex128)
     lu = np.empty((ni, ni), dtype=np.complex128)
     rhs = np.empty((ni, 5), dtype=np.complex128)
     piv = np.empty(ni, dtype=np.int64)
-    bdof = np.array([0, 1, n - 2, n - 1])
+    n_slots, mp = station_nodes.shape
     for f in range(nf):
-        for i in range(ni):
-            for j in range(ni):
-                lu[i, j] = k[f, 2 + i, 2 + j]
-            for j in range(4):
-                rhs[i, j] = k[f, 2 + i, bdof[j]]
-            rhs[i, 4] = fvec[f, 2 + i]
-        if not _lu(lu, piv):
-            bad[f] = True
-        _lu_solve(lu, piv, rhs)
-        for i in range(ni):
-            for j in range(4):
-                x_ib[f, i, j] = rhs[i, j]
-                v = rhs[i, j]
-                if not (np.isfinite(v.real) and np.isfinite(v.imag)):
-                    bad[f] = True
-            y[f, i] = rhs[i, 4]
-        for a in range(4):
-            acc_f = 0j
-            for i in range(ni):
-                acc_f += k[f, bdof[a], 2 + i] * rhs[i, 4]
-            feq[f, a] = -acc_f
-            for b in range(4):
-                acc = 0j
-                for i in range(ni):
-                    acc += k[f, bdof[a], 2 + i] * rhs[i, b]
-                kc[f, a, b] = k[f, bdof[a], bdof[b]] - acc
-        if bad[f]:  # as the LAPACK path: nothing of a singular frequency is finite
-            kc[f] = np.nan
-            feq[f] = np.nan
-            for i in range(ni):
-                y[f, i] = np.nan
+        k[:, :] = 0
+        fvec[:] = 0
+        for s in range(seg_of.size):
+            u = seg_of[s]
+            for i in range(4):
                 for j in range(4):
-                    x_ib[f, i, j] = np.nan
+                    k[2 * s + i, 2 * s + j] += segk[u, f, i, j]
+        for p in pad_nodes:
+            k[2 * p, 2 * p] += kd[f]
+        for p in force_nodes:
+            fvec[2 * p] = 1.0
+        for h in range(n_slots):
+            for i in range(mp):
+                for j in range(mp):
+                    k[2 * station_nodes[h, i], 2 * station_nodes[h, j]] += ka[f, i, j]
+        if not _condense_one(k, fvec, lu, rhs, piv, kc[f], x_ib[f], y[f], feq[f]):
+            bad[f] = True
 
 
-def condense_ends(k: np.ndarray, fvec: np.ndarray):
-    """Static condensation of a cell onto its end DOFs [0, 1, n-2, n-1], per frequency.
+def assemble_condense(
+    segk: np.ndarray,
+    seg_of: np.ndarray,
+    pad_nodes: np.ndarray,
+    kd: np.ndarray,
+    force_nodes: np.ndarray,
+    station_nodes: np.ndarray,
+    ka: np.ndarray,
+):
+    """Assemble a cell per frequency and condense it onto its end DOFs, in one compiled pass.
 
-    k (nf, n, n), fvec (nf, n) with n > 4. Returns kc (nf, 4, 4), X (nf, n-4, 4), y (nf, n-4) with
-    internal DOFs = y - X d_b, the equivalent end load feq (nf, 4) = -K_bi y, and a mask (nf,) of
-    frequencies where the internal block is singular (all NaN there). LU with partial pivoting.
+    segk (nu, nf, 4, 4): segment stiffness by distinct length; seg_of (nn-1,): which for each
+    segment (node a to a+1); pad_nodes: nodes with a pad of stiffness kd (nf,); force_nodes: nodes
+    with the unit load; station_nodes (n_absorbers, Mp): nodes of each absorber's stations, which
+    couple through ka (nf, Mp, Mp) on u. Returns kc (nf, 4, 4), X (nf, ni, 4), y (nf, ni),
+    feq (nf, 4) and a singular mask (all NaN there), LU with partial pivoting.
     """
-    nf, n = k.shape[0], k.shape[1]
+    nf = kd.shape[0]
+    ni = 2 * (seg_of.size + 1) - 4
     kc = np.empty((nf, 4, 4), dtype=np.complex128)
-    x_ib = np.empty((nf, n - 4, 4), dtype=np.complex128)
-    y = np.empty((nf, n - 4), dtype=np.complex128)
+    x_ib = np.empty((nf, ni, 4), dtype=np.complex128)
+    y = np.empty((nf, ni), dtype=np.complex128)
     feq = np.empty((nf, 4), dtype=np.complex128)
     bad = np.zeros(nf, dtype=np.bool_)
-    _condense_ends(
-        np.ascontiguousarray(k, dtype=np.complex128),
-        np.ascontiguousarray(fvec, dtype=np.complex128),
+    _assemble_condense(
+        np.ascontiguousarray(segk, dtype=np.complex128),
+        np.ascontiguousarray(seg_of, dtype=np.int64),
+        np.ascontiguousarray(pad_nodes, dtype=np.int64),
+        np.ascontiguousarray(kd, dtype=np.complex128),
+        np.ascontiguousarray(force_nodes, dtype=np.int64),
+        np.ascontiguousarray(station_nodes, dtype=np.int64).reshape(-1, ka.shape[-1]),
+        np.ascontiguousarray(ka, dtype=np.complex128),
         kc,
         x_ib,
         y,
