@@ -134,13 +134,8 @@ def _points(lay, wv, dofs, g, tails, j_l, j_r) -> np.ndarray:
         if not pts:
             continue
         i, cell, a, lk, xk = (np.array(c) for c in zip(*pts, strict=True))
-        xs = periodic.propagate(t, x0, int(np.max(cell)) - first)  # (ncell, nf, 2)
-        db = (j[None] @ xs[cell - first][..., None])[..., 0]  # (npts, nf, 4): cells' end DOFs
-        rows = 2 * a[:, None] + np.arange(4)[None, :]  # (npts, 4)
-        gs = np.moveaxis(g[:, rows], 1, 0)  # (npts, nf, 4, 4)
-        d4 = (gs @ db[..., None])[..., 0]
         n = _shapes(wv, list(zip(lk, xk, strict=True)))
-        u[:, i] = np.einsum("fpk,pfk->fp", n, d4)
+        u[:, i] = periodic.tail_points(t, x0, j, g, cell - first, a, n)
     return u
 
 

@@ -183,6 +183,63 @@ def propagate(t: np.ndarray, x0: np.ndarray, n_max: int) -> np.ndarray:
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _tail_points(t, x0, j, g, steps, nodes, shapes, out):  # pragma: no cover - compiled
+    nf, npts = x0.shape[0], steps.size
+    n_max = 0
+    for p in range(npts):
+        n_max = max(n_max, steps[p])
+    db = np.empty(4, dtype=np.complex128)  # a cell's end DOFs
+    for f in range(nf):
+        x_a, x_b = x0[f, 0], x0[f, 1]
+        for n in range(n_max + 1):
+            for p in range(npts):
+                if steps[p] != n:
+                    continue
+                for r in range(4):
+                    db[r] = j[f, r, 0] * x_a + j[f, r, 1] * x_b
+                acc = 0j
+                r0 = 2 * nodes[p]
+                for r in range(4):
+                    d = 0j
+                    for c in range(4):
+                        d += g[f, r0 + r, c] * db[c]
+                    acc += shapes[f, p, r] * d
+                out[f, p] = acc
+            y_a = t[f, 0, 0] * x_a + t[f, 0, 1] * x_b
+            x_b = t[f, 1, 0] * x_a + t[f, 1, 1] * x_b
+            x_a = y_a
+
+
+def tail_points(
+    t: np.ndarray,
+    x0: np.ndarray,
+    j: np.ndarray,
+    g: np.ndarray,
+    steps: np.ndarray,
+    nodes: np.ndarray,
+    shapes: np.ndarray,
+) -> np.ndarray:
+    """Rail displacement (nf, npts) at points in a tail, by Bloch propagation: x_n = t^n x0.
+
+    t (nf, 2, 2); x0 (nf, 2) the tail's first boundary DOFs; j (nf, 4, 2) a cell's end DOFs from
+    x_n; g (nf, 2nn, 4) the cell's node DOFs from its end DOFs; per point: steps n (npts,),
+    left node of its segment (npts,), shape functions there (nf, npts, 4). O(n_max) per point set.
+    """
+    out = np.empty((x0.shape[0], steps.size), dtype=np.complex128)
+    _tail_points(
+        np.ascontiguousarray(t, dtype=np.complex128),
+        np.ascontiguousarray(x0, dtype=np.complex128),
+        np.ascontiguousarray(j, dtype=np.complex128),
+        np.ascontiguousarray(g, dtype=np.complex128),
+        np.ascontiguousarray(steps, dtype=np.int64),
+        np.ascontiguousarray(nodes, dtype=np.int64),
+        np.ascontiguousarray(shapes, dtype=np.complex128),
+        out,
+    )
+    return out
+
+
 def tail_sums(t: np.ndarray, forms: np.ndarray, x0: np.ndarray, decays: np.ndarray) -> np.ndarray:
     """sum over n >= 0 of x_n^H F x_n, x_n = t^n x0, for each form F; inf where waves do not decay.
 
