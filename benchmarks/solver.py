@@ -3,7 +3,8 @@
 Run by hand: `python benchmarks/solver.py [--quick]`. Prints frequencies/second, ratios, the
 growth of time per frequency with track length, the infinite track (the default) against the
 truncated one, and peak memory (RSS of a fresh child process) at 400 sleepers each side. Timings
-are best of `--repeat` runs; the machine is shared, so read ratios, not seconds.
+are best of `--repeat` runs (`--cpu`: CPU time of this process); the machine is shared, so read
+ratios, not seconds.
 """
 
 from __future__ import annotations
@@ -23,13 +24,15 @@ from core.oracle import solve_dense
 from core.params import Absorber, Track
 from core.solver import pad_stiffness, solve
 
+CLOCK = time.perf_counter
+
 
 def best_time(fn, repeat: int) -> float:
     times = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(CLOCK() - t0)
     return min(times)
 
 
@@ -74,7 +77,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="fewer frequencies (a smoke run)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", action="store_true", help="also print the figures as one JSON line")
+    ap.add_argument(
+        "--cpu",
+        action="store_true",
+        help="time by this process's CPU time, not wall time (the solver is single-threaded; on "
+        "a loaded shared machine wall time mostly measures the other jobs)",
+    )
     args = ap.parse_args(argv)
+    global CLOCK
+    CLOCK = time.process_time if args.cpu else time.perf_counter
+    print(f"clock: {'process CPU time' if args.cpu else 'wall time'}")
     nf_fast = 100 if args.quick else 400
     nf_naive = 2 if args.quick else 6
     f_fast = np.geomspace(40, 3000, nf_fast)
@@ -135,9 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     far = tuple(np.linspace(0.3, 300.0, 5))
     t_near = best_time(lambda: solve(Track(absorber=Absorber()), f_inf[:256], 0.3), args.repeat)
-    t_far = best_time(
-        lambda: solve(Track(absorber=Absorber()), f_inf[:256], 0.3, far), args.repeat
-    )
+    t_far = best_time(lambda: solve(Track(absorber=Absorber()), f_inf[:256], 0.3, far), args.repeat)
     fig["infinite_far_ratio"] = t_far / t_near
     print(
         f"infinite, transfer points out to 300 m: x{t_far / t_near:.2f} the time of none "
