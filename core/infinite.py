@@ -18,7 +18,7 @@ from functools import lru_cache
 import numpy as np
 
 from core import absorber as absorber_mod
-from core import assembly, geometry, outputs, periodic, timoshenko
+from core import assembly, geometry, kernels, outputs, periodic, timoshenko
 from core.layout import KEY, Layout, key
 from core.params import Track
 from core.response import Response
@@ -106,14 +106,18 @@ def _segment_of(nodes: np.ndarray, z: float) -> tuple[int, int, int]:
 
 
 def _shapes(wv: timoshenko.RailWaves, pts: list[tuple[int, int]]) -> np.ndarray:
-    """Shape functions (nf, npts, 4) at (length key, offset key) pairs, one solve per length."""
+    """Shape functions (nf, npts, 4) at (length key, offset key) pairs, one solve per length.
+
+    Points repeat offsets (EN 15461 points every quarter bay fall on a few places of a cell):
+    each distinct (length, offset) is evaluated once.
+    """
     out = np.empty((wv.omega.size, len(pts), 4), dtype=complex)
     by_length: dict[int, list[int]] = {}
     for n, (lk, _) in enumerate(pts):
         by_length.setdefault(lk, []).append(n)
     for lk, idx in by_length.items():
-        x = np.array([pts[n][1] for n in idx]) / KEY
-        out[:, idx] = timoshenko.segment_shape(wv, lk / KEY, x)
+        xk, inverse = np.unique(np.array([pts[n][1] for n in idx]), return_inverse=True)
+        out[:, idx] = timoshenko.segment_shape(wv, lk / KEY, xk / KEY)[:, inverse.ravel()]
     return out
 
 
@@ -172,15 +176,13 @@ def _cell_forms(lay: InfiniteLayout, nf: int, seg, wv, ca, x_ib) -> tuple[np.nda
     if x_ib is not None:
         g[:, 2:-2] = -x_ib
     w2 = wv.omega**2
-    forms = np.zeros((nf, 7, 4, 4), dtype=complex)
-    q_cache: dict[int, np.ndarray] = {}
-    for a in range(nn - 1):
-        lk = sig[a + 1][0] - sig[a][0]
-        if lk not in q_cache:
-            q_cache[lk] = timoshenko.segment_energy_form(wv, lk / KEY)
-        gs = g[:, 2 * a : 2 * a + 4]
-        forms[:, 0] += np.conj(np.swapaxes(gs, 1, 2)) @ q_cache[lk] @ gs
-    forms[:, 0] *= w2[:, None, None]
+    forms = np.empty((nf, 7, 4, 4), dtype=complex)
+    lengths = [sig[a + 1][0] - sig[a][0] for a in range(nn - 1)]
+    distinct = sorted(set(lengths))
+    qs = np.stack([timoshenko.segment_energy_form(wv, lk / KEY) for lk in distinct])
+    seg_of = np.array([distinct.index(lk) for lk in lengths])
+    forms[:, 0] = kernels.chain_form(g, qs, seg_of) * w2[:, None, None]
+    forms[:, 1:] = 0
     if ca is not None and lay.cell.stations.size:
         r = g[:, 2 * lay.cell.station_idx[0]]  # (nf, Mp, 4): rail u at the stations
         for b in range(2):
@@ -232,11 +234,7 @@ def solve_block(
         energies[1:3], energies[3:5], energies[5:7] = br.energy, br.energy_rigid, br.energy_bending
         spring = br.forces if forces else None
     for t, j, x0 in ((tails.t_right, j_r, x_hi), (tails.t_left, j_l, x_lo)):
-        jh = np.conj(np.swapaxes(j, 1, 2))[:, None]
-        reduced = jh @ forms @ j[:, None]  # (nf, 7, 2, 2)
-        reduced = 0.5 * (reduced + np.conj(np.swapaxes(reduced, -1, -2)))
-        with np.errstate(invalid="ignore"):
-            energies += periodic.tail_sums(t, reduced, x0, tails.decays | singular).T
+        energies += periodic.tail_energies(t, forms, j, x0, tails.decays | singular).T
     if np.any(singular):
         energies[:, singular] = np.nan
         u_points[singular] = np.nan

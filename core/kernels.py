@@ -258,3 +258,44 @@ def assemble_condense(
         bad,
     )
     return kc, x_ib, y, feq, bad
+
+
+@numba.njit(cache=True, nogil=True)
+def _chain_form(g, qs, seg_of, out):  # pragma: no cover - compiled
+    nf, m = g.shape[0], g.shape[2]
+    qg = np.empty((4, m), dtype=np.complex128)
+    for f in range(nf):
+        for a in range(m):
+            for b in range(m):
+                out[f, a, b] = 0
+        for s in range(seg_of.size):
+            u = seg_of[s]
+            r0 = 2 * s
+            for i in range(4):
+                for b in range(m):
+                    acc = 0j
+                    for c in range(4):
+                        acc += qs[u, f, i, c] * g[f, r0 + c, b]
+                    qg[i, b] = acc
+            for a in range(m):
+                for b in range(m):
+                    acc = 0j
+                    for i in range(4):
+                        acc += g[f, r0 + i, a].conjugate() * qg[i, b]
+                    out[f, a, b] += acc
+
+
+def chain_form(g: np.ndarray, qs: np.ndarray, seg_of: np.ndarray) -> np.ndarray:
+    """sum over segments s of G_s^H Q_s G_s, G_s = g[:, 2s:2s+4]: a chain's form on reduced DOFs.
+
+    g (nf, 2nn, m): node DOFs [u, phi] from m reduced DOFs; qs (nu, nf, 4, 4) segment forms by
+    distinct length, seg_of (nn-1,) which for each segment -> (nf, m, m).
+    """
+    out = np.empty((g.shape[0], g.shape[2], g.shape[2]), dtype=np.complex128)
+    _chain_form(
+        np.ascontiguousarray(g, dtype=np.complex128),
+        np.ascontiguousarray(qs, dtype=np.complex128),
+        np.ascontiguousarray(seg_of, dtype=np.int64),
+        out,
+    )
+    return out

@@ -24,6 +24,8 @@ import numba
 import numpy as np
 import scipy.linalg
 
+from core.segment_kernels import _lu, _lu_solve
+
 MAX_DOUBLINGS = 64  # 2^64 cells
 _CONVERGED = 1e-34  # |B_k| |C_k| / (|A_k| |D_k|): the neglected coupling, squared relative
 _NEAR_UNIT = 1e-3  # eigen-solution: |lambda| this close to 1 is taken as propagating (flux decides)
@@ -240,20 +242,82 @@ def tail_points(
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _tail_energies(t, forms, j, x0, decays, out):  # pragma: no cover - compiled
+    nf, k, m = forms.shape[0], forms.shape[1], forms.shape[2]
+    lhs = np.empty((4, 4), dtype=np.complex128)
+    rhs = np.empty((4, k), dtype=np.complex128)
+    fj = np.empty((m, 2), dtype=np.complex128)
+    piv = np.empty(4, dtype=np.int64)
+    for f in range(nf):
+        if not decays[f]:
+            for c in range(k):
+                out[f, c] = np.inf
+            continue
+        for c in range(k):  # R = J^H F J, made exactly Hermitian
+            for r in range(m):
+                for b in range(2):
+                    acc = 0j
+                    for q in range(m):
+                        acc += forms[f, c, r, q] * j[f, q, b]
+                    fj[r, b] = acc
+            for a in range(2):
+                for b in range(2):
+                    acc = 0j
+                    for r in range(m):
+                        acc += j[f, r, a].conjugate() * fj[r, b]
+                    rhs[2 * a + b, c] = acc
+            r01 = 0.5 * (rhs[1, c] + rhs[2, c].conjugate())
+            rhs[0, c] = rhs[0, c].real
+            rhs[3, c] = rhs[3, c].real
+            rhs[1, c] = r01
+            rhs[2, c] = r01.conjugate()
+        # Stein equation X = R + t^H X t: (I - conj(t) (x) t) vec X = vec R, vec index 2 i + j
+        for i in range(2):
+            for jj in range(2):
+                for kk in range(2):
+                    for ll in range(2):
+                        v = -(t[f, kk, i].conjugate() * t[f, ll, jj])
+                        if i == kk and jj == ll:
+                            v += 1.0
+                        lhs[2 * i + jj, 2 * kk + ll] = v
+        _lu(lhs, piv)
+        _lu_solve(lhs, piv, rhs)
+        for c in range(k):
+            acc = 0j
+            for a in range(2):
+                for b in range(2):
+                    acc += x0[f, a].conjugate() * rhs[2 * a + b, c] * x0[f, b]
+            out[f, c] = acc.real
+
+
+def tail_energies(
+    t: np.ndarray, forms: np.ndarray, j: np.ndarray, x0: np.ndarray, decays: np.ndarray
+) -> np.ndarray:
+    """sum over n >= 0 of x_n^H J^H F J x_n, x_n = t^n x0, per form F; inf where waves do not decay.
+
+    t (nf, 2, 2); forms (nf, k, m, m) Hermitian forms on a cell's DOFs, j (nf, m, 2) those DOFs
+    from x_n; x0 (nf, 2) -> (nf, k) real. The reduced form R = J^H F J is made exactly Hermitian;
+    the sum is x0^H X x0 with X = R + t^H X t (a Stein equation, 1/(1 - lambda_i conj(lambda_j))
+    in the Bloch basis), one 4x4 LU solve per frequency, compiled.
+    """
+    out = np.empty(forms.shape[:2], dtype=np.float64)
+    _tail_energies(
+        np.ascontiguousarray(t, dtype=np.complex128),
+        np.ascontiguousarray(forms, dtype=np.complex128),
+        np.ascontiguousarray(j, dtype=np.complex128),
+        np.ascontiguousarray(x0, dtype=np.complex128),
+        np.ascontiguousarray(decays, dtype=np.bool_),
+        out,
+    )
+    return out
+
+
 def tail_sums(t: np.ndarray, forms: np.ndarray, x0: np.ndarray, decays: np.ndarray) -> np.ndarray:
     """sum over n >= 0 of x_n^H F x_n, x_n = t^n x0, for each form F; inf where waves do not decay.
 
-    t (nf, 2, 2), forms (nf, k, 2, 2) Hermitian, x0 (nf, 2) -> (nf, k) real. The sum is
-    x0^H X x0 with X = F + t^H X t (a Stein equation, 1/(1 - lambda_i conj(lambda_j)) in the
-    Bloch basis), solved as one 4x4 linear system per frequency.
+    t (nf, 2, 2), forms (nf, k, 2, 2) Hermitian, x0 (nf, 2) -> (nf, k) real: `tail_energies`
+    with J the identity.
     """
-    nf, k = forms.shape[:2]
-    kron = np.einsum("fki,flj->fijkl", np.conj(t), t).reshape(nf, 4, 4)
-    lhs = np.eye(4)[None] - kron
-    lhs[~decays] = np.eye(4)
-    rhs = np.swapaxes(forms.reshape(nf, k, 4), 1, 2)
-    x = np.linalg.solve(lhs, rhs)  # (nf, 4, k)
-    xm = np.swapaxes(x, 1, 2).reshape(nf, k, 2, 2)
-    out = np.real(np.einsum("fi,fkij,fj->fk", np.conj(x0), xm, x0))
-    out[~decays] = np.inf
-    return out
+    eye = np.broadcast_to(np.eye(2, dtype=complex), (t.shape[0], 2, 2))
+    return tail_energies(t, forms, eye, x0, decays)
