@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial.legendre import leggauss
 
-from core import bar_kernels, bars
+from core import absorber_kernels, bar_kernels, bars
 from core.params import Absorber
 
 
@@ -24,7 +24,8 @@ class CondensedAbsorber:
     loads (nf, 2, Mp, Mp): net spring force on the bottom/upper bar at the stations per rail
     displacement (solved for directly: forming it from spring elongations cancels at low frequency).
     k1, k2, k3: complex spring stiffnesses (N/m). quad_z, quad_w: quadrature nodes/weights (m) along
-    the bar; field (2, nf, nq, Mp): bar displacement at quad_z per unit force at each station.
+    the bar; field (bottom, upper), each (nf, nq, Mp): bar displacement at quad_z per unit force
+    at each station.
     rigid (2, 2, nq): the two rigid-body mode shapes (mass-normalised) of each bar at quad_z;
     rigid_at_stations (2, 2, Mp). Energies are integrated for given station loads
     (`energy_forms`): cost nq Mp per load vector, never an Mp x Mp Gram matrix (500 stations).
@@ -40,7 +41,7 @@ class CondensedAbsorber:
     loads: np.ndarray
     quad_z: np.ndarray
     quad_w: np.ndarray
-    field: np.ndarray
+    field: tuple[np.ndarray, np.ndarray]
     rigid: np.ndarray
     rigid_at_stations: np.ndarray
     mass_per_length: tuple[float, float]
@@ -85,37 +86,22 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
     c = 1 + 1j * absorber.loss_factor
     k1, k2, k3 = absorber.k1 * c, absorber.k2 * c, absorber.k3_value * c
     qz, qw = _bar_quadrature(length, xs, _points_per_interval(absorber, xs, float(w.max())))
-    # one evaluation per bar at the stations and the quadrature nodes together (sorted: compiled)
+    # one evaluation per bar at the stations and the quadrature nodes together
     z_all = np.concatenate([xs, qz])
-    order = np.argsort(z_all, kind="stable")
-    where = np.empty_like(order)
-    where[order] = np.arange(order.size)
-    r1, r2 = (
-        bars.receptance(b, length, w, z_all[order], xs, absorber.model)
-        for b in (absorber.bottom, absorber.upper)
+    b12, fields = zip(
+        *(
+            bars.receptance_split(b, length, w, z_all, xs, mp, absorber.model)
+            for b in (absorber.bottom, absorber.upper)
+        ),
+        strict=True,
     )
-    b1, f1 = r1[:, where[:mp]], r1[:, where[mp:]]
-    b2, f2 = r2[:, where[:mp]], r2[:, where[mp:]]
-    eye = np.eye(mp)
     # Net bar loads P (on bottom, upper bar) for rail displacement u at the stations; U = beta P:
     #   P1 = K1 (u - U1) + K2 (U2 - U1),   P2 = K3 (u - U2) + K2 (U1 - U2)
-    s = np.empty((w.size, 2 * mp, 2 * mp), dtype=complex)
-    s[:, :mp, :mp] = eye + (k1 + k2) * b1
-    s[:, :mp, mp:] = -k2 * b2
-    s[:, mp:, :mp] = -k2 * b1
-    s[:, mp:, mp:] = eye + (k2 + k3) * b2
-    rhs = np.concatenate(
-        [np.broadcast_to(k1 * eye, b1.shape), np.broadcast_to(k3 * eye, b1.shape)], axis=1
-    )
-    lo = np.linalg.solve(s, rhs)  # (nf, 2Mp, Mp)
-    l1, l2 = lo[:, :mp], lo[:, mp:]
-    t1, t2 = b1 @ l1, b2 @ l2
-    stiff = l1 + l2  # the rail carries the sum of the bars' loads
+    stiff, transfer, loads = absorber_kernels.condense_stations(b12[0], b12[1], k1, k2, k3)
     rig = np.stack([bars.mode_shapes(b, length, 2, qz) for b in (absorber.bottom, absorber.upper)])
     rig_s = np.stack(
         [bars.mode_shapes(b, length, 2, xs) for b in (absorber.bottom, absorber.upper)]
     )
-    field = np.stack([f1, f2])
     return CondensedAbsorber(
         omega=w,
         stations=xs,
@@ -123,11 +109,11 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
         k2=k2,
         k3=k3,
         stiffness=stiff,
-        transfer=np.stack([t1, t2], axis=1),
-        loads=np.stack([l1, l2], axis=1),
+        transfer=transfer,
+        loads=loads,
         quad_z=qz,
         quad_w=qw,
-        field=field,
+        field=tuple(fields),
         rigid=rig,
         rigid_at_stations=rig_s,
         mass_per_length=(absorber.bottom.mass_per_length, absorber.upper.mass_per_length),

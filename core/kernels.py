@@ -11,6 +11,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from core.segment_kernels import _lu, _lu_solve
+
 
 @numba.njit(cache=True, nogil=True)
 def _thomas(diag, upper, lower, rhs, out, bad):  # pragma: no cover - compiled
@@ -139,3 +141,161 @@ def add_quadratic_forms(dofs: np.ndarray, segs: np.ndarray, q: np.ndarray, out: 
         np.ascontiguousarray(q, dtype=np.complex128),
         out,
     )
+
+
+@numba.njit(cache=True, nogil=True)
+def _condense_one(k, fvec, lu, rhs, piv, kc, x_ib, y, feq):  # pragma: no cover - compiled
+    """Condense one frequency's cell k (n, n), load fvec (n,) onto DOFs [0, 1, n-2, n-1]."""
+    n = k.shape[0]
+    ni = n - 4
+    ok = True
+    for i in range(ni):
+        for j in range(ni):
+            lu[i, j] = k[2 + i, 2 + j]
+        rhs[i, 0], rhs[i, 1] = k[2 + i, 0], k[2 + i, 1]
+        rhs[i, 2], rhs[i, 3] = k[2 + i, n - 2], k[2 + i, n - 1]
+        rhs[i, 4] = fvec[2 + i]
+    if not _lu(lu, piv):
+        ok = False
+    _lu_solve(lu, piv, rhs)
+    for i in range(ni):
+        for j in range(4):
+            x_ib[i, j] = rhs[i, j]
+            v = rhs[i, j]
+            if not (np.isfinite(v.real) and np.isfinite(v.imag)):
+                ok = False
+        y[i] = rhs[i, 4]
+    for a in range(4):
+        ra = a if a < 2 else n - 4 + a
+        acc_f = 0j
+        for i in range(ni):
+            acc_f += k[ra, 2 + i] * rhs[i, 4]
+        feq[a] = -acc_f
+        for b in range(4):
+            cb = b if b < 2 else n - 4 + b
+            acc = 0j
+            for i in range(ni):
+                acc += k[ra, 2 + i] * rhs[i, b]
+            kc[a, b] = k[ra, cb] - acc
+    if not ok:  # as the LAPACK path: nothing of a singular frequency is finite
+        kc[:, :] = np.nan
+        feq[:] = np.nan
+        x_ib[:, :] = np.nan
+        y[:] = np.nan
+    return ok
+
+
+@numba.njit(cache=True, nogil=True)
+def _assemble_condense(
+    segk, seg_of, pad_nodes, kd, force_nodes, station_nodes, ka, kc, x_ib, y, feq, bad
+):  # pragma: no cover - compiled
+    nf = kd.shape[0]
+    nn = seg_of.size + 1
+    n = 2 * nn
+    ni = n - 4
+    k = np.empty((n, n), dtype=np.complex128)
+    fvec = np.empty(n, dtype=np.complex128)
+    lu = np.empty((ni, ni), dtype=np.complex128)
+    rhs = np.empty((ni, 5), dtype=np.complex128)
+    piv = np.empty(ni, dtype=np.int64)
+    n_slots, mp = station_nodes.shape
+    for f in range(nf):
+        k[:, :] = 0
+        fvec[:] = 0
+        for s in range(seg_of.size):
+            u = seg_of[s]
+            for i in range(4):
+                for j in range(4):
+                    k[2 * s + i, 2 * s + j] += segk[u, f, i, j]
+        for p in pad_nodes:
+            k[2 * p, 2 * p] += kd[f]
+        for p in force_nodes:
+            fvec[2 * p] = 1.0
+        for h in range(n_slots):
+            for i in range(mp):
+                for j in range(mp):
+                    k[2 * station_nodes[h, i], 2 * station_nodes[h, j]] += ka[f, i, j]
+        if not _condense_one(k, fvec, lu, rhs, piv, kc[f], x_ib[f], y[f], feq[f]):
+            bad[f] = True
+
+
+def assemble_condense(
+    segk: np.ndarray,
+    seg_of: np.ndarray,
+    pad_nodes: np.ndarray,
+    kd: np.ndarray,
+    force_nodes: np.ndarray,
+    station_nodes: np.ndarray,
+    ka: np.ndarray,
+):
+    """Assemble a cell per frequency and condense it onto its end DOFs, in one compiled pass.
+
+    segk (nu, nf, 4, 4): segment stiffness by distinct length; seg_of (nn-1,): which for each
+    segment (node a to a+1); pad_nodes: nodes with a pad of stiffness kd (nf,); force_nodes: nodes
+    with the unit load; station_nodes (n_absorbers, Mp): nodes of each absorber's stations, which
+    couple through ka (nf, Mp, Mp) on u. Returns kc (nf, 4, 4), X (nf, ni, 4), y (nf, ni),
+    feq (nf, 4) and a singular mask (all NaN there), LU with partial pivoting.
+    """
+    nf = kd.shape[0]
+    ni = 2 * (seg_of.size + 1) - 4
+    kc = np.empty((nf, 4, 4), dtype=np.complex128)
+    x_ib = np.empty((nf, ni, 4), dtype=np.complex128)
+    y = np.empty((nf, ni), dtype=np.complex128)
+    feq = np.empty((nf, 4), dtype=np.complex128)
+    bad = np.zeros(nf, dtype=np.bool_)
+    _assemble_condense(
+        np.ascontiguousarray(segk, dtype=np.complex128),
+        np.ascontiguousarray(seg_of, dtype=np.int64),
+        np.ascontiguousarray(pad_nodes, dtype=np.int64),
+        np.ascontiguousarray(kd, dtype=np.complex128),
+        np.ascontiguousarray(force_nodes, dtype=np.int64),
+        np.ascontiguousarray(station_nodes, dtype=np.int64).reshape(-1, ka.shape[-1]),
+        np.ascontiguousarray(ka, dtype=np.complex128),
+        kc,
+        x_ib,
+        y,
+        feq,
+        bad,
+    )
+    return kc, x_ib, y, feq, bad
+
+
+@numba.njit(cache=True, nogil=True)
+def _chain_form(g, qs, seg_of, out):  # pragma: no cover - compiled
+    nf, m = g.shape[0], g.shape[2]
+    qg = np.empty((4, m), dtype=np.complex128)
+    for f in range(nf):
+        for a in range(m):
+            for b in range(m):
+                out[f, a, b] = 0
+        for s in range(seg_of.size):
+            u = seg_of[s]
+            r0 = 2 * s
+            for i in range(4):
+                for b in range(m):
+                    acc = 0j
+                    for c in range(4):
+                        acc += qs[u, f, i, c] * g[f, r0 + c, b]
+                    qg[i, b] = acc
+            for a in range(m):
+                for b in range(m):
+                    acc = 0j
+                    for i in range(4):
+                        acc += g[f, r0 + i, a].conjugate() * qg[i, b]
+                    out[f, a, b] += acc
+
+
+def chain_form(g: np.ndarray, qs: np.ndarray, seg_of: np.ndarray) -> np.ndarray:
+    """sum over segments s of G_s^H Q_s G_s, G_s = g[:, 2s:2s+4]: a chain's form on reduced DOFs.
+
+    g (nf, 2nn, m): node DOFs [u, phi] from m reduced DOFs; qs (nu, nf, 4, 4) segment forms by
+    distinct length, seg_of (nn-1,) which for each segment -> (nf, m, m).
+    """
+    out = np.empty((g.shape[0], g.shape[2], g.shape[2]), dtype=np.complex128)
+    _chain_form(
+        np.ascontiguousarray(g, dtype=np.complex128),
+        np.ascontiguousarray(qs, dtype=np.complex128),
+        np.ascontiguousarray(seg_of, dtype=np.int64),
+        out,
+    )
+    return out
