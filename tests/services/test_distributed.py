@@ -110,8 +110,18 @@ def test_worker_started_mid_study_takes_chunks(bus_settings, start_coordinator,
     request = small_study(count=2560, sleepers=100)
     status = coord.submit(request)
     assert coord.wait_for(lambda c: c.get(status.id).chunks_done >= 1, timeout=60)
-    group.add()
-    late = wait_alive(coord, 2) - first
+    # Freeze the first worker so the study cannot finish before the late one has started, however
+    # fast the solver is; thaw it once the late worker has delivered a chunk.
+    (early,) = group.alive
+    assert early.pid is not None
+    os.kill(early.pid, signal.SIGSTOP)
+    try:
+        group.add()
+        late = wait_alive(coord, 2) - first
+        assert coord.wait_for(
+            lambda c: late & {r.worker_id for r in c.chunk_log(status.id)}, timeout=60)
+    finally:
+        os.kill(early.pid, signal.SIGCONT)
     final = coord.wait(status.id, timeout=90)
     assert final.status == "done", final.error
     by_worker = [r.worker_id for r in coord.chunk_log(status.id)]
