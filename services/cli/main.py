@@ -329,11 +329,14 @@ def _run_command(args: argparse.Namespace) -> int:
     import httpx
     import zenoh
 
+    from services.archive.lock import ArchiveLocked
     from services.client import ApiError, InvalidRequest
     from services.runs import StudyFailed, StudyRejected
 
     try:
         return int(args.func(args))
+    except ArchiveLocked as exc:
+        raise UsageError(str(exc)) from exc
     except StudyRejected as exc:
         raise UsageError(str(exc)) from exc
     except StudyFailed as exc:

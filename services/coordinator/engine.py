@@ -50,6 +50,7 @@ from schemas.messages import (
     WorkRequest,
 )
 from schemas.status import StudyEvent, StudyStatus, WorkerInfo
+from services.archive.lock import DirectoryLock, lock_archive_dir
 from services.archive.reader import ArchiveError, archive_path, read_archive, scan_archive_dir
 from services.archive.writer import ArchiveWriter
 from services.bus.sessions import open_session, put
@@ -191,6 +192,7 @@ class Coordinator:
         self._inbox: queue_mod.Queue[tuple[str, Any] | None] = queue_mod.Queue()
         self._threads: list[threading.Thread] = []
         self._archive_jobs: _ArchiveThread | None = None
+        self._dir_lock: DirectoryLock | None = None
         self._session: zenoh.Session | None = None
         self._handlers: list[Any] = []
         self._running = False
@@ -212,17 +214,19 @@ class Coordinator:
             return
         self._draining = False
         self._inbox = queue_mod.Queue()
-        self.settings.archive.mkdir(parents=True, exist_ok=True)
-        with self._lock:
-            self._restore()
+        # one owner per archive directory (ArchiveLocked names the other one's pid)
+        self._dir_lock = lock_archive_dir(self.settings.archive)
         s = self.settings
         try:
+            with self._lock:
+                self._restore()
             if s.embedded:
                 self._session = open_session("router", listen=s.listen, base=s.zenoh_config)
             else:
                 self._session = open_session("client", connect=s.connect, base=s.zenoh_config)
-        except zenoh.ZError:
+        except BaseException:
             self._close_archives()
+            self._release_dir()
             raise
         session = self._session
         queryable = session.declare_queryable(self.keys.work, complete=True)
@@ -283,7 +287,13 @@ class Coordinator:
         if self._session is not None:
             self._session.close()
             self._session = None
+        self._release_dir()
         log.info("coordinator stopped")
+
+    def _release_dir(self) -> None:
+        if self._dir_lock is not None:
+            self._dir_lock.release()
+            self._dir_lock = None
 
     def _close_archives(self) -> None:
         """Close every open archive without finishing it (each stays resumable)."""

@@ -1,0 +1,73 @@
+"""One owner per archive directory: an exclusive `fcntl.flock` on ``<archive_dir>/.railsweep.lock``.
+
+Two coordinators writing one directory lose results silently (each resumes, rewrites and finishes
+the other's files), so a coordinator takes this lock before it reads the directory and keeps it
+until it stops. The kernel drops the lock when the process dies (SIGKILL included), so a stale
+lock file needs no clean-up; the file holds the owner's pid, for the message a second process
+prints.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+from pathlib import Path
+
+LOCK_NAME = ".railsweep.lock"
+
+
+class ArchiveLocked(RuntimeError):
+    """Another process owns the archive directory (its pid is in the message)."""
+
+    def __init__(self, directory: Path, owner: int | None) -> None:
+        self.directory = directory
+        self.owner = owner
+        who = f"process {owner}" if owner is not None else "another process"
+        super().__init__(
+            f"archive directory {directory} is in use by {who}; stop it, or give this one "
+            "another directory (--archive or RAILSWEEP_ARCHIVE)")
+
+
+class DirectoryLock:
+    """The held lock of one archive directory; `release()` (idempotent) gives it up."""
+
+    def __init__(self, directory: Path, fd: int) -> None:
+        self.directory = directory
+        self._fd: int | None = fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+
+def _owner(fd: int) -> int | None:
+    try:
+        text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+        return int(text) if text.isdigit() else None
+    except OSError:
+        return None
+
+
+def lock_archive_dir(directory: str | os.PathLike[str]) -> DirectoryLock:
+    """Take the directory's exclusive lock (creating the directory); ArchiveLocked if taken."""
+    root = Path(directory)
+    root.mkdir(parents=True, exist_ok=True)
+    fd = os.open(root / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        owner = _owner(fd)
+        os.close(fd)
+        raise ArchiveLocked(root.resolve(), owner) from None
+    except OSError:
+        os.close(fd)
+        raise
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    return DirectoryLock(root, fd)
