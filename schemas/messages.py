@@ -96,6 +96,8 @@ class ChunkTask(BusMessage):
     variant: dict[str, Any]
     options: dict[str, Any] = Field(default_factory=dict)
     frequency_hz: np.ndarray
+    lease_token: str = Field("", max_length=128,
+                             description="random; the result must echo it to be accepted")
 
     @field_validator("frequency_hz")
     @classmethod
@@ -123,6 +125,7 @@ class ChunkResult(BusMessage):
     elapsed_s: float = 0.0
     error: str | None = None
     arrays: dict[str, np.ndarray] = Field(default_factory=dict)
+    lease_token: str = Field("", max_length=128, description="the ChunkTask's lease_token")
 
     @field_validator("arrays")
     @classmethod

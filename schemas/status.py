@@ -46,5 +46,7 @@ class WorkerInfo(BaseModel):
     alive: bool
     chunks_held: list[str] = Field(default_factory=list)
     chunks_done: int = Field(0, ge=0)
+    results_rejected: int = Field(0, ge=0, description="results refused as not fitting their "
+                                  "task (logged with the reason; the chunk was retried)")
     first_seen: datetime | None = None
     last_seen: datetime | None = None

@@ -10,7 +10,12 @@ dropped.
 Fault injection (tests and drills): a worker started with the environment variable
 ``RAILSWEEP_WORKER_FAULT`` set to a message raises ``InjectedFault(<message>)`` for every chunk
 instead of solving it, so the coordinator's retry-then-fail path can be exercised through real
-workers.
+workers; with ``RAILSWEEP_WORKER_NAN=1`` it solves, then overwrites the point receptance with NaN,
+so the non-finite path (the chunk fails with the reason) can be.
+
+A result echoes its task's `lease_token` (the coordinator drops results without it) and is checked
+for non-finite values first (`schemas.chunk_check.non_finite`): a solver that yields NaN or
+infinity reports an error instead of arrays.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from schemas.chunk_check import non_finite
 from schemas.keys import Keys
 from schemas.messages import (
     CancelNotice,
@@ -45,6 +51,7 @@ from services.settings import Settings
 log = logging.getLogger(__name__)
 
 FAULT_ENV = "RAILSWEEP_WORKER_FAULT"
+NAN_ENV = "RAILSWEEP_WORKER_NAN"
 QUERY_TIMEOUT_S = 15.0  # longer than the coordinator's long-poll hold (coordinator.HOLD_S)
 DEFAULT_CAPACITY = 2  # chunks held at once: one computing, one fetched ahead (hides the round trip)
 BACKOFF_S = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)  # waits between attempts to reach the coordinator
@@ -73,7 +80,10 @@ def compute(task: ChunkTask) -> dict[str, np.ndarray]:
     forces = bool(task.options.get("forces", variant.outputs.forces))
     response = solve(track, task.frequency_hz, z_force=z_force, transfer_z=transfer_z,
                      forces=forces)
-    return response.arrays()
+    arrays = response.arrays()
+    if os.environ.get(NAN_ENV):
+        arrays["point_receptance"] = np.full_like(arrays["point_receptance"], np.nan)
+    return arrays
 
 
 def warm_up() -> float:
@@ -313,12 +323,18 @@ class Worker:
             error = _error_text(exc)
             log.warning("worker %s: chunk %s/%s attempt %d raised %s: %s", self.worker_id,
                         task.study_id, task.chunk_id, task.attempt, type(exc).__name__, error)
+        else:
+            problem = non_finite(arrays)
+            if problem:
+                error, arrays = f"the solver yielded non-finite values: {problem}", {}
+                log.warning("worker %s: chunk %s/%s attempt %d: %s", self.worker_id,
+                            task.study_id, task.chunk_id, task.attempt, error)
         elapsed = time.perf_counter() - t0
         if self._is_cancelled(task.study_id):
             return
         result = ChunkResult(study_id=task.study_id, chunk_id=task.chunk_id,
                              worker_id=self.worker_id, attempt=task.attempt, elapsed_s=elapsed,
-                             error=error, arrays=arrays)
+                             error=error, arrays=arrays, lease_token=task.lease_token)
         put(session, self.keys.result(task.study_id, task.chunk_id), result.to_bytes())
         if error is None:
             self.chunks_done += 1

@@ -21,6 +21,7 @@ import zenoh
 from schemas.keys import Keys
 from schemas.messages import CancelNotice, ChunkResult, ChunkTask, MalformedMessage, WorkRequest
 from services.bus.sessions import open_session, put
+from services.logs import BURST
 from tests.support.faults import (
     Cluster,
     Server,
@@ -84,8 +85,25 @@ def _count(bus: Bus, pattern: str) -> int:
 
 
 def _wait_count(bus: Bus, pattern: str, more: int, what: str, before: int) -> None:
-    """Block until the log holds `more` lines matching `pattern` beyond the `before` it had."""
-    poll_until(lambda: _count(bus, pattern) >= before + more, 30, what, interval=0.05)
+    """Block until the log holds `more` lines matching `pattern` beyond the `before` it had
+    (at most BURST of one kind: repeated lines are rate-limited, see services.logs)."""
+    poll_until(lambda: _count(bus, pattern) >= before + min(more, BURST), 30, what,
+               interval=0.05)
+
+
+def _stats(bus: Bus) -> dict[str, int]:
+    with bus.server.http() as http:
+        return dict(http.get("/v1/stats").json())
+
+
+def _wait_stats(bus: Bus, names: tuple[str, ...], more: int, what: str,
+                before: dict[str, int]) -> None:
+    """Block until the counters `names` together grew by `more` since `before`."""
+    def grown() -> bool:
+        now = _stats(bus)
+        return sum(now[n] - before[n] for n in names) >= more
+
+    poll_until(grown, 30, what, interval=0.05)
 
 
 def _still_computes(bus: Bus, name: str) -> None:
@@ -109,14 +127,16 @@ def test_garbage_results_are_dropped_and_logged(bus: Bus) -> None:
     sid, cid = uuid.uuid4().hex, "c" * 24
     pattern = r"dropped (malformed )?result|dropped result of unknown chunk"
     before = _count(bus, pattern)
+    counted = _stats(bus)
     for payload in payloads.values():
         put(bus.session, bus.keys.result(sid, cid), payload)
     # well-formed results that belong to nothing, or to another key
     put(bus.session, bus.keys.result(sid, cid), _valid_result())
     for odd in ("x" * 200, "%41%42", "a b", "\u00fc"):
         put(bus.session, f"{bus.keys.prefix}/results/{odd}/{cid}", _valid_result())
-    _wait_count(bus, pattern, len(payloads) + 5, "every garbage result dropped and logged",
-                before)
+    _wait_stats(bus, ("results_malformed", "results_foreign"), len(payloads) + 5,
+                "every garbage result dropped and counted", counted)
+    _wait_count(bus, pattern, len(payloads) + 5, "garbage results logged", before)
     _still_computes(bus, "after garbage results")
 
 
@@ -126,13 +146,15 @@ def test_garbage_work_queries_get_no_chunk_and_do_not_block(bus: Bus) -> None:
     payloads["bad worker id"] = WorkRequest(worker_id="../../etc", capacity=1).to_bytes()
     pattern = r"dropped malformed work query"
     before = _count(bus, pattern)
+    counted = _stats(bus)
     for name, payload in payloads.items():
         for reply in bus.session.get(bus.keys.work, payload=payload, timeout=5.0):
             if reply.ok is not None:
                 with pytest.raises(MalformedMessage):  # an idle notice at most, never a chunk
                     ChunkTask.from_bytes(reply.ok.payload.to_bytes())
                     pytest.fail(f"{name}: a garbage query was given a chunk")
-    _wait_count(bus, pattern, len(payloads), "every query dropped", before)
+    _wait_stats(bus, ("queries_malformed",), len(payloads), "every query dropped", counted)
+    _wait_count(bus, pattern, len(payloads), "dropped queries logged", before)
     _still_computes(bus, "after garbage queries")
 
 

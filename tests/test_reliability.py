@@ -10,7 +10,9 @@ from __future__ import annotations
 import re
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 
 from tests.support.faults import (
@@ -72,3 +74,89 @@ def test_the_directory_owner_keeps_every_result_of_its_study(cluster: Cluster) -
     archived = read_archive(archive_path(cluster.archive, study["id"]))
     assert archived.complete and len(archived.chunks) == study["chunks_total"]
     assert re.search(r"in use by process \d+", intruder.proc.log_text())
+
+
+# --------------------------------------------------------------------------- 2: forged results
+
+
+def _lease_one(session: Any, keys: Any, worker_id: str) -> Any:
+    """One chunk leased to `worker_id` through a real work query."""
+    from schemas.messages import ChunkTask, WorkRequest, decode_message
+
+    replies = list(session.get(keys.work, payload=WorkRequest(worker_id=worker_id).to_bytes(),
+                               timeout=10))
+    task = decode_message(replies[0].ok.payload.to_bytes())
+    assert isinstance(task, ChunkTask), task
+    return task
+
+
+def test_forged_and_malformed_results_never_land_and_the_study_still_completes_exactly(
+        cluster: Cluster) -> None:
+    from schemas.keys import Keys
+    from schemas.messages import ChunkResult
+    from services.archive.reader import archive_path, read_archive
+    from services.bus.sessions import open_session, put
+    from services.worker import compute
+    from tests.support.faults import expected_results, same_json
+
+    api = cluster.serve("api", connect=False)
+    doc = study_doc("forged", chunks_per_variant=1)
+    with api.http() as http:
+        study = http.post("/v1/studies", json=doc).json()
+    keys = Keys(cluster.namespace)
+    with open_session("client", connect=[cluster.router_endpoint]) as rogue:
+        task = _lease_one(rogue, keys, "rogue")
+        good = compute(task)
+        key = keys.result(task.study_id, task.chunk_id)
+
+        def forged(arrays: dict[str, np.ndarray], token: str) -> bytes:
+            return ChunkResult(study_id=task.study_id, chunk_id=task.chunk_id,
+                               worker_id="rogue", attempt=task.attempt, arrays=arrays,
+                               lease_token=token).to_bytes()
+
+        # blind forgeries: right keys and plausible arrays, but no (or a guessed) lease token
+        put(rogue, key, forged({**good, "z_force": np.asarray([9.9])}, ""))
+        put(rogue, key, forged(good, "0" * 32))
+        poll_until(lambda: len(re.findall("no lease token of this chunk",
+                                          api.proc.log_text())) >= 2, 30, "unleased drops")
+        # with the token: a 1-D transfer_receptance, then only frequency_hz
+        bad = [{**good, "transfer_receptance": good["transfer_receptance"][:, 0]},
+               {"frequency_hz": good["frequency_hz"]}]
+        for n, arrays in enumerate(bad, start=1):
+            put(rogue, key, forged(arrays, task.lease_token))
+
+            def rejected(count: int = n) -> bool:
+                with api.http() as http:
+                    rows = http.get("/v1/workers").json()["data"]
+                return any(w["id"] == "rogue" and w["results_rejected"] >= count for w in rows)
+
+            poll_until(rejected, 30, f"{n} rejected results of the rogue worker")
+            if n < 2:  # the chunk was requeued: lease it again for the next attempt
+                task = _lease_one(rogue, keys, "rogue")
+        log_text = api.proc.log_text()
+        assert "array transfer_receptance has shape" in log_text
+        assert "arrays missing" in log_text
+        with api.http() as http:
+            state = http.get(f"/v1/studies/{study['id']}").json()
+        assert state["status"] in ("queued", "running") and state["chunks_done"] == 0, state
+    cluster.worker("worker")
+    assert wait_final(api.url, study["id"])["status"] == "done"
+    with api.http() as http:
+        document = http.get(f"/v1/studies/{study['id']}/results").json()
+        csv = http.get(f"/v1/studies/{study['id']}/results", params={"format": "csv"})
+    assert csv.status_code == 200
+    assert same_json(document, expected_results(doc, study["id"]))
+    archived = read_archive(archive_path(cluster.archive, study["id"]))
+    assert archived.complete and len(archived.chunks) == study["chunks_total"]
+    assert all(c.worker_id != "rogue" for c in archived.chunks.values())
+
+
+def test_a_solver_that_yields_nan_fails_the_study_with_the_reason(cluster: Cluster) -> None:
+    cluster.router()
+    api = cluster.serve("api")
+    cluster.worker("nan-worker", env={"RAILSWEEP_WORKER_NAN": "1"})
+    with api.http() as http:
+        study = http.post("/v1/studies", json=study_doc("nan", variants=1)).json()
+    final = wait_final(api.url, study["id"])
+    assert final["status"] == "failed", final
+    assert "non-finite" in final["error"] and "point_receptance" in final["error"], final

@@ -7,7 +7,7 @@ from contextlib import asynccontextmanager
 
 from fastapi import Depends, FastAPI
 
-from services.api import health, problems, studies, workers
+from services.api import health, problems, stats, studies, workers
 from services.api.deps import documented_bearer
 from services.api.middleware import BearerAuthMiddleware, BodyLimitMiddleware
 from services.coordinator.engine import Coordinator
@@ -44,7 +44,7 @@ def create_app(settings: Settings, coordinator: Coordinator) -> FastAPI:
     secured = [Depends(documented_bearer)] if token else []
     responses = {**problems.API_PROBLEMS, **(problems.AUTH_PROBLEMS if token else {})}
     app.include_router(health.router)
-    for router in (studies.router, workers.router):
+    for router in (studies.router, workers.router, stats.router):
         app.include_router(router, prefix=API_PREFIX, dependencies=secured, responses=responses)
     problems.document_problems(app)
     # Added last = outermost: auth answers before the body cap reads anything.

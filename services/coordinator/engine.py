@@ -26,6 +26,7 @@ import hashlib
 import json
 import logging
 import queue as queue_mod
+import secrets
 import threading
 import time
 import uuid
@@ -38,6 +39,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from schemas.chunk_check import result_problem
 from schemas.keys import InvalidKeyChunk, Keys
 from schemas.messages import (
     CancelNotice,
@@ -66,9 +68,11 @@ from services.coordinator.study import (
     variant_arrays,
 )
 from services.coordinator.work_queue import WorkQueue
+from services.logs import limit_repeats
 from services.settings import Settings
 
 log = logging.getLogger(__name__)
+limit_repeats(log)
 
 HOLD_S = 2.0  # longest a work query is held while there is nothing to hand out
 MAX_CAPACITY = 16  # most chunks one worker may hold, whatever it asks
@@ -76,7 +80,8 @@ MAX_DEAD_WORKERS = 64  # lost workers remembered for GET /v1/workers
 ARCHIVE_CACHE = 4  # finished studies whose arrays are kept after reading them from the archive
 MAX_LOST_IDS = 4096  # lost worker ids remembered to refuse their stale queries
 STAT_NAMES = ("tasks_sent", "results_accepted", "results_duplicate", "results_late",
-              "results_foreign", "results_malformed", "results_mismatched", "queries_malformed",
+              "results_foreign", "results_malformed", "results_mismatched", "results_unleased",
+              "queries_malformed",
               "chunk_failures", "requeued_lost", "requeued_expired")
 
 
@@ -110,6 +115,7 @@ class _Worker:
     chunks_done: int
     first_seen: datetime
     last_seen: datetime
+    results_rejected: int = 0
 
 
 @dataclass(eq=False)  # compared and hashed by identity
@@ -418,7 +424,8 @@ class Coordinator:
             holders = self._queue.holders()
             out = [WorkerInfo(id=w.id, alive=w.alive,
                               chunks_held=[f"{s}/{c}" for s, c in holders.get(w.id, [])],
-                              chunks_done=w.chunks_done, first_seen=w.first_seen,
+                              chunks_done=w.chunks_done,
+                              results_rejected=w.results_rejected, first_seen=w.first_seen,
                               last_seen=w.last_seen)
                    for w in self._workers.values()]
         out.sort(key=lambda w: (not w.alive, w.id))
@@ -606,7 +613,7 @@ class Coordinator:
         task = ChunkTask(study_id=study.id, chunk_id=chunk.chunk_id, attempt=lease.attempt,
                          lease_seconds=self.settings.lease_seconds,
                          variant=study.variants[chunk.variants[0]].model_dump(mode="json"),
-                         frequency_hz=study.frequencies(chunk))
+                         frequency_hz=study.frequencies(chunk), lease_token=lease.token)
         with held.query as query:
             query.reply(self.keys.work, task.to_bytes())
         self._stats["tasks_sent"] += 1
@@ -654,15 +661,26 @@ class Coordinator:
                      study.id, chunk.chunk_id, result.worker_id)
             self._count("results_late" if late else "results_duplicate")
             return
+        attempt = self._queue.token_attempt(study.id, chunk.chunk_id, result.lease_token)
+        if attempt is None:
+            # not a task's token: a forgery, or a result of a lease that went before a restart
+            self._log_dropped("unleased", f"dropped result {study.id}/{chunk.chunk_id} claiming "
+                              f"worker {result.worker_id}: no lease token of this chunk")
+            self._count("results_unleased")
+            return
         if result.error is not None:
             self._on_failure(study, chunk, result)
             return
-        problem = _check_arrays(result, study.frequencies(chunk))
+        problem = result_problem(result.arrays, study.variants[chunk.variants[0]],
+                                 study.frequencies(chunk))
         if problem:
-            log.warning("dropped result %s/%s from %s: %s", study.id, chunk.chunk_id,
-                        result.worker_id, problem)
             self._count("results_mismatched")
-            self._queue.retry(study.id, chunk.chunk_id)
+            lease = self._queue.lease_of(study.id, chunk.chunk_id)
+            holder = self._workers.get(lease.worker_id if lease is not None else "")
+            if holder is not None:
+                holder.results_rejected += 1
+            self._on_failure(study, chunk, result.model_copy(
+                update={"error": f"result rejected: {problem}", "arrays": {}}))
             return
         self._accept(study, chunk, result)
 
@@ -697,7 +715,7 @@ class Coordinator:
 
     def _on_failure(self, study: Study, chunk: ChunkPlan, result: ChunkResult) -> None:
         lease = self._queue.lease_of(study.id, chunk.chunk_id)
-        if lease is not None and lease.attempt != result.attempt:
+        if lease is None or not secrets.compare_digest(lease.token, result.lease_token):
             log.info("ignored stale failure of %s/%s attempt %d", study.id, chunk.chunk_id,
                      result.attempt)
             return
@@ -844,6 +862,9 @@ class Coordinator:
         if study is not None and not study.final:
             self._end_study(study, "failed", message)
 
+    def _log_dropped(self, kind: str, text: str) -> None:
+        log.warning("%s", text, extra={"repeat_key": kind})
+
     def _count(self, name: str) -> None:
         self._stats[name] += 1
         self._changed.notify_all()
@@ -858,14 +879,3 @@ class Coordinator:
         if not self._running:
             raise CoordinatorNotRunning("the coordinator is not running: call start() first")
 
-
-def _check_arrays(result: ChunkResult, frequency_hz: np.ndarray) -> str | None:
-    """Why a result's arrays do not fit its chunk, or None."""
-    freq = result.arrays.get("frequency_hz")
-    if freq is None or freq.shape != frequency_hz.shape or freq.tobytes() != frequency_hz.tobytes():
-        return "its frequency_hz does not match the chunk's"
-    n = frequency_hz.size
-    for name, arr in result.arrays.items():
-        if name not in ("z_force", "transfer_z") and (arr.ndim == 0 or arr.shape[0] != n):
-            return f"array {name} has shape {arr.shape}, expected {n} frequencies first"
-    return None

@@ -3,12 +3,17 @@
 Not thread-safe by itself: the coordinator calls it under its lock. Chunks are identified by
 (study_id, chunk_id); chunk ids are content-derived, so enqueueing one twice is harmless.
 
+Each lease carries a random `token` (only the leasing worker sees it, in its task); a result
+counts only if it echoes a token issued for its chunk, so a result forged without seeing the task
+is dropped. Tokens of a chunk live until it is done or its study is dropped.
+
 Two priorities: chunks added with `background=True` (those of studies resumed from the archive on
 restart) are handed out only while no other chunk is pending, so leftovers never delay new work.
 """
 
 from __future__ import annotations
 
+import secrets
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -26,6 +31,7 @@ class Lease:
     worker_id: str
     attempt: int
     deadline: float
+    token: str = ""  # random; echoed by the worker's result (see the module docstring)
 
 
 class WorkQueue:
@@ -45,6 +51,7 @@ class WorkQueue:
         self._by_worker: dict[str, set[ChunkKey]] = {}
         self._attempts: dict[ChunkKey, int] = {}
         self._done: set[ChunkKey] = set()
+        self._tokens: dict[ChunkKey, dict[str, int]] = {}  # issued lease token -> attempt
 
     # -- adding and handing out -----------------------------------------------------------------
     def add(self, study_id: str, chunk_ids: Iterable[str], *, background: bool = False) -> int:
@@ -83,7 +90,10 @@ class WorkQueue:
                 continue
             attempt = self._attempts.get(key, 0) + 1
             self._attempts[key] = attempt
-            lease = Lease(key[0], key[1], worker_id, attempt, self._clock() + self.lease_seconds)
+            token = secrets.token_hex(16)
+            lease = Lease(key[0], key[1], worker_id, attempt, self._clock() + self.lease_seconds,
+                          token)
+            self._tokens.setdefault(key, {})[token] = attempt
             self._leases[key] = lease
             self._by_worker.setdefault(worker_id, set()).add(key)
             return lease
@@ -99,6 +109,7 @@ class WorkQueue:
         self._done.add(key)
         self._queued.discard(key)
         self._low.discard(key)
+        self._tokens.pop(key, None)
         return True
 
     def retry(self, study_id: str, chunk_id: str) -> None:
@@ -141,6 +152,7 @@ class WorkQueue:
             self._release((lease.study_id, lease.chunk_id))
         self._attempts = {k: v for k, v in self._attempts.items() if k[0] != study_id}
         self._done = {k for k in self._done if k[0] != study_id}
+        self._tokens = {k: v for k, v in self._tokens.items() if k[0] != study_id}
         return dropped
 
     # -- queries --------------------------------------------------------------------------------
@@ -154,6 +166,14 @@ class WorkQueue:
 
     def lease_of(self, study_id: str, chunk_id: str) -> Lease | None:
         return self._leases.get((study_id, chunk_id))
+
+    def token_attempt(self, study_id: str, chunk_id: str, token: str) -> int | None:
+        """The attempt `token` was issued for, if it was issued for this chunk (not yet done)."""
+        issued = self._tokens.get((study_id, chunk_id), {})
+        for known, attempt in issued.items():
+            if secrets.compare_digest(known, token):
+                return attempt
+        return None
 
     @property
     def pending(self) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import time
 
 import numpy as np
@@ -206,12 +207,12 @@ def test_garbage_on_the_work_and_result_keys_crashes_nothing(bus_settings, start
             (keys.result(status.id, "c0"), valid[: len(valid) // 2]),
             (keys.result(status.id, "c0"), valid),  # unknown chunk
             (keys.result("ffffffff", "c0"), valid),  # key and body disagree
-            (keys.result(status.id, first_chunk), wrong_shape),
+            (keys.result(status.id, first_chunk), wrong_shape),  # no lease token
             (keys.work, b"published on the work key"),
             (keys.cancel(status.id), b"not a cancel notice"),
         ]:
             put(rogue, key, payload)
-        assert coord.wait_for(lambda c: c.stats()["results_mismatched"] >= 1
+        assert coord.wait_for(lambda c: c.stats()["results_unleased"] >= 1
                               and c.stats()["results_malformed"] >= 3
                               and c.stats()["results_foreign"] >= 1
                               and c.stats()["queries_malformed"] >= 4, timeout=10), coord.stats()
@@ -286,7 +287,7 @@ def test_an_archive_directory_that_refuses_files_refuses_the_study(bus_settings,
                                                                    start_coordinator) -> None:
     settings = bus_settings()
     coord = start_coordinator(settings)
-    settings.archive.rmdir()
+    shutil.rmtree(settings.archive)  # its lock file included (the coordinator keeps the fd)
     settings.archive.write_text("not a directory")
     with pytest.raises(ArchiveUnavailable, match=str(settings.archive)):
         coord.submit(study())

@@ -51,7 +51,8 @@ def serve_chunk(coord: Coordinator, ghost: zenoh.Session, keys: Keys,
     task = lease(ghost, keys)
     done = coord.get(task.study_id).chunks_done
     result = ChunkResult(study_id=task.study_id, chunk_id=task.chunk_id, worker_id="ghost",
-                         attempt=task.attempt, arrays=compute(task))
+                         attempt=task.attempt, arrays=compute(task),
+                         lease_token=task.lease_token)
     put(ghost, keys.result(task.study_id, task.chunk_id), result.to_bytes())
     assert coord.wait_for(lambda c: c.get(task.study_id).chunks_done > done, timeout=30)
     after = 0
