@@ -14,6 +14,7 @@
 | RAILSWEEP_MAX_WORK | 1000000 | most variant x frequency points one study may ask for |
 | RAILSWEEP_LEASE_SECONDS | 120 | a chunk not returned within this is handed out again |
 | RAILSWEEP_MAX_RETRIES | 2 | retries of a chunk whose computation raised, before the study fails |
+| RAILSWEEP_MAX_LEASE_EXPIRIES | 5 | times a chunk's lease may expire before the study fails |
 | RAILSWEEP_ZENOH_CONFIG | (unset) | zenoh json5 file every session reads first (TLS, usrpwd, ACL) |
 """
 
@@ -70,6 +71,7 @@ class Settings(BaseSettings):
     max_work: int = Field(1_000_000, ge=1)
     lease_seconds: float = Field(120.0, gt=0)
     max_retries: int = Field(2, ge=0, le=100)
+    max_lease_expiries: int = Field(5, ge=1, le=1000)
     zenoh_config: Path | None = None
 
     @field_validator("listen", "connect", mode="before")

@@ -8,6 +8,7 @@ library.
 from __future__ import annotations
 
 import re
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -160,3 +161,55 @@ def test_a_solver_that_yields_nan_fails_the_study_with_the_reason(cluster: Clust
     final = wait_final(api.url, study["id"])
     assert final["status"] == "failed", final
     assert "non-finite" in final["error"] and "point_receptance" in final["error"], final
+
+
+# --------------------------------------------------------------------------- 3: cancel, expiries
+
+
+def test_a_cancelled_study_stays_cancelled_after_a_kill_and_a_cut_archive(
+        cluster: Cluster) -> None:
+    """Issue 14's reproducer: cancel mid-study, SIGKILL serve, cut 200 bytes, restart."""
+    from services.archive.reader import archive_path
+
+    api = cluster.serve("api", connect=False, workers=1)
+    with api.http() as http:
+        study = http.post("/v1/studies", json=study_doc("cancel", chunks_per_variant=40)).json()
+        poll_until(lambda: http.get(f"/v1/studies/{study['id']}").json()["chunks_done"] >= 3,
+                   60, "three chunks done")
+        cancelled = http.delete(f"/v1/studies/{study['id']}")
+    assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
+    api.proc.kill()
+    path = archive_path(cluster.archive, study["id"])
+    size = path.stat().st_size
+    with path.open("r+b") as f:
+        f.truncate(size - 200)
+    again = cluster.serve("again", connect=False, workers=1)
+    with again.http() as http:
+        assert http.get(f"/v1/studies/{study['id']}").json()["status"] == "cancelled"
+        # nothing of it is handed out again: no worker ever holds one of its chunks
+        for _ in range(10):
+            rows = http.get("/v1/workers").json()["data"]
+            assert not any(study["id"] in c for w in rows for c in w["chunks_held"]), rows
+            assert http.get("/v1/stats").json()["tasks_sent"] == 0
+            time.sleep(0.1)  # sampling another process's state; nothing to await
+    assert "finished again as cancelled" in again.proc.log_text()
+
+
+def test_a_chunk_whose_lease_keeps_expiring_fails_the_study_with_the_reason(
+        cluster: Cluster) -> None:
+    from schemas.keys import Keys
+    from services.bus.sessions import open_session
+
+    api = cluster.serve("api", connect=False, env={"RAILSWEEP_LEASE_SECONDS": "0.5",
+                                                   "RAILSWEEP_MAX_LEASE_EXPIRIES": "2"})
+    with api.http() as http:
+        study = http.post("/v1/studies", json=study_doc("expiring", variants=1)).json()
+    keys = Keys(cluster.namespace)
+    with open_session("client", connect=[cluster.router_endpoint]) as dropper:
+        # a worker that takes the chunk and never returns it (as one that saw a cancel did)
+        for attempt in range(1, 4):
+            task = _lease_one(dropper, keys, "dropper")
+            assert task.attempt == attempt
+    final = wait_final(api.url, study["id"], timeout=30)
+    assert final["status"] == "failed", final
+    assert "expired 3 times" in final["error"] and "RAILSWEEP_LEASE_SECONDS" in final["error"]

@@ -53,6 +53,7 @@ from schemas.messages import (
 )
 from schemas.status import StudyEvent, StudyStatus, WorkerInfo
 from services.archive.lock import DirectoryLock, lock_archive_dir
+from services.archive.marks import cancel_marked, write_cancel_mark
 from services.archive.reader import ArchiveError, archive_path, read_archive, scan_archive_dir
 from services.archive.writer import ArchiveWriter
 from services.bus.sessions import open_session, put
@@ -383,10 +384,22 @@ class Coordinator:
             return [s.snapshot() for s in page], len(matching)
 
     def cancel(self, study_id: str) -> StudyStatus:
-        """Cancel a queued or running study (a final one is returned unchanged)."""
+        """Cancel a queued or running study (a final one is returned unchanged).
+
+        The cancel is on disk before this returns: a sidecar ``<id>.cancelled`` (written and
+        fsynced) that a restart reads even if the archive was cut after it; then the archive is
+        finished as cancelled. ArchiveUnavailable (nothing changed) if the sidecar cannot be
+        written.
+        """
         with self._lock:
             study = self._study(study_id)
             if not study.final:
+                try:
+                    write_cancel_mark(self.settings.archive, study_id)
+                except OSError as exc:
+                    raise ArchiveUnavailable(
+                        f"cannot record the cancel of study {study_id} in "
+                        f"{self.settings.archive}: {exc.strerror or exc}") from exc
                 self._end_study(study, "cancelled", None)
             return study.snapshot()
 
@@ -795,10 +808,24 @@ class Coordinator:
             del self._workers[w.id]
 
     def _expire_leases(self) -> None:
+        """Requeue expired leases; a chunk whose lease expired more than `max_lease_expiries`
+        times fails its study (a worker that drops it, or lease_seconds too short for it)."""
+        limit = self.settings.max_lease_expiries
         for lease in self._queue.expire():
             self._stats["requeued_expired"] += 1
-            log.warning("lease of %s/%s held by %s expired; requeued", lease.study_id,
-                        lease.chunk_id, lease.worker_id)
+            study = self._studies.get(lease.study_id)
+            if study is None or study.final:
+                continue
+            expiries = study.expiries.get(lease.chunk_id, 0) + 1
+            study.expiries[lease.chunk_id] = expiries
+            log.warning("lease of %s/%s held by %s expired (%d of %d allowed); requeued",
+                        lease.study_id, lease.chunk_id, lease.worker_id, expiries, limit)
+            if expiries > limit:
+                self._end_study(study, "failed", (
+                    f"the lease of chunk {lease.chunk_id} expired {expiries} times (last held by "
+                    f"{lease.worker_id}): its workers do not return it within lease_seconds = "
+                    f"{self.settings.lease_seconds:g} s; raise RAILSWEEP_LEASE_SECONDS or check "
+                    "the workers"))
 
     # ------------------------------------------------------------------ archive restore
 
@@ -818,7 +845,12 @@ class Coordinator:
                     continue
                 # no new "queued" event: the rebuilt events keep the ids clients already saw
                 study.set_status("queued", event=False)
-                if not study.missing():  # stopped after its last chunk, before finishing
+                ended = _ended_before(archived, self.settings.archive)
+                if ended is not None:  # the archive was cut after its study ended
+                    self._end_study(study, ended[0], ended[1])
+                    log.warning("study %s: archive cut after it ended %s; finished again as %s",
+                                study.id, ended[0], ended[0])
+                elif not study.missing():  # stopped after its last chunk, before finishing
                     self._end_study(study, "done", None)
                     log.info("study %s: every chunk was archived; finished as done", study.id)
                 else:
@@ -879,3 +911,13 @@ class Coordinator:
         if not self._running:
             raise CoordinatorNotRunning("the coordinator is not running: call start() first")
 
+
+def _ended_before(archived: Any, archive_dir: Path) -> tuple[str, str | None] | None:
+    """(status, error) of an unfinished archive's study that had ended: a cancel mark, or a
+    /summary record that survived a cut through the file's end; None if it had not ended."""
+    if cancel_marked(archive_dir, archived.study_id):
+        return "cancelled", None
+    summary = archived.summary
+    if summary is not None and summary.study_id == archived.study_id:
+        return summary.status, summary.error
+    return None

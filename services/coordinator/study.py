@@ -43,6 +43,7 @@ class Study:
     accepted: list[Any] = field(default_factory=list)  # ChunkResult in arrival order
     released: bool = False
     failures: dict[str, int] = field(default_factory=dict)
+    expiries: dict[str, int] = field(default_factory=dict)  # chunk id -> lease expiries
     events: list[StudyEvent] = field(default_factory=list)
     workers: set[str] = field(default_factory=set)
     idempotency_key: str | None = None
