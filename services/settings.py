@@ -15,6 +15,8 @@
 | RAILSWEEP_LEASE_SECONDS | 120 | a chunk not returned within this is handed out again |
 | RAILSWEEP_MAX_RETRIES | 2 | retries of a chunk whose computation raised, before the study fails |
 | RAILSWEEP_MAX_LEASE_EXPIRIES | 5 | times a chunk's lease may expire before the study fails |
+| RAILSWEEP_MAX_CONNECTIONS | 1000 | open HTTP connections (more closed at once; 503 at the limit) |
+| RAILSWEEP_HEADER_TIMEOUT | 10 | s a connection may take to send a complete request head |
 | RAILSWEEP_ZENOH_CONFIG | (unset) | zenoh json5 file every session reads first (TLS, usrpwd, ACL) |
 """
 
@@ -72,6 +74,8 @@ class Settings(BaseSettings):
     lease_seconds: float = Field(120.0, gt=0)
     max_retries: int = Field(2, ge=0, le=100)
     max_lease_expiries: int = Field(5, ge=1, le=1000)
+    max_connections: int = Field(1000, ge=8, le=1_000_000)
+    header_timeout: float = Field(10.0, gt=0, le=3600)
     zenoh_config: Path | None = None
 
     @field_validator("listen", "connect", mode="before")

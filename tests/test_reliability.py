@@ -8,6 +8,7 @@ library.
 from __future__ import annotations
 
 import re
+import socket
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -213,3 +214,49 @@ def test_a_chunk_whose_lease_keeps_expiring_fails_the_study_with_the_reason(
     final = wait_final(api.url, study["id"], timeout=30)
     assert final["status"] == "failed", final
     assert "expired 3 times" in final["error"] and "RAILSWEEP_LEASE_SECONDS" in final["error"]
+
+
+# --------------------------------------------------------------------------- 6: floods
+
+
+def _partial_header_sockets(url: str, count: int) -> list[socket.socket]:
+    host, port = url.removeprefix("http://").split(":")
+    out = []
+    for _ in range(count):
+        s = socket.create_connection((host, int(port)), timeout=5)
+        s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Slow: ")  # never finished
+        out.append(s)
+    return out
+
+
+def _closed_by_server(s: socket.socket) -> bool:
+    try:
+        s.settimeout(0.01)
+        return s.recv(1) == b""
+    except TimeoutError:
+        return False
+    except OSError:
+        return True
+
+
+def test_a_flood_of_half_sent_requests_is_cut_off_and_the_service_answers_again(
+        cluster: Cluster) -> None:
+    api = cluster.serve("api", connect=False, env={"RAILSWEEP_MAX_CONNECTIONS": "64",
+                                                   "RAILSWEEP_HEADER_TIMEOUT": "1"})
+    lines_before = len(api.proc.log_text().splitlines())
+    flood = _partial_header_sockets(api.url, 200)  # 200 > 64: the surplus is closed at once
+    try:
+        surplus = poll_until(lambda: sum(map(_closed_by_server, flood)) >= 200 - 64, 10,
+                             "the connections beyond the limit closed")
+        assert surplus
+        # the ones within the limit go once the head timeout passes
+        poll_until(lambda: all(map(_closed_by_server, flood)), 15, "every half-sent request cut")
+        with api.http() as http:
+            started = time.monotonic()
+            assert http.get("/healthz").status_code == 200
+            assert time.monotonic() - started < 2.0
+    finally:
+        for s in flood:
+            s.close()
+    grown = len(api.proc.log_text().splitlines()) - lines_before
+    assert grown < 100, f"{grown} log lines for one flood of 200 connections"

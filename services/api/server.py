@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import resource
 import signal
 import socket
 import threading
@@ -15,6 +16,8 @@ import uvicorn
 from fastapi import FastAPI
 
 from services.api.main import create_app
+from services.api.protocol import bounded_protocol
+from services.logs import limit_repeats
 from services.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -23,12 +26,44 @@ log = logging.getLogger(__name__)
 GRACEFUL_SHUTDOWN_S = 5  # s
 
 
+KEEP_ALIVE_S = 5  # an idle keep-alive connection is closed after this (s)
+FD_RESERVE = 256  # file descriptors kept for archives, zenoh and workers beyond HTTP connections
+
+
+def connection_limit(wanted: int) -> int:
+    """`wanted` HTTP connections, fewer if the process's open-file limit (raised to its hard
+    limit first) would not leave FD_RESERVE descriptors for everything else."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if hard == resource.RLIM_INFINITY or soft < hard:
+        try:
+            resource.setrlimit(resource.RLIMIT_NOFILE, (hard, hard))
+            soft = hard
+        except (ValueError, OSError):
+            pass
+    if soft == resource.RLIM_INFINITY:
+        return wanted
+    return max(8, min(wanted, soft - FD_RESERVE))
+
+
 def uvicorn_config(app: FastAPI, host: str, port: int, log_level: str = "info",
-                   graceful_shutdown_s: int = GRACEFUL_SHUTDOWN_S) -> uvicorn.Config:
+                   graceful_shutdown_s: int = GRACEFUL_SHUTDOWN_S,
+                   settings: Settings | None = None) -> uvicorn.Config:
     """The uvicorn configuration railsweep runs with; open streams are cut after
-    ``graceful_shutdown_s`` seconds of shutdown."""
-    return uvicorn.Config(app, host=host, port=port, log_level=log_level, lifespan="on",
-                          timeout_graceful_shutdown=graceful_shutdown_s, access_log=True)
+    ``graceful_shutdown_s`` seconds of shutdown.
+
+    Floods are bounded (see services.api.protocol): at most `settings.max_connections` open
+    connections (requests beyond `limit_concurrency`, the same number, get 503), a request head
+    must arrive within `settings.header_timeout` s, idle keep-alive connections close after
+    KEEP_ALIVE_S; uvicorn's and asyncio's repeated log lines are rate-limited.
+    """
+    settings = settings or getattr(app.state, "settings", None) or Settings()
+    connections = connection_limit(settings.max_connections)
+    config = uvicorn.Config(app, host=host, port=port, log_level=log_level, lifespan="on",
+                            timeout_graceful_shutdown=graceful_shutdown_s, access_log=True,
+                            http=bounded_protocol(settings.header_timeout, connections),
+                            limit_concurrency=connections, timeout_keep_alive=KEEP_ALIVE_S)
+    limit_repeats("uvicorn.error", "uvicorn.access", "asyncio")
+    return config
 
 
 class _Server(uvicorn.Server):
@@ -57,7 +92,7 @@ def serve(settings: Settings) -> None:
         app = create_app(settings, coordinator)
         log.info("railsweep API on http://%s:%d (auth %s, %d local workers)", settings.host,
                  settings.port, "on" if settings.api_token else "off", settings.workers)
-        _Server(uvicorn_config(app, settings.host, settings.port)).run()
+        _Server(uvicorn_config(app, settings.host, settings.port, settings=settings)).run()
 
 
 def listening_socket(host: str, port: int) -> socket.socket:
