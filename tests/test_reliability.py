@@ -260,3 +260,52 @@ def test_a_flood_of_half_sent_requests_is_cut_off_and_the_service_answers_again(
             s.close()
     grown = len(api.proc.log_text().splitlines()) - lines_before
     assert grown < 100, f"{grown} log lines for one flood of 200 connections"
+
+
+# --------------------------------------------------------------------------- minor
+
+
+def test_the_trailing_slash_redirect_is_relative_and_ignores_the_host_header(
+        cluster: Cluster) -> None:
+    api = cluster.serve("api", connect=False)
+    with api.http() as http:
+        response = http.get("/v1/studies/", params={"limit": 5},
+                            headers={"Host": "evil.example:666"})
+        assert response.status_code == 307
+        assert response.headers["location"] == "/v1/studies?limit=5"
+        assert http.get("//evil.example/").status_code == 404  # never a redirect to a host
+        assert http.get("/v1/studies/", follow_redirects=True).status_code == 200
+
+
+def test_a_full_disk_answers_503_leaves_no_archive_file_and_readyz_says_not_ready(
+        cluster: Cluster) -> None:
+    """The archive's first flush (about 6 KB) passes the process's file-size limit (4 KB):
+    the kernel refuses it (EFBIG) as a full disk would (ENOSPC)."""
+    no_shm = cluster.tmp / "no-shm.json5"  # zenoh's shared memory segments are files too
+    no_shm.write_text('{"transport": {"shared_memory": {"enabled": false}}}')
+    api = cluster.serve("api", connect=False, prefix=["prlimit", "--fsize=4096"],
+                        env={"PYTHONDONTWRITEBYTECODE": "1",
+                             "RAILSWEEP_ZENOH_CONFIG": str(no_shm)})
+    with api.http() as http:
+        assert http.get("/readyz").status_code == 200
+        response = http.post("/v1/studies", json=study_doc("full disk"))
+        assert response.status_code == 503, response.text
+        assert list(cluster.archive.glob("*.mcap*")) == []
+        ready = http.get("/readyz")
+        assert ready.status_code == 503 and "archive" in ready.json()["detail"], ready.text
+        assert http.get("/v1/studies").json()["count"] == 0
+
+
+def test_readyz_is_not_ready_while_the_archive_directory_refuses_files(cluster: Cluster) -> None:
+    import shutil
+
+    api = cluster.serve("api", connect=False)
+    with api.http() as http:
+        assert http.get("/readyz").status_code == 200
+        shutil.rmtree(cluster.archive)
+        cluster.archive.write_text("not a directory any more")
+        ready = http.get("/readyz")
+        assert ready.status_code == 503 and str(cluster.archive) in ready.json()["detail"]
+        cluster.archive.unlink()
+        cluster.archive.mkdir()
+        assert http.get("/readyz").status_code == 200

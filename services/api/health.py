@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import anyio.to_thread
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel
@@ -32,8 +33,12 @@ async def healthz() -> Health:
     responses={503: problem("The coordinator is not running")},
 )
 async def readyz(request: Request) -> Readiness | JSONResponse:
-    """The coordinator is running and accepts studies; ``workers`` is how many are alive."""
+    """The coordinator is running and accepts studies (its archive directory takes files);
+    ``workers`` is how many are alive."""
     coordinator = getattr(request.app.state, "coordinator", None)
     if coordinator is None:
         return problem_response(503, "the coordinator is not running", headers={"Retry-After": "1"})
+    problem = await anyio.to_thread.run_sync(coordinator.archive_problem)
+    if problem is not None:
+        return problem_response(503, problem, headers={"Retry-After": "5"})
     return Readiness(status="ready", workers=sum(w.alive for w in coordinator.workers()))

@@ -9,7 +9,11 @@ from fastapi import Depends, FastAPI
 
 from services.api import health, problems, stats, studies, workers
 from services.api.deps import documented_bearer
-from services.api.middleware import BearerAuthMiddleware, BodyLimitMiddleware
+from services.api.middleware import (
+    BearerAuthMiddleware,
+    BodyLimitMiddleware,
+    SlashRedirectMiddleware,
+)
 from services.coordinator.engine import Coordinator
 from services.settings import Settings
 
@@ -47,6 +51,8 @@ def create_app(settings: Settings, coordinator: Coordinator) -> FastAPI:
     for router in (studies.router, workers.router, stats.router):
         app.include_router(router, prefix=API_PREFIX, dependencies=secured, responses=responses)
     problems.document_problems(app)
+    app.router.redirect_slashes = False  # its Location would carry the client's Host header
+    app.add_middleware(SlashRedirectMiddleware, router=app.router)
     # Added last = outermost: auth answers before the body cap reads anything.
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     if token:

@@ -1,4 +1,5 @@
-"""ASGI middleware: bearer-token auth and a request-body size cap, both answering problem+json."""
+"""ASGI middleware: bearer-token auth and a request-body size cap, both answering problem+json;
+the trailing-slash redirect with a relative Location."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ import hmac
 
 from starlette.datastructures import Headers
 from starlette.exceptions import HTTPException
+from starlette.responses import Response
+from starlette.routing import Match, Router
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from services.api.problems import problem_response
@@ -112,3 +115,37 @@ class BearerAuthMiddleware:
             headers={"WWW-Authenticate": 'Bearer realm="railsweep"'},
         )
         await response(scope, receive, send)
+
+
+class SlashRedirectMiddleware:
+    """307 from ``/path/`` to ``/path`` when only the latter is a route, with a relative
+    Location (path and query only).
+
+    Starlette's own redirect (``redirect_slashes``, turned off by create_app) builds an absolute
+    URL from the Host header, so a client-chosen host ended up in Location.
+    """
+
+    def __init__(self, app: ASGIApp, router: Router) -> None:
+        self.app = app
+        self.router = router
+
+    def _target(self, scope: Scope) -> str | None:
+        if scope["type"] != "http":
+            return None
+        path: str = scope["path"]
+        if path == "/" or not path.endswith("/"):
+            return None
+        stripped = {**scope, "path": path.rstrip("/")}
+        if not any(route.matches(stripped)[0] is Match.FULL for route in self.router.routes):
+            return None
+        raw = scope.get("raw_path") or path.encode()
+        location = "/" + raw.decode("latin-1").rstrip("/").lstrip("/")  # never //host
+        query = scope.get("query_string", b"")
+        return location + (f"?{query.decode('latin-1')}" if query else "")
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        target = self._target(scope)
+        if target is None:
+            await self.app(scope, receive, send)
+            return
+        await Response(status_code=307, headers={"Location": target})(scope, receive, send)

@@ -100,7 +100,8 @@ class ArchiveWriter:
         `request` and `variants` are the StudyRequest and its resolved Variants (models or their
         JSON); `chunk_ids` the planned chunks (for `missing_chunks`); `meta` free JSON.
 
-        FileExistsError if the study already has an archive (use `resume`).
+        FileExistsError if the study already has an archive (use `resume`); on any other
+        OSError (disk full, quota) the file is removed again.
         """
         path = archive_path(archive_dir, study_id)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -111,9 +112,21 @@ class ArchiveWriter:
             chunk_ids=list(chunk_ids) if chunk_ids is not None else None,
             meta=_as_json(meta or {}))
         self = cls(path, study_id, fsync=fsync)
-        self._open(open(path, "xb"))
-        now = self._now()
-        self._add(TOPIC_STUDY, _dump(record.model_dump(mode="json")), now, now)
+        f = open(path, "xb")
+        try:
+            self._open(f)
+            now = self._now()
+            self._add(TOPIC_STUDY, _dump(record.model_dump(mode="json")), now, now)
+        except BaseException:
+            # a disk that refuses the first bytes must not leave an empty or partial file
+            self._file = self._writer = None
+            try:
+                f.close()  # flushes what is buffered: may fail the same way
+            except OSError:
+                pass
+            finally:
+                path.unlink(missing_ok=True)
+            raise
         self.study = ArchivedStudy(path=path, study_id=study_id, study=record, start_ns=now)
         log.info("archive %s: created", study_id)
         return self

@@ -25,6 +25,7 @@ import builtins
 import hashlib
 import json
 import logging
+import os
 import queue as queue_mod
 import secrets
 import threading
@@ -79,6 +80,7 @@ HOLD_S = 2.0  # longest a work query is held while there is nothing to hand out
 MAX_CAPACITY = 16  # most chunks one worker may hold, whatever it asks
 MAX_DEAD_WORKERS = 64  # lost workers remembered for GET /v1/workers
 ARCHIVE_CACHE = 4  # finished studies whose arrays are kept after reading them from the archive
+ARCHIVE_PROBLEM_S = 30.0  # an archive failure keeps /readyz "not ready" this long (s)
 MAX_LOST_IDS = 4096  # lost worker ids remembered to refuse their stale queries
 STAT_NAMES = ("tasks_sent", "results_accepted", "results_duplicate", "results_late",
               "results_foreign", "results_malformed", "results_mismatched", "results_unleased",
@@ -200,6 +202,8 @@ class Coordinator:
         self._threads: list[threading.Thread] = []
         self._archive_jobs: _ArchiveThread | None = None
         self._dir_lock: DirectoryLock | None = None
+        self._archive_problem: str | None = None  # the last archive failure, until a success
+        self._archive_problem_at = 0.0  # monotonic s of that failure
         self._session: zenoh.Session | None = None
         self._handlers: list[Any] = []
         self._running = False
@@ -347,10 +351,13 @@ class Coordinator:
                 self.settings.archive, study_id, request, variants, [c.chunk_id for c in plan],
                 meta=meta)
         except OSError as exc:
+            self._archive_problem = (f"cannot create the study's archive in "
+                                     f"{self.settings.archive}: {exc.strerror or exc}")
+            self._archive_problem_at = time.monotonic()
             raise ArchiveUnavailable(
-                f"cannot create the study's archive in {self.settings.archive}: "
-                f"{exc.strerror or exc}; make the directory writable (RAILSWEEP_ARCHIVE)"
-            ) from exc
+                f"{self._archive_problem}; make the directory writable with free space "
+                "(RAILSWEEP_ARCHIVE)") from exc
+        self._archive_problem = None
         with self._lock:
             if idempotency_key is not None and idempotency_key in self._idempotency:
                 writer.close()
@@ -443,6 +450,29 @@ class Coordinator:
                    for w in self._workers.values()]
         out.sort(key=lambda w: (not w.alive, w.id))
         return out
+
+    def archive_problem(self) -> str | None:
+        """Why the archive directory cannot take a new study now, or None (blocking: call it from
+        a thread). The last archive failure counts for ARCHIVE_PROBLEM_S (or until a study's
+        archive is created again); otherwise a probe file is created, written, synced, removed."""
+        problem = self._archive_problem
+        if problem is not None and time.monotonic() - self._archive_problem_at < ARCHIVE_PROBLEM_S:
+            return problem
+        if self._dir_lock is None or not self._dir_lock.held:
+            return "the coordinator does not hold its archive directory"
+        probe = self.settings.archive / f".probe-{uuid.uuid4().hex}"
+        try:
+            fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o600)
+            try:
+                os.write(fd, b"\0" * 4096)
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+                probe.unlink(missing_ok=True)
+        except OSError as exc:
+            return f"the archive directory {self.settings.archive} refuses files: " \
+                   f"{exc.strerror or exc}"
+        return None
 
     def archive_path(self, study_id: str) -> Path:
         with self._lock:
@@ -890,6 +920,7 @@ class Coordinator:
         self._inbox.put(("wake", None))
 
     def _on_archive_error(self, study_id: str, message: str) -> None:
+        self._archive_problem, self._archive_problem_at = message, time.monotonic()
         study = self._studies.get(study_id)
         if study is not None and not study.final:
             self._end_study(study, "failed", message)
