@@ -16,6 +16,7 @@
 | RAILSWEEP_MAX_RETRIES | 2 | retries of a chunk whose computation raised, before the study fails |
 | RAILSWEEP_MAX_LEASE_EXPIRIES | 5 | times a chunk's lease may expire before the study fails |
 | RAILSWEEP_MAX_CONNECTIONS | 1000 | open HTTP connections (more closed at once; 503 at the limit) |
+| RAILSWEEP_MAX_STREAMS | 128 | open event streams (GET .../events); more get 503 + Retry-After |
 | RAILSWEEP_HEADER_TIMEOUT | 10 | s a connection may take to send a complete request head |
 | RAILSWEEP_ZENOH_CONFIG | (unset) | zenoh json5 file every session reads first (TLS, usrpwd, ACL) |
 """
@@ -76,6 +77,7 @@ class Settings(BaseSettings):
     max_lease_expiries: int = Field(5, ge=1, le=1000)
     max_connections: int = Field(1000, ge=8, le=1_000_000)
     header_timeout: float = Field(10.0, gt=0, le=3600)
+    max_streams: int = Field(128, ge=1, le=100_000)
     zenoh_config: Path | None = None
 
     @field_validator("listen", "connect", mode="before")

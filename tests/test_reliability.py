@@ -309,3 +309,47 @@ def test_readyz_is_not_ready_while_the_archive_directory_refuses_files(cluster: 
         cluster.archive.unlink()
         cluster.archive.mkdir()
         assert http.get("/readyz").status_code == 200
+
+
+# --------------------------------------------------------------------------- 5: event streams
+
+
+def _open_stream(url: str, study_id: str) -> socket.socket:
+    """An event stream whose client reads nothing (the server meets TCP backpressure)."""
+    host, port = url.removeprefix("http://").split(":")
+    s = socket.create_connection((host, int(port)), timeout=10)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    s.sendall(f"GET /v1/studies/{study_id}/events HTTP/1.1\r\nHost: x\r\n\r\n".encode())
+    return s
+
+
+def test_event_streams_are_capped_and_the_api_stays_responsive_at_the_cap(
+        cluster: Cluster) -> None:
+    from services.client import Client
+
+    cap = 12
+    api = cluster.serve("api", connect=False, workers=1,
+                        env={"RAILSWEEP_MAX_STREAMS": str(cap)})
+    with api.http() as http:
+        study = http.post("/v1/studies", json=study_doc("streams", chunks_per_variant=6)).json()
+    assert wait_final(api.url, study["id"])["status"] == "done"
+    with Client(api.url, timeout=30) as client:
+        reference = list(client.events(study["id"]))
+    streams = [_open_stream(api.url, study["id"]) for _ in range(cap)]
+    try:
+        with api.http() as http:
+            poll_until(lambda: http.get(f"/v1/studies/{study['id']}/events").status_code == 503,
+                       30, "the stream cap reached")
+            refused = http.get(f"/v1/studies/{study['id']}/events")
+            assert refused.status_code == 503 and int(refused.headers["retry-after"]) >= 1
+            for path in (f"/v1/studies/{study['id']}", "/healthz"):
+                started = time.monotonic()
+                assert http.get(path).status_code == 200
+                assert time.monotonic() - started < 1.5, path  # generous: benchmarks measure
+    finally:
+        for s in streams:
+            s.close()
+    with Client(api.url, timeout=30) as client:  # the places are free again
+        again = poll_until(lambda: list(client.events(study["id"])), 30, "a stream after")
+    assert [(e.id, e.event, e.json()) for e in again] == \
+        [(e.id, e.event, e.json()) for e in reference]

@@ -13,6 +13,7 @@ from services.api.middleware import (
     BearerAuthMiddleware,
     BodyLimitMiddleware,
     SlashRedirectMiddleware,
+    StreamLimitMiddleware,
 )
 from services.coordinator.engine import Coordinator
 from services.settings import Settings
@@ -53,6 +54,7 @@ def create_app(settings: Settings, coordinator: Coordinator) -> FastAPI:
     problems.document_problems(app)
     app.router.redirect_slashes = False  # its Location would carry the client's Host header
     app.add_middleware(SlashRedirectMiddleware, router=app.router)
+    app.add_middleware(StreamLimitMiddleware, max_streams=settings.max_streams)
     # Added last = outermost: auth answers before the body cap reads anything.
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     if token:

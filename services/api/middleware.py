@@ -4,6 +4,7 @@ the trailing-slash redirect with a relative Location."""
 from __future__ import annotations
 
 import hmac
+import re
 
 from starlette.datastructures import Headers
 from starlette.exceptions import HTTPException
@@ -149,3 +150,37 @@ class SlashRedirectMiddleware:
             await self.app(scope, receive, send)
             return
         await Response(status_code=307, headers={"Location": target})(scope, receive, send)
+
+
+EVENTS_PATH = re.compile(r"^/v1/studies/[^/]+/events$")
+
+
+class StreamLimitMiddleware:
+    """At most `max_streams` open event streams; beyond, 503 with Retry-After (problem+json).
+
+    Counted for the whole life of the ASGI call, so a stream that ends in any way (the client
+    goes, the study ends, shutdown) frees its place.
+    """
+
+    def __init__(self, app: ASGIApp, max_streams: int, retry_after_s: int = 5) -> None:
+        self.app = app
+        self.max_streams = max_streams
+        self.retry_after_s = retry_after_s
+        self.open = 0
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or not EVENTS_PATH.match(scope["path"]):
+            await self.app(scope, receive, send)
+            return
+        if self.open >= self.max_streams:
+            response = problem_response(
+                503, f"{self.open} event streams are open, the most this server allows; retry "
+                "later (the stream resumes with Last-Event-ID)", instance=scope.get("path"),
+                headers={"Retry-After": str(self.retry_after_s)})
+            await response(scope, receive, send)
+            return
+        self.open += 1  # one event loop: no lock needed
+        try:
+            await self.app(scope, receive, send)
+        finally:
+            self.open -= 1

@@ -164,12 +164,12 @@ async def _event_stream(
         wait = 0.0 if draining else EVENTS_WAIT_S
         started = time.monotonic()
         batch = await anyio.to_thread.run_sync(
-            partial(coord.events, study_id, after=after, timeout=wait), abandon_on_cancel=True,
-            limiter=limiter,
+            partial(coord.encoded_events, study_id, after=after, timeout=wait),
+            abandon_on_cancel=True, limiter=limiter,
         )
-        for event in batch:
-            yield ServerSentEvent(id=str(event.id), event=event.kind, data=event.data)
-            after = event.id
+        for event_id, kind, text in batch:  # texts encoded once, shared by every stream
+            yield ServerSentEvent(id=str(event_id), event=kind, raw_data=text)
+            after = event_id
         if batch:
             continue
         if draining:
@@ -187,7 +187,8 @@ async def _event_stream(
 @router.get(
     "/{study_id}/events",
     response_class=EventSourceResponse,
-    responses=NOT_FOUND_RESPONSE,
+    responses={**NOT_FOUND_RESPONSE,
+               503: problem("Too many open event streams (Retry-After says when to retry)")},
 )
 async def stream_events(
     study_id: ExistingStudy,

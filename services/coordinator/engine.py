@@ -80,6 +80,7 @@ HOLD_S = 2.0  # longest a work query is held while there is nothing to hand out
 MAX_CAPACITY = 16  # most chunks one worker may hold, whatever it asks
 MAX_DEAD_WORKERS = 64  # lost workers remembered for GET /v1/workers
 ARCHIVE_CACHE = 4  # finished studies whose arrays are kept after reading them from the archive
+ENCODED_CACHE_BYTES = 64 * 1024 * 1024  # JSON texts of served events kept for every stream
 ARCHIVE_PROBLEM_S = 30.0  # an archive failure keeps /readyz "not ready" this long (s)
 MAX_LOST_IDS = 4096  # lost worker ids remembered to refuse their stale queries
 STAT_NAMES = ("tasks_sent", "results_accepted", "results_duplicate", "results_late",
@@ -197,6 +198,9 @@ class Coordinator:
         self._lost: dict[str, None] = {}  # ids whose liveliness token went away (in order)
         self._archive_cache: OrderedDict[str, dict[str, dict[str, np.ndarray]]] = OrderedDict()
         self._cache_lock = threading.Lock()
+        self._encoded: OrderedDict[tuple[str, int], str] = OrderedDict()
+        self._encoded_bytes = 0
+        self._encode_lock = threading.Lock()
         self._held: list[_HeldQuery] = []
         self._inbox: queue_mod.Queue[tuple[str, Any] | None] = queue_mod.Queue()
         self._threads: list[threading.Thread] = []
@@ -437,6 +441,49 @@ class Coordinator:
         if released and any(e.kind == "chunk" for e in events):
             events = hydrate_events(study, events, self._archived_arrays(study_id))
         return events
+
+    def encoded_events(self, study_id: str, after: int = 0,
+                       timeout: float = 15.0) -> builtins.list[tuple[int, str, str]]:
+        """`events` as (id, kind, data as JSON text): each event is encoded once and the text
+        shared by every caller (an LRU of ENCODED_CACHE_BYTES), so N streams of one study cost
+        one encoding and one read of its archive, not N."""
+        events = self.events_light(study_id, after, timeout)
+        texts: dict[int, str] = {}
+        with self._encode_lock:  # one caller encodes what is missing; the others then share it
+            missing = []
+            for event in events:
+                text = self._encoded.get((study_id, event.id))
+                if text is None:
+                    missing.append(event)
+                else:
+                    self._encoded.move_to_end((study_id, event.id))
+                    texts[event.id] = text
+            if missing:
+                study = self._studies[study_id]
+                if any(e.kind == "chunk" and e.data.get("released") for e in missing):
+                    missing = hydrate_events(study, missing, self._archived_arrays(study_id))
+                for event in missing:
+                    text = json.dumps(event.data, separators=(",", ":"))
+                    texts[event.id] = text
+                    self._encoded[(study_id, event.id)] = text
+                    self._encoded_bytes += len(text)
+                while self._encoded_bytes > ENCODED_CACHE_BYTES and len(self._encoded) > 1:
+                    _, dropped = self._encoded.popitem(last=False)
+                    self._encoded_bytes -= len(dropped)
+        return [(e.id, e.kind, texts[e.id]) for e in events]
+
+    def events_light(self, study_id: str, after: int = 0,
+                     timeout: float = 15.0) -> builtins.list[StudyEvent]:
+        """`events` without filling released chunk events back in (their data is a stub)."""
+        deadline = time.monotonic() + max(timeout, 0.0)
+        with self._lock:
+            study = self._study(study_id)
+            while study.served_events() <= after and not study.final and self._running:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                self._changed.wait(remaining)
+            return list(study.events[max(after, 0):study.served_events()])
 
     def workers(self) -> builtins.list[WorkerInfo]:
         """Known workers: alive ones first, with the chunks they hold."""
