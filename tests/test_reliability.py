@@ -353,3 +353,34 @@ def test_event_streams_are_capped_and_the_api_stays_responsive_at_the_cap(
         again = poll_until(lambda: list(client.events(study["id"])), 30, "a stream after")
     assert [(e.id, e.event, e.json()) for e in again] == \
         [(e.id, e.event, e.json()) for e in reference]
+
+
+# --------------------------------------------------------------------------- 4: large studies
+
+
+def test_a_100_by_100_sweep_does_not_stall_the_health_check(cluster: Cluster) -> None:
+    import threading
+
+    import httpx
+
+    api = cluster.serve("api", connect=False)
+    doc = {"name": "10^4 variants", "absorber": None, "excitation": {"z": 0.3},
+           "frequencies": {"start": 100, "stop": 1000, "count": 4},
+           "sweep": {"pad.stiffness": [1e8 + 1e6 * i for i in range(100)],
+                     "ballast.stiffness": [5e7 + 1e5 * i for i in range(100)]}}
+    answers: list[httpx.Response] = []
+    poster = threading.Thread(target=lambda: answers.append(
+        httpx.post(f"{api.url}/v1/studies", json=doc, timeout=120)))
+    worst = 0.0
+    with api.http() as http:
+        http.get("/healthz")  # connection up
+        poster.start()
+        while poster.is_alive():
+            started = time.monotonic()
+            assert http.get("/healthz").status_code == 200
+            worst = max(worst, time.monotonic() - started)
+            time.sleep(0.01)  # sampling the latency of another process
+        poster.join()
+    assert answers and answers[0].status_code == 202, answers[0].text if answers else None
+    assert answers[0].json()["chunks_total"] == 10_000
+    assert worst < 1.0, f"/healthz took {worst:.2f} s while the sweep was validated"

@@ -2,24 +2,27 @@
 
 from __future__ import annotations
 
+import email.message
+import json
 import logging
 import time
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import AsyncIterator, Callable, Coroutine, Iterator
 from functools import partial
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import anyio
 import anyio.to_thread
 from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, StreamingResponse
+from fastapi.routing import APIRoute
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from pydantic import ValidationError
 
 from schemas.status import FINAL_STATES, StudyState, StudyStatus
 from schemas.study import StudyRequest
-from services.api.deps import CoordinatorDep, StudyId
+from services.api.deps import CoordinatorDep, StudyId, get_coordinator
 from services.api.models import Page
 from services.api.problems import NOT_FOUND_RESPONSE, problem
 from services.coordinator.engine import Coordinator, IdempotencyConflict, StudyLimitExceeded
@@ -67,13 +70,72 @@ def _idempotency_key(raw: str | None) -> str | None:
     return key or None
 
 
-@router.post(
-    "",
-    status_code=202,
-    response_model=StudyStatus,
-    responses={409: problem("Idempotency-Key reused with a different body"),
-               503: problem("The coordinator is not running")},
-)
+IDEMPOTENCY_KEY_MAX = 255
+
+
+def _is_json(content_type: str | None) -> bool:
+    if not content_type:
+        return True
+    message = email.message.Message()
+    message["content-type"] = content_type
+    subtype = message.get_content_subtype()
+    return message.get_content_maintype() == "application" and (
+        subtype == "json" or subtype.endswith("+json"))
+
+
+def _validated(body: bytes, content_type: str | None) -> StudyRequest:
+    """The study document in `body`, validated (and resolved) as FastAPI would; on a worker
+    thread, since a large sweep takes seconds. RequestValidationError with ("body", ...) paths,
+    400 for a body that cannot be decoded."""
+    if not body:
+        raise RequestValidationError([{"type": "missing", "loc": ("body",),
+                                       "msg": "Field required", "input": None}])
+    doc: Any = body
+    if _is_json(content_type):
+        try:
+            doc = json.loads(body)
+        except json.JSONDecodeError as exc:
+            raise RequestValidationError([{"type": "json_invalid", "loc": ("body", exc.pos),
+                                           "msg": "JSON decode error", "input": {},
+                                           "ctx": {"error": exc.msg}}]) from None
+        except (ValueError, RecursionError) as exc:  # not UTF-8/16/32, or nested too deep
+            raise HTTPException(400, "There was an error parsing the body") from exc
+    try:
+        return StudyRequest.model_validate(doc)
+    except ValidationError as exc:
+        raise RequestValidationError(
+            [{**err, "loc": ("body", *err.get("loc", ()))} for err in exc.errors()]) from None
+
+
+class OffLoopSubmitRoute(APIRoute):
+    """POST /studies with parsing, validation, planning and the archive's creation on a worker
+    thread: FastAPI validates bodies on the event loop, where a 100 x 100 sweep stalled every
+    other request (/healthz included) for seconds. The endpoint's signature still documents the
+    body, header and responses in OpenAPI."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        async def handler(http_request: Request) -> Response:
+            coord = get_coordinator(http_request)
+            key = http_request.headers.get("idempotency-key")
+            if key is not None and len(key) > IDEMPOTENCY_KEY_MAX:
+                raise RequestValidationError([{
+                    "type": "string_too_long", "loc": ("header", "idempotency-key"),
+                    "msg": f"String should have at most {IDEMPOTENCY_KEY_MAX} characters",
+                    "input": key[:80], "ctx": {"max_length": IDEMPOTENCY_KEY_MAX}}])
+            body = await http_request.body()
+            response = Response()
+
+            def work() -> StudyStatus:
+                request = _validated(body, http_request.headers.get("content-type"))
+                return submit_study(request, response, coord, key)
+
+            status = await anyio.to_thread.run_sync(work)
+            return JSONResponse(status.model_dump(mode="json", by_alias=True), status_code=202,
+                                headers={"Location": response.headers["location"]})
+
+        return handler
+
+
 def submit_study(
     request: StudyRequest,
     response: Response,
@@ -105,6 +167,14 @@ def submit_study(
     response.headers["Location"] = f"/v1/studies/{status.id}"
     log.info("study %s submitted (%d chunks)", status.id, status.chunks_total)
     return status
+
+
+router.add_api_route(
+    "", submit_study, methods=["POST"], status_code=202, response_model=StudyStatus,
+    responses={409: problem("Idempotency-Key reused with a different body"),
+               503: problem("The coordinator is not running")},
+    route_class_override=OffLoopSubmitRoute,
+)
 
 
 @router.get("", response_model=Page[StudyStatus])
