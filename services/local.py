@@ -96,8 +96,8 @@ class LocalWorkers:
 class EmbeddedService(Coordinator):
     """Coordinator (router in-process unless `connect` is set) plus `settings.workers` workers."""
 
-    def __init__(self, settings: Settings) -> None:
-        super().__init__(settings)
+    def __init__(self, settings: Settings, *, background_restore: bool = False) -> None:
+        super().__init__(settings, background_restore=background_restore)
         self.local = LocalWorkers(settings)
 
     def start(self) -> None:

@@ -177,9 +177,10 @@ def test_api_sigkilled_mid_study_resumes_from_its_archive(whole: Rig) -> None:
         assert whole.api.proc.popen.returncode == -signal.SIGKILL
         assert before["status"] == "running", before
         whole.restart_api()
-    log = whole.api.proc.log_text()
-    assert re.search(rf"study {accepted['id']} resumed: [1-9]\d* of "
-                     rf"{accepted['chunks_total']} chunks missing", log), log
+        # serve reads its archive directory in the background, once HTTP is up
+        resumed = rf"study {accepted['id']} resumed: [1-9]\d* of " \
+                  rf"{accepted['chunks_total']} chunks missing"
+        poll_until(lambda: re.search(resumed, whole.api.proc.log_text()), 30, "the resume")
     whole.check_done(doc, accepted)
     whole.api.wait_workers(2)  # the running workers found the new coordinator by themselves
 

@@ -71,8 +71,9 @@ def test_the_directory_owner_keeps_every_result_of_its_study(cluster: Cluster) -
     assert intruder.proc.popen.wait(timeout=60) == 2
     assert wait_final(owner.url, study["id"])["status"] == "done"
     with owner.http() as http:
-        document = http.get(f"/v1/studies/{study['id']}/results").json()
-    assert document["study"]["complete"] is True
+        document = http.get(f"/v1/studies/{study['id']}/results")
+    # read back from its archive on demand (the fixture repeats one chunk's arrays)
+    assert document.status_code == 200 and document.json()["study"]["status"] == "done"
     archived = read_archive(archive_path(cluster.archive, study["id"]))
     assert archived.complete and len(archived.chunks) == study["chunks_total"]
     assert re.search(r"in use by process \d+", intruder.proc.log_text())
@@ -384,3 +385,62 @@ def test_a_100_by_100_sweep_does_not_stall_the_health_check(cluster: Cluster) ->
     assert answers and answers[0].status_code == 202, answers[0].text if answers else None
     assert answers[0].json()["chunks_total"] == 10_000
     assert worst < 1.0, f"/healthz took {worst:.2f} s while the sweep was validated"
+
+
+def _fill_archive(archive: Path, studies: int, chunks: int) -> int:
+    """`studies` finished archives of `chunks` / 2 chunks each (one chunk's real solver arrays
+    of 512 frequencies, repeated: sizes are real, values placed wrong); their size in bytes."""
+    import uuid
+
+    from core.solver import solve
+    from schemas.messages import ChunkResult, StudySummary
+    from schemas.study import StudyRequest
+    from services.archive.writer import ArchiveWriter
+    from services.coordinator.planning import plan_chunks
+
+    doc = study_doc("big", chunks_per_variant=chunks, variants=1)
+    request = StudyRequest.model_validate(doc)
+    variants = request.resolve()
+    v = variants[0]
+    track, z, tz = v.to_core()
+    arrays = solve(track, v.frequency_hz[:512], z_force=z, transfer_z=tz).arrays()
+    plan = plan_chunks([v.content_hash], [v.frequency_hz], 512)
+    for _ in range(studies):
+        sid = uuid.uuid4().hex
+        with ArchiveWriter.create(archive, sid, request, variants, [c.chunk_id for c in plan],
+                                  meta={"chunk_size": 512}) as writer:
+            for c in plan:
+                writer.write_chunk(ChunkResult(study_id=sid, chunk_id=c.chunk_id,
+                                               worker_id="w", arrays=arrays), c.variant_id)
+            writer.finish(StudySummary(study_id=sid, status="done", chunks_done=len(plan),
+                                       chunks_total=len(plan)))
+    return sum(p.stat().st_size for p in archive.glob("*.mcap"))
+
+
+def _start_seconds(cluster: Cluster, name: str, archive: Path) -> float:
+    started = time.monotonic()
+    api = cluster.serve(name, connect=False, archive=archive)
+    took = time.monotonic() - started
+    api.proc.stop()
+    return took
+
+
+def test_start_serves_http_soon_whatever_the_archive_holds(cluster: Cluster) -> None:
+    """Against a start over one small finished study (which pays the same imports)."""
+    size = _fill_archive(cluster.archive, studies=8, chunks=120)  # 480 chunks, like issue 14
+    small = cluster.tmp / "small"
+    _fill_archive(small, studies=1, chunks=1)
+    assert size > 12_000_000
+    baseline = _start_seconds(cluster, "small", small)
+    started = time.monotonic()
+    api = cluster.serve("full", connect=False)
+    full = time.monotonic() - started
+    assert full - baseline < 2.0, (full, baseline, size)
+    with api.http() as http:  # the archived studies follow, read in the background
+        poll_until(lambda: http.get("/v1/studies").json()["count"] == 8, 60, "8 studies known")
+        assert http.get("/readyz").status_code == 200
+        study = http.get("/v1/studies").json()["data"][0]
+        assert study["status"] == "done"
+        document = http.get(f"/v1/studies/{study['id']}/results")
+    # read back from its archive on demand (the fixture repeats one chunk's arrays)
+    assert document.status_code == 200 and document.json()["study"]["status"] == "done"

@@ -88,7 +88,8 @@ def serve(settings: Settings) -> None:
     """Start router, coordinator and local workers, then serve the API until SIGINT/SIGTERM."""
     from services.local import EmbeddedService
 
-    with EmbeddedService(settings) as coordinator:
+    # HTTP answers at once whatever the archive holds; its studies are read in the background
+    with EmbeddedService(settings, background_restore=True) as coordinator:
         app = create_app(settings, coordinator)
         log.info("railsweep API on http://%s:%d (auth %s, %d local workers)", settings.host,
                  settings.port, "on" if settings.api_token else "off", settings.workers)

@@ -1,10 +1,10 @@
-"""One owner per archive directory: an exclusive `fcntl.flock` on ``<archive_dir>/.railsweep.lock``.
+"""One owner per archive directory: an exclusive `fcntl.flock` on the directory itself.
 
 Two coordinators writing one directory lose results silently (each resumes, rewrites and finishes
 the other's files), so a coordinator takes this lock before it reads the directory and keeps it
-until it stops. The kernel drops the lock when the process dies (SIGKILL included), so a stale
-lock file needs no clean-up; the file holds the owner's pid, for the message a second process
-prints.
+until it stops. The kernel drops the lock when the process dies (SIGKILL included), so nothing
+stale is left. The owner writes its pid into ``<archive_dir>/.railsweep.lock`` (when the directory
+is writable) for the message a second process prints.
 """
 
 from __future__ import annotations
@@ -46,28 +46,29 @@ class DirectoryLock:
         return self._fd is not None
 
 
-def _owner(fd: int) -> int | None:
+def _owner(path: Path) -> int | None:
     try:
-        text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
-        return int(text) if text.isdigit() else None
+        text = path.read_text(encoding="ascii", errors="replace").strip()
     except OSError:
         return None
+    return int(text) if text.isdigit() else None
 
 
 def lock_archive_dir(directory: str | os.PathLike[str]) -> DirectoryLock:
     """Take the directory's exclusive lock (creating the directory); ArchiveLocked if taken."""
     root = Path(directory)
     root.mkdir(parents=True, exist_ok=True)
-    fd = os.open(root / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    fd = os.open(root, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
-        owner = _owner(fd)
         os.close(fd)
-        raise ArchiveLocked(root.resolve(), owner) from None
+        raise ArchiveLocked(root.resolve(), _owner(root / LOCK_NAME)) from None
     except OSError:
         os.close(fd)
         raise
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    try:
+        (root / LOCK_NAME).write_text(f"{os.getpid()}\n", encoding="ascii")
+    except OSError:
+        pass  # a read-only directory: refused studies will say why; the lock holds anyway
     return DirectoryLock(root, fd)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -242,9 +243,32 @@ def _decode_chunk(raw: RawMessage) -> tuple[ChunkRecord, ArchivedChunk]:
     return record, chunk
 
 
+# the head our writer puts first in every /chunk record (services.archive.writer.write_chunk)
+_CHUNK_HEAD = re.compile(
+    rb'^\{"schema_version":(\d+),"study_id":"([0-9a-f-]+)","chunk_id":"([0-9A-Za-z_-]+)",'
+    rb'"variant_id":"([0-9a-f]+)","worker_id":"([0-9A-Za-z_.-]+)","attempt":(\d+),'
+    rb'"elapsed_s":([-+.0-9eE]+),')
+
+
+def _chunk_head(raw: RawMessage) -> ArchivedChunk:
+    """A /chunk record's ids and times without its arrays (which are most of its bytes): read
+    from the head the writer puts first, else from the whole record."""
+    m = _CHUNK_HEAD.match(raw.data)
+    if m is None or int(m[1]) != SCHEMA_VERSION:
+        _, full = _decode_chunk(raw)
+        return ArchivedChunk(full.chunk_id, full.variant_id, full.worker_id, full.attempt,
+                             full.elapsed_s, np.empty(0), {}, raw.log_time)
+    return ArchivedChunk(chunk_id=m[3].decode(), variant_id=m[4].decode(),
+                         worker_id=m[5].decode(), attempt=int(m[6]), elapsed_s=float(m[7]),
+                         frequency_hz=np.empty(0), arrays={}, log_time_ns=raw.log_time)
+
+
 def study_from_messages(path: Path, messages: Iterable[RawMessage],
-                        complete: bool) -> ArchivedStudy:
-    """Build an ArchivedStudy from stored messages (a chunk id seen twice keeps the first)."""
+                        complete: bool, *, arrays: bool = True) -> ArchivedStudy:
+    """Build an ArchivedStudy from stored messages (a chunk id seen twice keeps the first).
+
+    Without `arrays`, chunks hold their ids and times only (empty `arrays`, `frequency_hz`):
+    what a coordinator needs to list a finished study, at a fraction of the time and memory."""
     study: ArchivedStudy | None = None
     counts: dict[str, int] = {}
     for raw in messages:
@@ -259,7 +283,7 @@ def study_from_messages(path: Path, messages: Iterable[RawMessage],
             if study is None:
                 raise ArchiveError(f"{path}: {raw.topic} message before the /study record")
             if raw.topic == TOPIC_CHUNK:
-                _, chunk = _decode_chunk(raw)
+                chunk = _decode_chunk(raw)[1] if arrays else _chunk_head(raw)
                 study.chunks.setdefault(chunk.chunk_id, chunk)
             elif raw.topic == TOPIC_PROGRESS:
                 study.progress.append(ProgressEvent.model_validate_json(raw.data))
@@ -281,8 +305,12 @@ def read_archive(path: str | os.PathLike[str]) -> ArchivedStudy:
     return study_from_messages(Path(path), messages, finished)
 
 
-def scan_archive_dir(archive_dir: str | os.PathLike[str]) -> list[ArchivedStudy]:
+def scan_archive_dir(archive_dir: str | os.PathLike[str], *,
+                     finished_arrays: bool = True) -> list[ArchivedStudy]:
     """Every readable archive in `archive_dir` (sorted by start time), skipping other files.
+
+    Without `finished_arrays`, finished archives are read without their arrays (see
+    `study_from_messages`); unfinished ones always with them (they are resumed).
 
     A file named ``<valid study id>.mcap`` that cannot be read is logged and skipped; leftovers
     of an interrupted rewrite (``*.mcap.rewrite``) are ignored (the original is intact).
@@ -298,7 +326,9 @@ def scan_archive_dir(archive_dir: str | os.PathLike[str]) -> list[ArchivedStudy]
             log.debug("not an archive name, skipped: %s", path)
             continue
         try:
-            study = read_archive(path)
+            messages, finished = read_raw(path)
+            study = study_from_messages(path, messages, finished,
+                                        arrays=finished_arrays or not finished)
         except (ArchiveError, OSError) as exc:
             log.warning("archive %s skipped: %s", path, exc)
             continue

@@ -186,8 +186,12 @@ class _ArchiveThread:
 class Coordinator:
     """Registry, work queue, leases and event fan-out of every study (see docs/contracts.md)."""
 
-    def __init__(self, settings: Settings) -> None:
+    def __init__(self, settings: Settings, *, background_restore: bool = False) -> None:
+        """`background_restore`: read the archive directory after start() returns (a server
+        answers at once; unknown studies are 503 until it is read), not before."""
         self.settings = settings
+        self.background_restore = background_restore
+        self._restoring = False
         self.keys = Keys(settings.namespace)
         self._lock = threading.RLock()
         self._changed = threading.Condition(self._lock)
@@ -233,7 +237,7 @@ class Coordinator:
         self._dir_lock = lock_archive_dir(self.settings.archive)
         s = self.settings
         try:
-            with self._lock:
+            if not self.background_restore:
                 self._restore()
             if s.embedded:
                 self._session = open_session("router", listen=s.listen, base=s.zenoh_config)
@@ -259,6 +263,10 @@ class Coordinator:
         engine = threading.Thread(target=self._engine, name="coordinator-engine", daemon=True)
         engine.start()
         self._threads.append(engine)
+        if self.background_restore:
+            self._restoring = True
+            threading.Thread(target=self._restore_in_background, name="coordinator-restore",
+                             daemon=True).start()
         where = ("router on " + ",".join(s.listen) if s.embedded
                  else "client of " + ",".join(s.connect))
         log.info("coordinator on %s (%s), %d studies known", self.keys.prefix, where,
@@ -323,6 +331,9 @@ class Coordinator:
     def submit(self, request: Any, idempotency_key: str | None = None) -> StudyStatus:
         """Plan and queue a study; the same idempotency key and document return the same study."""
         self._require_running()
+        if self._restoring:
+            raise ArchiveUnavailable("the archive directory is still being read (its studies "
+                                     "and idempotency keys are not all known yet); retry shortly")
         fingerprint = _fingerprint(request)
         with self._lock:
             if idempotency_key is not None and idempotency_key in self._idempotency:
@@ -502,6 +513,8 @@ class Coordinator:
         """Why the archive directory cannot take a new study now, or None (blocking: call it from
         a thread). The last archive failure counts for ARCHIVE_PROBLEM_S (or until a study's
         archive is created again); otherwise a probe file is created, written, synced, removed."""
+        if self._restoring:
+            return "the archive directory is still being read"
         problem = self._archive_problem
         if problem is not None and time.monotonic() - self._archive_problem_at < ARCHIVE_PROBLEM_S:
             return problem
@@ -895,8 +908,9 @@ class Coordinator:
                 continue
             expiries = study.expiries.get(lease.chunk_id, 0) + 1
             study.expiries[lease.chunk_id] = expiries
-            log.warning("lease of %s/%s held by %s expired (%d of %d allowed); requeued",
-                        lease.study_id, lease.chunk_id, lease.worker_id, expiries, limit)
+            log.warning("lease of %s/%s held by %s expired; requeued (%d of %d expiries "
+                        "allowed)", lease.study_id, lease.chunk_id, lease.worker_id, expiries,
+                        limit)
             if expiries > limit:
                 self._end_study(study, "failed", (
                     f"the lease of chunk {lease.chunk_id} expired {expiries} times (last held by "
@@ -907,7 +921,11 @@ class Coordinator:
     # ------------------------------------------------------------------ archive restore
 
     def _restore(self) -> None:
-        for archived in scan_archive_dir(self.settings.archive):
+        """Rebuild every archived study; unfinished ones are resumed (their missing chunks go
+        out as background work). Reading and rewriting files happens outside the lock; each
+        study is registered under it, so this can run while the coordinator serves."""
+        # finished studies without their arrays: read back from the archive when asked for
+        for archived in scan_archive_dir(self.settings.archive, finished_arrays=False):
             try:
                 study = study_from_archive(archived, self.settings.chunk_size)
             except ValueError as exc:
@@ -915,28 +933,45 @@ class Coordinator:
                 continue
             if not study.final:
                 try:
-                    study.archive = ArchiveWriter.resume(self.settings.archive,
-                                                                     study.id)
+                    study.archive = ArchiveWriter.resume(self.settings.archive, study.id)
                 except (ArchiveError, OSError) as exc:
                     log.warning("archive %s not resumable: %s", archived.path, exc)
                     continue
-                # no new "queued" event: the rebuilt events keep the ids clients already saw
-                study.set_status("queued", event=False)
-                ended = _ended_before(archived, self.settings.archive)
-                if ended is not None:  # the archive was cut after its study ended
-                    self._end_study(study, ended[0], ended[1])
-                    log.warning("study %s: archive cut after it ended %s; finished again as %s",
-                                study.id, ended[0], ended[0])
-                elif not study.missing():  # stopped after its last chunk, before finishing
-                    self._end_study(study, "done", None)
-                    log.info("study %s: every chunk was archived; finished as done", study.id)
-                else:
-                    self._queue.add(study.id, study.missing(), background=True)
-                    log.info("study %s resumed: %d of %d chunks missing", study.id,
-                             len(study.missing()), study.chunks_total)
-            self._studies[study.id] = study
-            if study.idempotency_key:
-                self._idempotency[study.idempotency_key] = study.id
+            with self._lock:
+                self._register_restored(study, archived)
+
+    def _register_restored(self, study: Study, archived: Any) -> None:
+        if not study.final:
+            # no new "queued" event: the rebuilt events keep the ids clients already saw
+            study.set_status("queued", event=False)
+            ended = _ended_before(archived, self.settings.archive)
+            if ended is not None:  # the archive was cut after its study ended
+                self._end_study(study, ended[0], ended[1])
+                log.warning("study %s: archive cut after it ended %s; finished again as %s",
+                            study.id, ended[0], ended[0])
+            elif not study.missing():  # stopped after its last chunk, before finishing
+                self._end_study(study, "done", None)
+                log.info("study %s: every chunk was archived; finished as done", study.id)
+            else:
+                self._queue.add(study.id, study.missing(), background=True)
+                log.info("study %s resumed: %d of %d chunks missing", study.id,
+                         len(study.missing()), study.chunks_total)
+        self._studies[study.id] = study
+        if study.idempotency_key:
+            self._idempotency[study.idempotency_key] = study.id
+        self._changed.notify_all()
+
+    def _restore_in_background(self) -> None:
+        try:
+            self._restore()
+        except Exception as exc:  # noqa: BLE001 - logged; the studies read so far are served
+            log.exception("restoring the archive directory failed: %s", exc)
+        finally:
+            with self._lock:
+                self._restoring = False
+                self._changed.notify_all()
+            self._inbox.put(("wake", None))
+            log.info("archive directory read: %d studies known", len(self._studies))
 
     # ------------------------------------------------------------------ small helpers
 
@@ -982,6 +1017,10 @@ class Coordinator:
     def _study(self, study_id: str) -> Study:
         study = self._studies.get(study_id)
         if study is None:
+            if self._restoring:
+                raise ArchiveUnavailable(
+                    f"study {study_id} is not known yet: the archive directory is still being "
+                    "read; retry shortly")
             raise StudyNotFound(study_id)
         return study
 
