@@ -1,0 +1,252 @@
+"""How many workers can one coordinator feed? Accepted chunk results per second, end to end.
+
+Run by hand: `python benchmarks/capacity.py [--chunks 400] [--workers 3] [--chunk-size 512]`.
+
+A real Coordinator (embedded zenoh router on a loopback port, MCAP archive in a temp dir) hands
+out the chunks of one sweep to simulated worker processes that answer every task at once with a
+precomputed valid result of its frequency block (solved once per block at start-up, then reused:
+the coordinator checks shapes, frequencies and positions, not values). Printed side by side, in one
+run:
+
+- accepted results per second with today's encoding (arrays as JSON lists in chunk events and
+  archive records), and with the JSON-list encoding replaced by base64 of the raw little-endian
+  bytes (a measurement only: not what the archive writes);
+- the per-chunk cost of each encoding alone (encode_array + json.dumps of one chunk's arrays);
+- today's compute time of one chunk (core.solver.solve of the same block) and so the number of
+  workers one coordinator keeps busy: rate x chunk compute time;
+- the coordinator's engine-thread and archive-thread profiles (top functions, cumulative).
+
+The machine may be shared: read the ratios, and rerun when other jobs were running.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import cProfile
+import io
+import json
+import logging
+import multiprocessing as mp
+import pstats
+import socket
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def study_doc(chunks: int, chunk_size: int, blocks: int) -> dict[str, Any]:
+    """A pad-stiffness sweep of chunks / blocks variants x blocks frequency blocks."""
+    variants = max(1, chunks // blocks)
+    return {"name": "capacity", "track": {"sleepers_each_side": 30},
+            "absorber": {}, "outputs": {"transfer_z": [0.6]},
+            "frequencies": {"start": 50, "stop": 5000, "count": blocks * chunk_size,
+                            "spacing": "log"},
+            "sweep": {"pad.stiffness": [1e8 + 1e5 * i for i in range(variants)]}}
+
+
+def precompute(doc: dict[str, Any], chunk_size: int) -> tuple[dict[float, dict[str, Any]], float]:
+    """Arrays of each frequency block (keyed by its first frequency) and seconds per block."""
+    from core.solver import solve
+    from schemas.study import StudyRequest
+
+    request = StudyRequest.model_validate(doc, context={"max_work": 10**9})
+    v = request.resolve()[0]
+    track, z, tz = v.to_core()
+    out: dict[float, dict[str, Any]] = {}
+    solve(track, v.frequency_hz[:8], z_force=z, transfer_z=tz)  # warm
+    t0 = time.perf_counter()
+    for start in range(0, v.frequency_hz.size, chunk_size):
+        f = v.frequency_hz[start:start + chunk_size]
+        out[float(f[0])] = solve(track, f, z_force=z, transfer_z=tz).arrays()
+    per_block = (time.perf_counter() - t0) / len(out)
+    return out, per_block
+
+
+def sim_worker(endpoint: str, namespace: str, doc: dict[str, Any], chunk_size: int,
+               ready: Any, index: int) -> None:
+    """A worker that answers every task at once with its block's precomputed arrays."""
+    from schemas.keys import Keys
+    from schemas.messages import ChunkResult, ChunkTask, IdleReply, WorkRequest, decode_message
+    from services.bus.sessions import open_session, put
+
+    blocks, _ = precompute(doc, chunk_size)
+    keys = Keys(namespace)
+    worker_id = f"sim{index}-{uuid.uuid4().hex[:6]}"
+    with open_session("client", connect=[endpoint]) as session:
+        token = session.liveliness().declare_token(keys.worker(worker_id))
+        ready.set()
+        idle = 0
+        while idle < 3:
+            request = WorkRequest(worker_id=worker_id, capacity=1).to_bytes()
+            task = None
+            for reply in session.get(keys.work, payload=request, timeout=15):
+                if reply.ok is not None:
+                    msg = decode_message(reply.ok.payload.to_bytes())
+                    if isinstance(msg, ChunkTask):
+                        task = msg
+                    elif isinstance(msg, IdleReply):
+                        idle += 1
+            if task is None:
+                continue
+            idle = 0
+            arrays = blocks[float(task.frequency_hz[0])]
+            result = ChunkResult(study_id=task.study_id, chunk_id=task.chunk_id,
+                                 worker_id=worker_id, attempt=task.attempt, arrays=arrays,
+                                 lease_token=task.lease_token)
+            put(session, keys.result(task.study_id, task.chunk_id), result.to_bytes())
+        token.undeclare()
+
+
+def _raw_encode_array(value: Any) -> dict[str, Any]:
+    """Measurement only: an array as base64 of its raw little-endian bytes."""
+    arr = np.ascontiguousarray(value)
+    return {"dtype": arr.dtype.str, "shape": list(arr.shape),
+            "b64": base64.b64encode(arr.tobytes()).decode()}
+
+
+def encoding_costs(arrays: dict[str, Any], repeat: int = 20) -> dict[str, float]:
+    """Seconds per chunk to encode its arrays to JSON text: as lists, and as base64 raw."""
+    from services.archive.records import encode_array
+
+    out = {}
+    for name, fn in (("json lists", encode_array), ("base64 raw", _raw_encode_array)):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            text = json.dumps({k: fn(a) for k, a in arrays.items()}, separators=(",", ":"))
+        out[name] = (time.perf_counter() - t0) / repeat
+        out[name + " bytes"] = len(text)
+    return out
+
+
+class _Profiled:
+    """cProfile of chosen coordinator threads (engine, archive writer)."""
+
+    def __init__(self) -> None:
+        self.profiles: dict[str, cProfile.Profile] = {}
+
+    def wrap(self, name: str, fn: Any) -> Any:
+        def run(*args: Any, **kwargs: Any) -> Any:
+            prof = cProfile.Profile()
+            self.profiles[name] = prof
+            prof.enable()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                prof.disable()
+        return run
+
+    def report(self, top: int = 14) -> str:
+        out = io.StringIO()
+        for name, prof in self.profiles.items():
+            out.write(f"--- {name} thread, top {top} by cumulative time\n")
+            pstats.Stats(prof, stream=out).sort_stats("cumulative").print_stats(top)
+        return out.getvalue()
+
+
+def run(doc: dict[str, Any], chunk_size: int, workers: int, raw: bool,
+        profile: bool) -> tuple[float, int, str]:
+    """(accepted results per second, chunks, profile text) of one run."""
+    import services.archive.writer as writer_mod
+    import services.coordinator.engine as engine_mod
+    import services.coordinator.study as study_mod
+    from schemas.study import StudyRequest
+    from services.archive import records
+    from services.coordinator.engine import Coordinator
+    from services.settings import Settings
+
+    saved = records.encode_array
+    if raw:
+        records.encode_array = _raw_encode_array  # study.chunk_event_data imports it per call
+        writer_mod.encode_array = _raw_encode_array  # type: ignore[attr-defined]
+    profiled = _Profiled()
+    orig_engine = engine_mod.Coordinator._engine
+    orig_archive = engine_mod._ArchiveThread._run
+    if profile:
+        engine_mod.Coordinator._engine = profiled.wrap("engine", orig_engine)  # type: ignore
+        engine_mod._ArchiveThread._run = profiled.wrap("archive", orig_archive)  # type: ignore
+    endpoint = f"tcp/127.0.0.1:{_port()}"
+    namespace = f"cap{uuid.uuid4().hex[:8]}"
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            settings = Settings(listen=[endpoint], connect=[], namespace=namespace,
+                                archive=Path(tmp), workers=0, chunk_size=chunk_size,
+                                lease_seconds=600, max_work=10**9, api_token=None)
+            ctx = mp.get_context("spawn")
+            with Coordinator(settings) as coord:
+                events = [ctx.Event() for _ in range(workers)]
+                procs = [ctx.Process(target=sim_worker, args=(endpoint, namespace, doc,
+                                                              chunk_size, events[i], i))
+                         for i in range(workers)]
+                for p in procs:
+                    p.start()
+                for e in events:
+                    e.wait(120)
+                coord.wait_for(lambda c: sum(w.alive for w in c.workers()) >= workers, 60)
+                request = StudyRequest.model_validate(doc, context={"max_work": 10**9})
+                t0 = time.perf_counter()
+                status = coord.submit(request)
+                final = coord.wait(status.id, timeout=600)
+                elapsed = time.perf_counter() - t0
+                for p in procs:
+                    p.join(60)
+                assert final.status == "done", final
+                _ = study_mod  # the module whose chunk_event_data encodes chunk events
+                return status.chunks_total / elapsed, status.chunks_total, profiled.report()
+    finally:
+        records.encode_array = saved
+        writer_mod.encode_array = saved  # type: ignore[attr-defined]
+        engine_mod.Coordinator._engine = orig_engine  # type: ignore[method-assign]
+        engine_mod._ArchiveThread._run = orig_archive  # type: ignore[method-assign]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--chunks", type=int, default=400)
+    parser.add_argument("--workers", type=int, default=3)
+    parser.add_argument("--chunk-size", type=int, default=512)
+    parser.add_argument("--blocks", type=int, default=8, help="frequency blocks per variant")
+    parser.add_argument("--no-profile", action="store_true")
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    from services.coordinator.planning import aligned_chunk_size
+
+    chunk_size = aligned_chunk_size(args.chunk_size)
+    doc = study_doc(args.chunks, chunk_size, args.blocks)
+    blocks, per_block = precompute(doc, chunk_size)
+    costs = encoding_costs(next(iter(blocks.values())))
+    json_rate, n, json_prof = run(doc, chunk_size, args.workers, raw=False,
+                                  profile=not args.no_profile)
+    raw_rate, _, _ = run(doc, chunk_size, args.workers, raw=True, profile=False)
+    print(f"chunks {n} of {chunk_size} frequencies, {args.workers} simulated workers, "
+          "coordinator + archive on this machine")
+    print(f"accepted results/s, JSON lists (today): {json_rate:8.1f}")
+    print(f"accepted results/s, base64 raw (probe): {raw_rate:8.1f}   "
+          f"ratio {raw_rate / json_rate:.2f}")
+    print(f"encode one chunk's arrays: JSON lists {costs['json lists'] * 1e3:.2f} ms "
+          f"({costs['json lists bytes'] / 1e3:.0f} kB), base64 raw "
+          f"{costs['base64 raw'] * 1e3:.2f} ms ({costs['base64 raw bytes'] / 1e3:.0f} kB); "
+          "each accepted chunk is encoded twice (chunk event, archive record)")
+    print(f"compute time of one chunk today: {per_block:.3f} s -> one coordinator feeds about "
+          f"{json_rate * per_block:.0f} workers (JSON lists), {raw_rate * per_block:.0f} (raw)")
+    print("goal: >= 1000 results/s on 2 cores;", "met" if json_rate >= 1000 else
+          "not met: see the profile for the bottleneck")
+    if json_prof:
+        print(json_prof)
+
+
+if __name__ == "__main__":
+    main()
