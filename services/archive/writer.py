@@ -183,8 +183,12 @@ class ArchiveWriter:
         return frozenset(self._chunk_ids)
 
     def write_chunk(self, result: ChunkResult, variant_id: str,
-                    frequency_hz: Any | None = None) -> bool:
+                    frequency_hz: Any | None = None,
+                    encoded: Mapping[str, Any] | None = None) -> bool:
         """Archive one accepted chunk result and flush; False (nothing written) if already there.
+
+        `encoded`: the result's arrays already as `encode_array` dicts (the coordinator's chunk
+        event has them), so they are not encoded twice.
 
         `frequency_hz` (Hz) defaults to the result's ``frequency_hz`` array. ValueError for a
         result of another study or one that carries an error instead of arrays.
@@ -204,7 +208,8 @@ class ArchiveWriter:
             "worker_id": result.worker_id, "attempt": result.attempt,
             "elapsed_s": result.elapsed_s,
             "frequency_hz": np.asarray(freq, dtype=np.float64).reshape(-1).tolist(),
-            "arrays": {name: encode_array(a) for name, a in result.arrays.items()},
+            "arrays": dict(encoded) if encoded is not None else
+                      {name: encode_array(a) for name, a in result.arrays.items()},
         }
         data = _dump(payload)
         with self._lock:

@@ -81,6 +81,7 @@ MAX_CAPACITY = 16  # most chunks one worker may hold, whatever it asks
 MAX_DEAD_WORKERS = 64  # lost workers remembered for GET /v1/workers
 ARCHIVE_CACHE = 4  # finished studies whose arrays are kept after reading them from the archive
 ENCODED_CACHE_BYTES = 64 * 1024 * 1024  # JSON texts of served events kept for every stream
+RESTORE_WAIT_S = 20.0  # a call for a study not read yet waits this long for the archive dir (s)
 ARCHIVE_PROBLEM_S = 30.0  # an archive failure keeps /readyz "not ready" this long (s)
 MAX_LOST_IDS = 4096  # lost worker ids remembered to refuse their stale queries
 STAT_NAMES = ("tasks_sent", "results_accepted", "results_duplicate", "results_late",
@@ -332,8 +333,12 @@ class Coordinator:
         """Plan and queue a study; the same idempotency key and document return the same study."""
         self._require_running()
         if self._restoring:
-            raise ArchiveUnavailable("the archive directory is still being read (its studies "
-                                     "and idempotency keys are not all known yet); retry shortly")
+            with self._lock:
+                self._await_restore()
+            if self._restoring:
+                raise ArchiveUnavailable(
+                    "the archive directory is still being read (its studies and idempotency "
+                    "keys are not all known yet); retry shortly")
         fingerprint = _fingerprint(request)
         with self._lock:
             if idempotency_key is not None and idempotency_key in self._idempotency:
@@ -795,11 +800,12 @@ class Coordinator:
         worker = self._workers.get(result.worker_id)
         if worker is not None:
             worker.chunks_done += 1
-        if study.archive is not None:
+        data = chunk_event_data(study, chunk, result.arrays)
+        if study.archive is not None:  # the event's encoded arrays serve the record too
             self._archive_write(study.id, study.archive.write_chunk, result, chunk.variant_id,
-                                study.frequencies(chunk))
+                                study.frequencies(chunk), data["arrays"])
         study.updated = now_utc()
-        study.add_event("chunk", chunk_event_data(study, chunk, result.arrays))
+        study.add_event("chunk", data)
         progress = ProgressEvent(study_id=study.id, chunks_done=study.chunks_done,
                                  chunks_total=study.chunks_total, elapsed_s=study.elapsed(),
                                  eta_seconds=study.eta_seconds())
@@ -1014,13 +1020,26 @@ class Coordinator:
         self._stats[name] += 1
         self._changed.notify_all()
 
+    def _await_restore(self, found: Any = lambda: False) -> None:
+        """While the archive directory is read in the background, wait (lock held, released
+        while waiting) up to RESTORE_WAIT_S until `found()` or the end of the reading."""
+        deadline = time.monotonic() + RESTORE_WAIT_S
+        while self._restoring and not found():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            self._changed.wait(remaining)
+
     def _study(self, study_id: str) -> Study:
         study = self._studies.get(study_id)
-        if study is None:
-            if self._restoring:
+        if study is None and self._restoring:
+            self._await_restore(lambda: study_id in self._studies)
+            study = self._studies.get(study_id)
+            if study is None and self._restoring:
                 raise ArchiveUnavailable(
                     f"study {study_id} is not known yet: the archive directory is still being "
                     "read; retry shortly")
+        if study is None:
             raise StudyNotFound(study_id)
         return study
 
