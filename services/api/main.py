@@ -7,9 +7,14 @@ from contextlib import asynccontextmanager
 
 from fastapi import Depends, FastAPI
 
-from services.api import health, problems, studies, workers
+from services.api import health, problems, stats, studies, workers
 from services.api.deps import documented_bearer
-from services.api.middleware import BearerAuthMiddleware, BodyLimitMiddleware
+from services.api.middleware import (
+    BearerAuthMiddleware,
+    BodyLimitMiddleware,
+    SlashRedirectMiddleware,
+    StreamLimitMiddleware,
+)
 from services.coordinator.engine import Coordinator
 from services.settings import Settings
 
@@ -44,9 +49,12 @@ def create_app(settings: Settings, coordinator: Coordinator) -> FastAPI:
     secured = [Depends(documented_bearer)] if token else []
     responses = {**problems.API_PROBLEMS, **(problems.AUTH_PROBLEMS if token else {})}
     app.include_router(health.router)
-    for router in (studies.router, workers.router):
+    for router in (studies.router, workers.router, stats.router):
         app.include_router(router, prefix=API_PREFIX, dependencies=secured, responses=responses)
     problems.document_problems(app)
+    app.router.redirect_slashes = False  # its Location would carry the client's Host header
+    app.add_middleware(SlashRedirectMiddleware, router=app.router)
+    app.add_middleware(StreamLimitMiddleware, max_streams=settings.max_streams)
     # Added last = outermost: auth answers before the body cap reads anything.
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     if token:

@@ -101,7 +101,8 @@ class ArchiveWriter:
         `request` and `variants` are the StudyRequest and its resolved Variants (models or their
         JSON); `chunk_ids` the planned chunks (what a resume compares with); `meta` free JSON.
 
-        FileExistsError if the study already has an archive (use `resume`).
+        FileExistsError if the study already has an archive (use `resume`); on any other
+        OSError (disk full, quota) the file is removed again.
         """
         path = archive_path(archive_dir, study_id)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -112,9 +113,21 @@ class ArchiveWriter:
             chunk_ids=list(chunk_ids) if chunk_ids is not None else None,
             meta=_as_json(meta or {}))
         self = cls(path, study_id, fsync=fsync)
-        self._open(open(path, "xb"))
-        now = self._now()
-        self._add(TOPIC_STUDY, _dump(record.model_dump(mode="json")), now, now)
+        f = open(path, "xb")
+        try:
+            self._open(f)
+            now = self._now()
+            self._add(TOPIC_STUDY, _dump(record.model_dump(mode="json")), now, now)
+        except BaseException:
+            # a disk that refuses the first bytes must not leave an empty or partial file
+            self._file = self._writer = None
+            try:
+                f.close()  # flushes what is buffered: may fail the same way
+            except OSError:
+                pass
+            finally:
+                path.unlink(missing_ok=True)
+            raise
         self.study = ArchivedStudy(path=path, study_id=study_id, study=record, start_ns=now)
         log.info("archive %s: created", study_id)
         return self
@@ -171,8 +184,12 @@ class ArchiveWriter:
         return frozenset(self._chunk_ids)
 
     def write_chunk(self, result: ChunkResult, variant_id: str,
-                    frequency_hz: Any | None = None) -> bool:
+                    frequency_hz: Any | None = None,
+                    encoded: Mapping[str, Any] | None = None) -> bool:
         """Archive one accepted chunk result and flush; False (nothing written) if already there.
+
+        `encoded`: the result's arrays already as `encode_array` dicts (the coordinator's chunk
+        event has them), so they are not encoded twice.
 
         `frequency_hz` (Hz) defaults to the result's ``frequency_hz`` array. ValueError for a
         result of another study or one that carries an error instead of arrays.
@@ -192,7 +209,8 @@ class ArchiveWriter:
             "worker_id": result.worker_id, "attempt": result.attempt,
             "elapsed_s": result.elapsed_s,
             "frequency_hz": np.asarray(freq, dtype=np.float64).reshape(-1).tolist(),
-            "arrays": {name: encode_array(a) for name, a in result.arrays.items()},
+            "arrays": dict(encoded) if encoded is not None else
+                      {name: encode_array(a) for name, a in result.arrays.items()},
         }
         data = _dump(payload)
         with self._lock:

@@ -27,14 +27,15 @@ from __future__ import annotations
 
 import logging
 import queue as queue_mod
+import secrets
 import threading
 import time
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 import zenoh
 
+from schemas.chunk_check import result_problem
 from schemas.keys import InvalidKeyChunk
 from schemas.messages import (
     CancelNotice,
@@ -46,7 +47,9 @@ from schemas.messages import (
     StudySummary,
     WorkRequest,
 )
+from services.archive.lock import lock_archive_dir
 from services.archive.reader import (
+    ArchivedStudy,
     ArchiveError,
     scan_archive_dir,
 )
@@ -55,11 +58,13 @@ from services.bus.sessions import open_session, put
 from services.coordinator.archive_jobs import ArchiveJobs
 from services.coordinator.planning import ChunkPlan
 from services.coordinator.registry import Registry, _Worker
-from services.coordinator.restore import study_from_archive
+from services.coordinator.restore import ended_before, study_from_archive
 from services.coordinator.study import Study, chunk_event_data, now_utc
+from services.logs import limit_repeats
 from services.settings import Settings
 
 log = logging.getLogger(__name__)
+limit_repeats(log)
 
 HOLD_S = 2.0  # longest a work query is held while there is nothing to hand out
 MAX_CAPACITY = 16  # most chunks one worker may hold, whatever it asks
@@ -80,8 +85,8 @@ class Coordinator(Registry):
     """The registry (see registry.Registry) plus the bus threads, leases and archive writes that
     change its state (see docs/contracts.md)."""
 
-    def __init__(self, settings: Settings) -> None:
-        super().__init__(settings)
+    def __init__(self, settings: Settings, *, background_restore: bool = False) -> None:
+        super().__init__(settings, background_restore=background_restore)
         self._lost: dict[str, None] = {}  # ids whose liveliness token went away (in order)
         self._held: list[_HeldQuery] = []
         self._threads: list[threading.Thread] = []
@@ -105,17 +110,19 @@ class Coordinator(Registry):
             return
         self._draining = False
         self._inbox = queue_mod.Queue()
-        self.settings.archive.mkdir(parents=True, exist_ok=True)
-        with self._lock:
-            self._restore()
+        # one owner per archive directory (ArchiveLocked names the other one's pid)
+        self._dir_lock = lock_archive_dir(self.settings.archive)
         s = self.settings
         try:
+            if not self.background_restore:
+                self._restore()
             if s.embedded:
                 self._session = open_session("router", listen=s.listen, base=s.zenoh_config)
             else:
                 self._session = open_session("client", connect=s.connect, base=s.zenoh_config)
-        except zenoh.ZError:
+        except BaseException:
             self._close_archives()
+            self._release_dir()
             raise
         session = self._session
         queryable = session.declare_queryable(self.keys.work, complete=True)
@@ -133,6 +140,10 @@ class Coordinator(Registry):
         engine = threading.Thread(target=self._engine, name="coordinator-engine", daemon=True)
         engine.start()
         self._threads.append(engine)
+        if self.background_restore:
+            self._restoring = True
+            threading.Thread(target=self._restore_in_background, name="coordinator-restore",
+                             daemon=True).start()
         where = ("router on " + ",".join(s.listen) if s.embedded
                  else "client of " + ",".join(s.connect))
         log.info("coordinator on %s (%s), %d studies known", self.keys.prefix, where,
@@ -176,7 +187,13 @@ class Coordinator(Registry):
         if self._session is not None:
             self._session.close()
             self._session = None
+        self._release_dir()
         log.info("coordinator stopped")
+
+    def _release_dir(self) -> None:
+        if self._dir_lock is not None:
+            self._dir_lock.release()
+            self._dir_lock = None
 
     def _close_archives(self) -> None:
         """Close every open archive without finishing it (each stays resumable)."""
@@ -298,7 +315,7 @@ class Coordinator(Registry):
         task = ChunkTask(study_id=study.id, chunk_id=chunk.chunk_id, attempt=lease.attempt,
                          lease_seconds=self.settings.lease_seconds,
                          variant=study.variants[chunk.variants[0]].model_dump(mode="json"),
-                         frequency_hz=study.frequencies(chunk))
+                         frequency_hz=study.frequencies(chunk), lease_token=lease.token)
         with held.query as query:
             query.reply(self.keys.work, task.to_bytes())
         self._count("tasks_sent")
@@ -346,15 +363,26 @@ class Coordinator(Registry):
                      study.id, chunk.chunk_id, result.worker_id)
             self._count("results_late" if late else "results_duplicate")
             return
+        attempt = self._queue.token_attempt(study.id, chunk.chunk_id, result.lease_token)
+        if attempt is None:
+            # not a task's token: a forgery, or a result of a lease that went before a restart
+            self._log_dropped("unleased", f"dropped result {study.id}/{chunk.chunk_id} claiming "
+                              f"worker {result.worker_id}: no lease token of this chunk")
+            self._count("results_unleased")
+            return
         if result.error is not None:
             self._on_failure(study, chunk, result)
             return
-        problem = _check_arrays(result, study.frequencies(chunk))
+        problem = result_problem(result.arrays, study.variants[chunk.variants[0]],
+                                 study.frequencies(chunk))
         if problem:
-            log.warning("dropped result %s/%s from %s: %s", study.id, chunk.chunk_id,
-                        result.worker_id, problem)
             self._count("results_mismatched")
-            self._queue.retry(study.id, chunk.chunk_id)
+            lease = self._queue.lease_of(study.id, chunk.chunk_id)
+            holder = self._workers.get(lease.worker_id if lease is not None else "")
+            if holder is not None:
+                holder.results_rejected += 1
+            self._on_failure(study, chunk, result.model_copy(
+                update={"error": f"result rejected: {problem}", "arrays": {}}))
             return
         self._accept(study, chunk, result)
 
@@ -366,11 +394,12 @@ class Coordinator(Registry):
         worker = self._workers.get(result.worker_id)
         if worker is not None:
             worker.chunks_done += 1
-        if study.archive is not None:
+        data = chunk_event_data(study, chunk, result.arrays)
+        if study.archive is not None:  # the event's encoded arrays serve the record too
             self._archive_write(study.id, study.archive.write_chunk, result, chunk.variant_id,
-                                study.frequencies(chunk))
+                                study.frequencies(chunk), data["arrays"])
         study.updated = now_utc()
-        study.add_event("chunk", chunk_event_data(study, chunk, result.arrays))
+        study.add_event("chunk", data)
         progress = ProgressEvent(study_id=study.id, chunks_done=study.chunks_done,
                                  chunks_total=study.chunks_total, elapsed_s=study.elapsed(),
                                  eta_seconds=study.eta_seconds())
@@ -389,7 +418,7 @@ class Coordinator(Registry):
 
     def _on_failure(self, study: Study, chunk: ChunkPlan, result: ChunkResult) -> None:
         lease = self._queue.lease_of(study.id, chunk.chunk_id)
-        if lease is not None and lease.attempt != result.attempt:
+        if lease is None or not secrets.compare_digest(lease.token, result.lease_token):
             log.info("ignored stale failure of %s/%s attempt %d", study.id, chunk.chunk_id,
                      result.attempt)
             return
@@ -469,15 +498,34 @@ class Coordinator(Registry):
             del self._workers[w.id]
 
     def _expire_leases(self) -> None:
+        """Requeue expired leases; a chunk whose lease expired more than `max_lease_expiries`
+        times fails its study (a worker that drops it, or lease_seconds too short for it)."""
+        limit = self.settings.max_lease_expiries
         for lease in self._queue.expire():
             self._count("requeued_expired")
-            log.warning("lease of %s/%s held by %s expired; requeued", lease.study_id,
-                        lease.chunk_id, lease.worker_id)
+            study = self._studies.get(lease.study_id)
+            if study is None or study.final:
+                continue
+            expiries = study.expiries.get(lease.chunk_id, 0) + 1
+            study.expiries[lease.chunk_id] = expiries
+            log.warning("lease of %s/%s held by %s expired; requeued (%d of %d expiries "
+                        "allowed)", lease.study_id, lease.chunk_id, lease.worker_id, expiries,
+                        limit)
+            if expiries > limit:
+                self._end_study(study, "failed", (
+                    f"the lease of chunk {lease.chunk_id} expired {expiries} times (last held by "
+                    f"{lease.worker_id}): its workers do not return it within lease_seconds = "
+                    f"{self.settings.lease_seconds:g} s; raise RAILSWEEP_LEASE_SECONDS or check "
+                    "the workers"))
 
     # ------------------------------------------------------------------ archive restore
 
     def _restore(self) -> None:
-        for archived in scan_archive_dir(self.settings.archive):
+        """Rebuild every archived study; unfinished ones are resumed (their missing chunks go
+        out as background work). Reading and rewriting files happens outside the lock; each
+        study is registered under it, so this can run while the coordinator serves."""
+        # finished studies without their arrays: read back from the archive when asked for
+        for archived in scan_archive_dir(self.settings.archive, finished_arrays=False):
             try:
                 study = study_from_archive(archived, self.settings.chunk_size)
             except ValueError as exc:
@@ -485,23 +533,45 @@ class Coordinator(Registry):
                 continue
             if not study.final:
                 try:
-                    study.archive = ArchiveWriter.resume(self.settings.archive,
-                                                                     study.id)
+                    study.archive = ArchiveWriter.resume(self.settings.archive, study.id)
                 except (ArchiveError, OSError) as exc:
                     log.warning("archive %s not resumable: %s", archived.path, exc)
                     continue
-                # no new "queued" event: the rebuilt events keep the ids clients already saw
-                study.set_status("queued", event=False)
-                if not study.missing():  # stopped after its last chunk, before finishing
-                    self._end_study(study, "done", None)
-                    log.info("study %s: every chunk was archived; finished as done", study.id)
-                else:
-                    self._queue.add(study.id, study.missing(), background=True)
-                    log.info("study %s resumed: %d of %d chunks missing", study.id,
-                             len(study.missing()), study.chunks_total)
-            self._studies[study.id] = study
-            if study.idempotency_key:
-                self._idempotency[study.idempotency_key] = study.id
+            with self._lock:
+                self._register_restored(study, archived)
+
+    def _register_restored(self, study: Study, archived: ArchivedStudy) -> None:
+        if not study.final:
+            # no new "queued" event: the rebuilt events keep the ids clients already saw
+            study.set_status("queued", event=False)
+            ended = ended_before(archived, self.settings.archive)
+            if ended is not None:  # the archive was cut after its study ended
+                self._end_study(study, ended[0], ended[1])
+                log.warning("study %s: archive cut after it ended %s; finished again as %s",
+                            study.id, ended[0], ended[0])
+            elif not study.missing():  # stopped after its last chunk, before finishing
+                self._end_study(study, "done", None)
+                log.info("study %s: every chunk was archived; finished as done", study.id)
+            else:
+                self._queue.add(study.id, study.missing(), background=True)
+                log.info("study %s resumed: %d of %d chunks missing", study.id,
+                         len(study.missing()), study.chunks_total)
+        self._studies[study.id] = study
+        if study.idempotency_key:
+            self._idempotency[study.idempotency_key] = study.id
+        self._changed.notify_all()
+
+    def _restore_in_background(self) -> None:
+        try:
+            self._restore()
+        except Exception as exc:  # noqa: BLE001 - logged; the studies read so far are served
+            log.exception("restoring the archive directory failed: %s", exc)
+        finally:
+            with self._lock:
+                self._restoring = False
+                self._changed.notify_all()
+            self._inbox.put(("wake", None))
+            log.info("archive directory read: %d studies known", len(self._studies))
 
     # ------------------------------------------------------------------ small helpers
 
@@ -534,18 +604,11 @@ class Coordinator(Registry):
         self._inbox.put(("wake", None))
 
     def _on_archive_error(self, study_id: str, message: str) -> None:
+        self._archive_problem, self._archive_problem_at = message, time.monotonic()
         study = self._studies.get(study_id)
         if study is not None and not study.final:
             self._end_study(study, "failed", message)
 
+    def _log_dropped(self, kind: str, text: str) -> None:
+        log.warning("%s", text, extra={"repeat_key": kind})
 
-def _check_arrays(result: ChunkResult, frequency_hz: np.ndarray) -> str | None:
-    """Why a result's arrays do not fit its chunk, or None."""
-    freq = result.arrays.get("frequency_hz")
-    if freq is None or freq.shape != frequency_hz.shape or freq.tobytes() != frequency_hz.tobytes():
-        return "its frequency_hz does not match the chunk's"
-    n = frequency_hz.size
-    for name, arr in result.arrays.items():
-        if name not in ("z_force", "transfer_z") and (arr.ndim == 0 or arr.shape[0] != n):
-            return f"array {name} has shape {arr.shape}, expected {n} frequencies first"
-    return None

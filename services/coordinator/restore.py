@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 from schemas.study import StudyRequest
 from schemas.variant import Variant
+from services.archive.marks import cancel_marked
 from services.archive.reader import ArchivedStudy, iter_chunks_in_time_order
 from services.coordinator.planning import ChunkPlan, aligned_chunk_size, plan_chunks
 from services.coordinator.study import Study, chunk_event_data, now_utc
@@ -91,3 +93,14 @@ def study_from_archive(archived: ArchivedStudy, chunk_size: int) -> Study:
     study.updated = now_utc()
     study.archived_id = len(study.events)
     return study
+
+
+def ended_before(archived: ArchivedStudy, archive_dir: Path) -> tuple[str, str | None] | None:
+    """(status, error) of an unfinished archive's study that had ended: a cancel mark, or a
+    /summary record that survived a cut through the file's end; None if it had not ended."""
+    if cancel_marked(archive_dir, archived.study_id):
+        return "cancelled", None
+    summary = archived.summary
+    if summary is not None and summary.study_id == archived.study_id:
+        return summary.status, summary.error
+    return None

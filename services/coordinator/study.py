@@ -48,6 +48,7 @@ class Study:
     accepted: list[ChunkResult] = field(default_factory=list)  # in arrival order
     released: bool = False
     failures: dict[str, int] = field(default_factory=dict)
+    expiries: dict[str, int] = field(default_factory=dict)  # chunk id -> lease expiries
     events: list[StudyEvent] = field(default_factory=list)
     workers: set[str] = field(default_factory=set)
     idempotency_key: str | None = None
