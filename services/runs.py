@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import shutil
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -67,9 +68,12 @@ def wait_for_study(coord: Any, study_id: str, bar: ProgressSink | None = None,
 
 
 def run_on(coord: Any, request: Any, out_dir: Path, *, plots: bool = True,
-           progress: ProgressFactory | None = None, fallback_name: str = "study") -> RunOutputs:
+           progress: ProgressFactory | None = None, fallback_name: str = "study",
+           copy_archive: bool = True) -> RunOutputs:
     """Submit `request` to a started coordinator, wait, and write results, archive and plots.
 
+    With `copy_archive` the archive is copied to ``out_dir/<name>.mcap`` (and that path is
+    returned); without, the returned path is the coordinator's own file.
     StudyRejected if the coordinator refuses it, StudyFailed unless it ends done.
     """
     from services.results.plots import write_standard_plots
@@ -95,15 +99,33 @@ def run_on(coord: Any, request: Any, out_dir: Path, *, plots: bool = True,
     doc = coord.results(status.id)
     results_path = out_dir / f"{name}.json"
     results_path.write_text(json.dumps(doc), encoding="utf-8")
-    archive_path = out_dir / f"{name}.mcap"
-    shutil.copyfile(coord.archive_path(status.id), archive_path)
+    archive_path = coord.archive_path(status.id)
+    if copy_archive:
+        archive_path = out_dir / f"{name}.mcap"
+        shutil.copyfile(coord.archive_path(status.id), archive_path)
     plot_paths = write_standard_plots(doc, out_dir, prefix=f"{name}-") if plots else []
     return RunOutputs(status.id, name, results_path, archive_path, plot_paths)
 
 
-def run_study(request: Any, settings: Any, out_dir: Path, **kwargs: Any) -> RunOutputs:
-    """Compute one study through the embedded router, coordinator and local workers."""
+def run_study(request: Any, settings: Any, out_dir: Path, *, archive_in_out: bool = False,
+              **kwargs: Any) -> RunOutputs:
+    """Compute one study through the embedded router, coordinator and local workers.
+
+    The study's archive is the coordinator's one file, nothing is copied: with `archive_in_out`
+    the coordinator archives into `out_dir` and the finished file is renamed to
+    ``out_dir/<name>.mcap`` once the coordinator has closed it (an interrupted run leaves
+    ``out_dir/<id>.mcap``, which the next run into `out_dir` resumes); otherwise it stays at
+    ``settings.archive/<id>.mcap``.
+    """
     from services.local import EmbeddedService
 
+    if archive_in_out:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        settings = settings.model_copy(update={"archive": out_dir})
     with EmbeddedService(settings) as coord:
-        return run_on(coord, request, out_dir, **kwargs)
+        outputs = run_on(coord, request, out_dir, copy_archive=False, **kwargs)
+    if archive_in_out:
+        named = out_dir / f"{outputs.name}.mcap"
+        os.replace(outputs.archive, named)
+        outputs = replace(outputs, archive=named)
+    return outputs

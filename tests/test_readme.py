@@ -31,7 +31,8 @@ def test_readme_example_study_exists():
 
 
 def test_readme_first_command_runs_the_main_job(tmp_path):
-    """`railsweep run examples/fig3.json --out out`, on an ephemeral router port, scratch dir."""
+    """The README's `railsweep run examples/... --out out`, on an ephemeral router port, in a
+    scratch directory: with and without absorber, results, one archive (where it says), plots."""
     import json
     import os
     import shlex
@@ -45,18 +46,17 @@ def test_readme_first_command_runs_the_main_job(tmp_path):
     argv = shlex.split(run)
     argv[argv.index("--out") + 1] = str(tmp_path / "out")
     argv[2] = str(ROOT / argv[2])
-    env = dict(
-        os.environ,
-        RAILSWEEP_LISTEN=f"tcp/127.0.0.1:{port}",
-        RAILSWEEP_WORKERS="2",
-        RAILSWEEP_ARCHIVE=str(tmp_path / "archive"),
-    )
+    env = dict(os.environ, RAILSWEEP_LISTEN=f"tcp/127.0.0.1:{port}", RAILSWEEP_WORKERS="2")
+    env.pop("RAILSWEEP_ARCHIVE", None)
     done = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     out = tmp_path / "out"
-    assert f"{out / 'fig3.json'}" in done.stdout or "fig3.json" in done.stdout
-    doc = json.loads((out / "fig3.json").read_text())
-    assert len(doc["variants"]) == 3
+    assert f"results: {out / 'fig3-with-without.json'}" in done.stdout
+    assert f"archive: {out / 'fig3-with-without.mcap'}" in done.stdout
+    doc = json.loads((out / "fig3-with-without.json").read_text())
+    assert [v["parameters"]["absorber"] is None for v in doc["variants"]] == [True, False]
     assert all(len(v["frequency_hz"]) == 300 for v in doc["variants"])
-    assert (out / "fig3.mcap").stat().st_size > 0
+    assert (out / "fig3-with-without.mcap").stat().st_size > 0
     assert len(list(out.glob("*.png"))) >= 5
+    # one archive per run, where it printed it: no ./archive/<id>.mcap left in the working dir
+    assert sorted(p.name for p in tmp_path.rglob("*.mcap")) == ["fig3-with-without.mcap"]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -88,7 +89,10 @@ def cmd_run(args: argparse.Namespace) -> int:
                     "`railsweep worker --connect %s`",
                     ",".join(settings.connect or settings.listen))
     out_dir = Path(args.out)
-    outputs = run_study(request, settings, out_dir, plots=not args.no_plots,
+    # the archive is an output like the others, in --out, unless an archive dir was chosen
+    archive_chosen = args.archive is not None or "RAILSWEEP_ARCHIVE" in os.environ
+    outputs = run_study(request, settings, out_dir, archive_in_out=not archive_chosen,
+                        plots=not args.no_plots,
                         progress=None if args.quiet else ProgressBar,
                         fallback_name=Path(args.study).stem)
     say(f"results: {outputs.results}")
@@ -126,8 +130,6 @@ DEFAULT_API_URL = "http://127.0.0.1:8000"
 
 
 def _client(args: argparse.Namespace) -> Any:
-    import os
-
     from services.client import Client
 
     url = args.api or os.environ.get("RAILSWEEP_API_URL") or DEFAULT_API_URL

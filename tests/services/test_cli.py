@@ -47,9 +47,9 @@ def small_run(tmp_path_factory: pytest.TempPathFactory
     """`railsweep run examples/small.json` with one local worker, once for this module."""
     base = tmp_path_factory.mktemp("run")
     out = base / "out"
+    assert "RAILSWEEP_ARCHIVE" not in os.environ
     proc = railsweep("run", str(EXAMPLES / "small.json"), "--out", str(out), "--workers", "1",
-                     "--listen", f"tcp/127.0.0.1:{free_port()}",
-                     env={"RAILSWEEP_ARCHIVE": str(base / "archive")})
+                     "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=base)
     return out, proc
 
 
@@ -59,6 +59,23 @@ def test_run_succeeds_and_says_where_outputs_went(small_run: tuple[Path, Any]) -
     assert f"results: {out / 'small.json'}" in proc.stdout
     assert f"archive: {out / 'small.mcap'}" in proc.stdout
     assert "plots:" in proc.stdout
+
+
+def test_run_writes_one_archive_where_it_says(small_run: tuple[Path, Any]) -> None:
+    out, _ = small_run
+    assert sorted(p.relative_to(out.parent) for p in out.parent.rglob("*.mcap")) == [
+        Path("out/small.mcap")]
+
+
+def test_run_with_an_archive_dir_keeps_the_archive_there_and_says_so(tmp_path: Path) -> None:
+    out, archive = tmp_path / "out", tmp_path / "archive"
+    proc = railsweep("run", str(EXAMPLES / "small.json"), "--out", str(out), "--workers", "1",
+                     "--no-plots", "--archive", str(archive),
+                     "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    (only,) = list(tmp_path.rglob("*.mcap"))
+    assert only.parent == archive
+    assert f"archive: {only}" in proc.stdout
 
 
 def test_run_shows_a_progress_bar_with_eta_on_stderr(small_run: tuple[Path, Any]) -> None:
