@@ -48,6 +48,7 @@ FAULT_ENV = "RAILSWEEP_WORKER_FAULT"
 QUERY_TIMEOUT_S = 15.0  # longer than the coordinator's long-poll hold (coordinator.HOLD_S)
 DEFAULT_CAPACITY = 2  # chunks held at once: one computing, one fetched ahead (hides the round trip)
 BACKOFF_S = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)  # waits between attempts to reach the coordinator
+WAIT_NOTICE_S = 5.0  # how often a waiting worker says whom it is waiting for
 
 
 class InjectedFault(RuntimeError):
@@ -89,6 +90,31 @@ def warm_up() -> float:
     solve(Track(sleepers_each_side=4, absorber=Absorber()), [100.0, 1000.0], z_force=0.3,
           transfer_z=(0.6,))
     return time.perf_counter() - t0
+
+
+class _WaitNotice:
+    """Says what a worker waits for: at the first miss, then every `every` s while it lasts."""
+
+    def __init__(self, message: str, every: float = WAIT_NOTICE_S) -> None:
+        self.message = message
+        self.every = every
+        self._since: float | None = None
+        self._next = 0.0
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        if self._since is None:
+            self._since = now
+        if now >= self._next:
+            waited = now - self._since
+            log.warning("%s%s", self.message, f" ({waited:.0f} s so far)" if waited >= 1 else "")
+            self._next = now + self.every
+
+    def done(self, message: str) -> None:
+        if self._since is not None:
+            log.warning("%s after %.0f s", message, time.monotonic() - self._since)
+        self._since = None
+        self._next = 0.0
 
 
 def _error_text(exc: BaseException) -> str:
@@ -171,18 +197,26 @@ class Worker:
 
     def _open(self) -> zenoh.Session | None:
         endpoints = self.settings.worker_endpoints()
+        waiting = _WaitNotice(f"worker {self.worker_id}: waiting for the zenoh router at "
+                              f"{','.join(endpoints)} (set it with --connect or "
+                              "RAILSWEEP_CONNECT)")
         for attempt in range(10_000):
             try:
-                return open_session("client", connect=endpoints, base=self.settings.zenoh_config)
+                session = open_session("client", connect=endpoints,
+                                       base=self.settings.zenoh_config)
             except zenoh.ZError as exc:
                 if self.burst and attempt >= 5:
                     log.error("worker %s: cannot reach %s: %s", self.worker_id, endpoints, exc)
                     return None
                 wait = BACKOFF_S[min(attempt, len(BACKOFF_S) - 1)]
-                log.info("worker %s: router %s not reachable yet, retrying in %.2f s",
-                         self.worker_id, endpoints, wait)
+                log.debug("worker %s: router %s not reachable (%s), retrying in %.2f s",
+                          self.worker_id, endpoints, str(exc).split(" at /")[0], wait)
+                waiting.tick()
                 if self.stop_event.wait(wait):
                     return None
+            else:
+                waiting.done(f"worker {self.worker_id}: connected to {','.join(endpoints)}")
+                return session
         return None
 
     def _listen_cancel(self, sub: zenoh.Subscriber) -> None:
@@ -240,6 +274,9 @@ class Worker:
     def _fetch(self, session: zenoh.Session) -> None:
         """Ask for chunks whenever this worker holds fewer than `capacity` (pull, prefetching)."""
         misses = 0
+        waiting = _WaitNotice(f"worker {self.worker_id}: connected, waiting for a coordinator "
+                              f"to answer on {self.keys.work} (is `railsweep serve` running "
+                              f"with namespace {self.settings.namespace!r}?)")
         try:
             while not self.stop_event.is_set():
                 with self._local_cond:
@@ -251,6 +288,8 @@ class Worker:
                 request = WorkRequest(worker_id=self.worker_id, capacity=self.capacity,
                                       held=held).to_bytes()
                 task, idle = self._ask(session, request)
+                if task is not None or idle is not None:
+                    waiting.done(f"worker {self.worker_id}: a coordinator answered")
                 if task is not None:
                     misses = 0
                     with self._local_cond:
@@ -267,6 +306,8 @@ class Worker:
                     return
                 wait = BACKOFF_S[min(misses, len(BACKOFF_S) - 1)]
                 misses += 1
+                if misses >= 2:  # one unanswered query is a coordinator restarting, not news
+                    waiting.tick()
                 self.stop_event.wait(wait)
         finally:
             with self._local_cond:

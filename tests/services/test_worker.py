@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 
 import numpy as np
@@ -19,7 +21,7 @@ from schemas.messages import CancelNotice, ChunkResult, ChunkTask, IdleReply, Wo
 from schemas.study import StudyRequest
 from services.bus.sessions import open_session, put
 from services.settings import Settings
-from services.worker import Worker
+from services.worker import WAIT_NOTICE_S, Worker, _WaitNotice
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -156,14 +158,36 @@ def test_burst_worker_exits_when_there_is_no_work(bus_settings, scripted_peer) -
     assert worker.run() == 0
 
 
-def test_worker_waits_for_a_router_that_starts_later(bus_settings, scripted_peer,
-                                                     thread_workers) -> None:
+def test_worker_waits_for_a_router_that_starts_later_and_says_whom_it_waits_for(
+        bus_settings, scripted_peer, thread_workers, caplog) -> None:
     settings = bus_settings()
     task, _ = task_for()
-    thread_workers(settings)  # nothing listens yet: it retries with backoff
-    peer = scripted_peer(settings, [task.to_bytes()])
-    (result,) = peer.wait_results(1)
+    endpoint = settings.listen[0]
+    with caplog.at_level(logging.WARNING, logger="services.worker"):
+        thread_workers(settings)  # nothing listens yet: it retries with backoff
+        deadline = time.monotonic() + 20
+        while not any(f"waiting for the zenoh router at {endpoint}" in r.getMessage()
+                      and "--connect" in r.getMessage() for r in caplog.records):
+            assert time.monotonic() < deadline, [r.getMessage() for r in caplog.records]
+            time.sleep(0.05)
+        peer = scripted_peer(settings, [task.to_bytes()])
+        (result,) = peer.wait_results(1)
     assert result.error is None
+    assert any(f"connected to {endpoint}" in r.getMessage() for r in caplog.records)
+
+
+def test_a_wait_notice_repeats_every_few_seconds_while_the_wait_lasts(caplog) -> None:
+    notice = _WaitNotice("waiting for X", every=0.2)
+    with caplog.at_level(logging.WARNING, logger="services.worker"):
+        t_end = time.monotonic() + 0.5
+        while time.monotonic() < t_end:
+            notice.tick()
+            time.sleep(0.01)
+        notice.done("got X")
+    texts = [r.getMessage() for r in caplog.records]
+    assert sum(m.startswith("waiting for X") for m in texts) == 3  # at 0, 0.2 and 0.4 s
+    assert texts[-1].startswith("got X after")
+    assert WAIT_NOTICE_S <= 10  # "every few seconds" for the real worker
 
 
 def test_railsweep_worker_command_serves_a_coordinator_and_stops_on_sigterm(
