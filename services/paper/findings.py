@@ -2,8 +2,8 @@
 
 Every figure's data comes from studies run through the same embedded path as `railsweep run`
 (coordinator, zenoh router, local workers, archive), Table 1 from the absorber modes in the
-results document of Fig. 3 (`core.modes.absorber_modes`, rail fixed). The
-report checks each finding of physics.md section 5 against the numbers computed here.
+results document of Fig. 3 (`core.modes.absorber_modes`, rail fixed). The report checks each
+finding of the paper (its figures' discussion and conclusions) against the numbers computed here.
 """
 
 from __future__ import annotations

@@ -113,12 +113,12 @@ def write_report(path: Path, findings: Sequence[Finding], *, count: int,
         f"Every figure recomputed through the embedded coordinator, zenoh router and local "
         f"workers (the `railsweep run` path) on {count} log-spaced frequencies from 50 to 3000 "
         f"Hz, track with {sleepers_each_side} sleepers each side of the load, the paper's "
-        f"parameter values (physics.md section 1). Energy levels are dB re "
-        f"{ENERGY_REFERENCE:g} m^3 s^-2 N^-2 (velocity reference 1e-9 m/s). Table 1 from the "
-        "rail-fixed eigenproblem in the same results (`absorber_modes` of the Fig. 3 absorber "
-        "variant).",
+        f"parameter values (the defaults in `core/params.py`; README.md, \"The model\"). "
+        f"Energy levels are dB re {ENERGY_REFERENCE:g} m^3 s^-2 N^-2 (velocity reference 1e-9 "
+        "m/s). Table 1 from the rail-fixed eigenproblem in the same results (`absorber_modes` "
+        "of the Fig. 3 absorber variant).",
         "",
-        f"## Findings (physics.md section 5): {held} of {len(findings)} hold",
+        f"## Findings of the paper: {held} of {len(findings)} hold",
         "",
         _md_table(["finding of the paper", "computed here", "holds", "criterion"],
                   [[f.claim, f.computed, "yes" if f.holds else "**no**", f.criterion]

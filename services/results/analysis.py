@@ -44,9 +44,9 @@ def band_means(frequency_hz: np.ndarray, values: np.ndarray,
 class NoiseReduction:
     """Estimated drop of rail-radiated noise (dB) of a treated variant against the bare track.
 
-    Rail radiation is taken proportional to the rail's vibration energy (physics.md section 4), so
-    the reduction per band is 10 log10(E_bare / E_treated) of the band-mean rail energies, and the
-    overall figure the same over the sum of the band means (every band weighted equally, as
+    Rail radiation is taken proportional to the rail's vibration energy (README.md, "The model"),
+    so the reduction per band is 10 log10(E_bare / E_treated) of the band-mean rail energies, and
+    the overall figure the same over the sum of the band means (every band weighted equally, as
     for a pink force spectrum; no A-weighting).
     """
 

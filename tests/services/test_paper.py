@@ -81,11 +81,19 @@ def test_report_states_every_finding_and_they_hold(paper_dir: Path) -> None:
                   "Upper-bar cross-section", "1580 and 1859 Hz", "Table 1",
                   "rail-radiated noise"):
         assert claim in report, claim
-    held = re.search(r"Findings \(physics.md section 5\): (\d+) of (\d+) hold", report)
+    held = re.search(r"Findings of the paper: (\d+) of (\d+) hold", report)
     assert held is not None
     assert held.group(1) == held.group(2), [line for line in report.splitlines()
                                             if "| **no** |" in line]
     assert "## Table 2" in report and "## Estimated rail-noise reduction" in report
+
+
+def test_report_cites_only_files_in_the_repository(paper_dir: Path) -> None:
+    report = (paper_dir / "report.md").read_text()
+    cited = set(re.findall(r"[\w./-]+\.(?:md|py|json)\b", report)) - {"report.md"}
+    root = Path(__file__).resolve().parents[2]
+    assert cited, "the report should say where its parameters come from"
+    assert [c for c in cited if not (root / c).is_file()] == []
 
 
 @pytest.mark.slow
