@@ -5,7 +5,11 @@ from __future__ import annotations
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
+import swagger_ui_bundle
 from fastapi import Depends, FastAPI
+from fastapi.openapi.docs import get_swagger_ui_html
+from fastapi.responses import HTMLResponse
+from fastapi.staticfiles import StaticFiles
 
 from services.api import health, problems, studies, workers
 from services.api.deps import documented_bearer
@@ -14,6 +18,22 @@ from services.coordinator.engine import Coordinator
 from services.settings import Settings
 
 API_PREFIX = "/v1"
+DOCS_ASSETS = "/docs/assets"  # Swagger UI's files, served from the swagger-ui-bundle package
+
+
+def install_docs(app: FastAPI) -> None:
+    """`/docs`: Swagger UI from this server's own copy (no CDN: it works offline)."""
+    app.mount(DOCS_ASSETS, StaticFiles(directory=swagger_ui_bundle.swagger_ui_path),
+              name="docs-assets")
+
+    @app.get("/docs", include_in_schema=False)
+    def swagger_ui() -> HTMLResponse:
+        return get_swagger_ui_html(
+            openapi_url=app.openapi_url or "/openapi.json", title=f"{app.title} API",
+            swagger_js_url=f"{DOCS_ASSETS}/swagger-ui-bundle.js",
+            swagger_css_url=f"{DOCS_ASSETS}/swagger-ui.css",
+            swagger_favicon_url=f"{DOCS_ASSETS}/favicon-32x32.png",
+            swagger_ui_parameters={"validatorUrl": None})  # no call to validator.swagger.io
 
 
 def create_app(settings: Settings, coordinator: Coordinator) -> FastAPI:
@@ -36,10 +56,13 @@ def create_app(settings: Settings, coordinator: Coordinator) -> FastAPI:
         version="0.1.0",
         lifespan=lifespan,
         generate_unique_id_function=lambda route: route.name,  # operationId = function name
+        docs_url=None,  # served by install_docs from local files, not a CDN
+        redoc_url=None,  # ReDoc has no packaged bundle: /docs only
     )
     app.state.settings = settings
     app.state.coordinator = None
     problems.install(app)
+    install_docs(app)
     token = settings.api_token.get_secret_value() if settings.api_token is not None else ""
     secured = [Depends(documented_bearer)] if token else []
     responses = {**problems.API_PROBLEMS, **(problems.AUTH_PROBLEMS if token else {})}

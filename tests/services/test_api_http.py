@@ -197,6 +197,32 @@ def test_body_at_the_cap_is_not_refused(http: httpx.Client) -> None:
     assert response.status_code == 202, response.text
 
 
+# -- /docs works offline -------------------------------------------------------------------------
+
+def test_docs_page_and_its_assets_come_from_this_server_not_a_cdn(http: httpx.Client) -> None:
+    import re
+    from pathlib import Path
+
+    import swagger_ui_bundle
+
+    page = http.get("/docs")
+    assert page.status_code == 200
+    assert "text/html" in page.headers["content-type"]
+    assert not re.search(r"https?://", page.text), "no URL to another host in the page"
+    assert "validatorUrl" in page.text  # and Swagger UI's validator badge is off
+    assets = re.findall(r'(?:src|href)="([^"]+)"', page.text)
+    assert {a.rsplit("/", 1)[-1] for a in assets} >= {"swagger-ui-bundle.js", "swagger-ui.css"}
+    for asset in assets:
+        assert asset.startswith("/docs/assets/"), asset
+        response = http.get(asset)
+        assert response.status_code == 200, asset
+        packaged = Path(swagger_ui_bundle.swagger_ui_path) / asset.rsplit("/", 1)[-1]
+        assert response.content == packaged.read_bytes(), asset
+    assert http.get("/openapi.json").json()["info"]["title"] == "railsweep"
+    assert http.get("/docs/assets/../../openapi.json").status_code in (200, 404)  # normalised
+    assert http.get("/redoc").status_code == 404  # ReDoc would need a CDN
+
+
 # -- 401 ----------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("path", ["/v1/studies", "/v1/workers", "/v1/studies/0123456789abcdef",
