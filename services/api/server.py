@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import logging
 import signal
 import socket
@@ -49,26 +50,46 @@ class _Server(uvicorn.Server):
                 self._captured_signals.clear()
 
 
+class PortUnavailable(OSError):
+    """The HTTP port cannot be bound (taken by another process, or not allowed)."""
+
+
 def serve(settings: Settings) -> None:
-    """Start router, coordinator and local workers, then serve the API until SIGINT/SIGTERM."""
+    """Start router, coordinator and local workers, then serve the API until SIGINT/SIGTERM.
+
+    The HTTP port is bound first: PortUnavailable (naming host and port) before anything starts.
+    """
     from services.local import EmbeddedService
 
-    with EmbeddedService(settings) as coordinator:
+    try:
+        sock = listening_socket(settings.host, settings.port)
+    except OSError as exc:
+        reason = ("is already in use" if exc.errno == errno.EADDRINUSE
+                  else f"cannot be bound ({exc.strerror or exc})")
+        raise PortUnavailable(
+            exc.errno, f"HTTP port {settings.port} on {settings.host} {reason}; choose another "
+                       "with --port (or RAILSWEEP_PORT)") from exc
+    with sock, EmbeddedService(settings) as coordinator:
         app = create_app(settings, coordinator)
         log.info("railsweep API on http://%s:%d (auth %s, %d local workers)", settings.host,
-                 settings.port, "on" if settings.api_token else "off", settings.workers)
-        _Server(uvicorn_config(app, settings.host, settings.port)).run()
+                 sock.getsockname()[1], "on" if settings.api_token else "off", settings.workers)
+        _Server(uvicorn_config(app, settings.host, settings.port)).run(sockets=[sock])
 
 
 def listening_socket(host: str, port: int) -> socket.socket:
-    """A bound TCP socket for uvicorn.
+    """A bound TCP socket for uvicorn (IPv6 when `host` is an IPv6 address).
 
     Made with proto IPPROTO_TCP: asyncio sets TCP_NODELAY on accepted connections only then, and
     without it every keep-alive response waits ~40 ms for the client's delayed ACK (Nagle).
     """
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM, socket.IPPROTO_TCP)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind((host, port))
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host.strip("[]"), port))
+    except OSError:
+        sock.close()
+        raise
     return sock
 
 

@@ -105,9 +105,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_serve(args: argparse.Namespace) -> int:
     """Start the HTTP API with the coordinator (embedded router and local workers by default)."""
-    from services.api.server import serve
+    from services.api.server import PortUnavailable, serve
 
-    serve(local_worker_settings(args))
+    try:
+        serve(local_worker_settings(args))
+    except PortUnavailable as exc:
+        raise CommandFailed(exc.strerror or str(exc)) from exc
     return EXIT_OK
 
 

@@ -247,6 +247,21 @@ def test_run_on_a_busy_endpoint_exits_1_with_a_hint(tmp_path: Path) -> None:
     assert "Traceback" not in proc.stderr
 
 
+def test_serve_on_a_busy_http_port_exits_1_naming_the_port_before_starting_anything(
+        tmp_path: Path) -> None:
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        proc = railsweep("serve", "--port", str(port), "--workers", "1",
+                         "--listen", f"tcp/127.0.0.1:{free_port()}",
+                         "--archive", str(tmp_path / "archive"), timeout=60)
+    assert proc.returncode == 1, proc.stderr
+    assert f"HTTP port {port} on 127.0.0.1 is already in use" in proc.stderr
+    assert "--port" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "archive").exists()  # refused before router, workers or archive
+
+
 def test_study_over_the_work_cap_exits_2(tmp_path: Path) -> None:
     proc = railsweep("run", str(EXAMPLES / "small.json"), "--out", str(tmp_path / "out"),
                      "--workers", "0", "--listen", f"tcp/127.0.0.1:{free_port()}",
