@@ -13,8 +13,9 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
+from schemas.status import StudyState
 from services.cli.documents import load_results, read_study_documents, validate_study
 from services.cli.errors import (
     EXIT_FAILED,
@@ -25,7 +26,7 @@ from services.cli.errors import (
     UsageError,
 )
 from services.cli.submit import submit_batch
-from services.cli.terminal import ProgressBar, say
+from services.cli.terminal import ProgressBar, say, table
 from services.ids import safe_name
 from services.runs import run_study
 
@@ -173,6 +174,25 @@ def cmd_results(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_list(args: argparse.Namespace) -> int:
+    """List the service's studies (oldest first), optionally by status or tag."""
+    with _client(args) as client:
+        page = client.list(status=args.status, tag=args.tag, offset=args.offset,
+                           limit=args.limit)
+    if args.json:
+        say(json.dumps(page, indent=2, default=str))
+        return EXIT_OK
+    studies = page.get("data") or []
+    rows = [[s["id"], s.get("name") or "", s["status"],
+             f"{s.get('chunks_done', 0)}/{s.get('chunks_total', 0)}",
+             str(s.get("created", ""))[:19].replace("T", " "), ",".join(s.get("tags") or [])]
+            for s in studies]
+    shown = f"{args.offset + 1}-{args.offset + len(studies)} of " if studies else ""
+    table(["id", "name", "status", "chunks", "created (UTC)", "tags"], rows,
+          title=f"studies: {shown}{page.get('count', len(studies))}")
+    return EXIT_OK
+
+
 def cmd_cancel(args: argparse.Namespace) -> int:
     """Cancel a study."""
     with _client(args) as client:
@@ -299,6 +319,15 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--out", help="write the document to this file")
         _add_api_flags(p)
         p.set_defaults(func=func)
+
+    p = sub.add_parser("list", help="studies on the service (oldest first)")
+    p.add_argument("--status", choices=get_args(StudyState), help="only studies in this state")
+    p.add_argument("--tag", help="only studies with this tag")
+    p.add_argument("--offset", type=int, default=0, help="skip this many (default 0)")
+    p.add_argument("--limit", type=int, default=50, help="at most this many (default 50)")
+    p.add_argument("--json", action="store_true", help="print the page as JSON")
+    _add_api_flags(p)
+    p.set_defaults(func=cmd_list)
 
     p = sub.add_parser("replay", help="print, plot, rebuild or re-publish an archived study")
     p.add_argument("archive_file", type=Path, metavar="FILE.mcap")

@@ -1,9 +1,11 @@
-"""Terminal output of the `railsweep` command: its lines on stdout and a one-line progress bar."""
+"""Terminal output of the `railsweep` command: its lines and tables on stdout, a progress bar."""
 
 from __future__ import annotations
 
+import io
 import sys
 import time
+from collections.abc import Sequence
 from typing import TextIO
 
 
@@ -82,3 +84,26 @@ def say(text: str) -> None:
     """User-facing output of the command (stdout)."""
     sys.stdout.write(text + "\n")
     sys.stdout.flush()
+
+
+def table(headers: Sequence[str], rows: Sequence[Sequence[object]], *, title: str | None = None,
+          stream: TextIO | None = None) -> None:
+    """A table on stdout (rich: boxed on a terminal, plain columns that never wrap otherwise)."""
+    from rich import box
+    from rich.console import Console
+    from rich.table import Table
+
+    out = stream if stream is not None else sys.stdout
+    terminal = out.isatty()
+    grid = Table(*headers, title=title, box=box.SIMPLE_HEAVY if terminal else box.SIMPLE,
+                 title_justify="left", header_style="bold" if terminal else "")
+    for row in rows:
+        grid.add_row(*("" if cell is None else str(cell) for cell in row))
+    if terminal:
+        Console(file=out, highlight=False, emoji=False).print(grid)
+    else:  # plain text for pipes and logs: no escapes, no wrapping, no trailing blanks
+        buffer = io.StringIO()
+        Console(file=buffer, width=250, no_color=True, color_system=None, highlight=False,
+                emoji=False).print(grid)
+        out.write("".join(line.rstrip() + "\n" for line in buffer.getvalue().splitlines()))
+    out.flush()

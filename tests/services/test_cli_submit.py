@@ -178,3 +178,27 @@ def test_status_results_and_cancel_commands(service: str, batch: list[Path],
     missing = subprocess.run([*base, "status", "0" * 32, *flags], capture_output=True,
                              text=True, timeout=60, cwd=ROOT, env=env_with(), check=False)
     assert missing.returncode == 1 and "404" in missing.stderr
+
+
+def cli(*args: str, url: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "services.cli", *args, "--api", url,
+                           "--token", TOKEN], capture_output=True, text=True, timeout=60,
+                          cwd=ROOT, env=env_with(), check=False)
+
+
+def test_list_shows_the_studies_as_a_table_or_json(service: str, batch: list[Path]) -> None:
+    submitted = ids(submit(*map(str, batch), url=service).stdout)
+    as_json = cli("list", "--json", "--limit", "500", url=service)
+    assert as_json.returncode == 0, as_json.stderr
+    page = json.loads(as_json.stdout)
+    assert set(submitted) <= {s["id"] for s in page["data"]}
+    shown = cli("list", "--limit", "500", url=service)
+    assert shown.returncode == 0, shown.stderr
+    assert "\x1b[" not in shown.stdout  # no terminal escapes into a pipe
+    header = shown.stdout.splitlines()[0]
+    assert header.startswith("studies: ") and header.endswith(f"of {page['count']}")
+    for study_id in submitted:
+        (row,) = [line for line in shown.stdout.splitlines() if study_id in line]
+        assert json.loads(batch[0].read_text())["name"][:-2] in row
+    done = cli("list", "--status", "cancelled", "--json", url=service)
+    assert all(s["status"] == "cancelled" for s in json.loads(done.stdout)["data"])
