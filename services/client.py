@@ -162,9 +162,15 @@ class Client:
     def submit(self, study: Mapping[str, Any] | Any, idempotency_key: str | None = None
                ) -> dict[str, Any]:
         """Submit a study document (dict or StudyRequest); returns its status (202)."""
+        return self.submit_or_find(study, idempotency_key)[0]
+
+    def submit_or_find(self, study: Mapping[str, Any] | Any, idempotency_key: str | None = None
+                       ) -> tuple[dict[str, Any], bool]:
+        """Like `submit`; also True when the key's study already existed (nothing new made)."""
         body = study.model_dump(mode="json") if hasattr(study, "model_dump") else dict(study)
         headers = {"Idempotency-Key": idempotency_key} if idempotency_key else {}
-        return self._request("POST", "/v1/studies", json=body, headers=headers).json()
+        response = self._request("POST", "/v1/studies", json=body, headers=headers)
+        return response.json(), response.headers.get("idempotent-replayed") == "true"
 
     def get(self, study_id: str) -> dict[str, Any]:
         """The study's status: status, chunks_done, chunks_total, eta_seconds, error."""

@@ -23,6 +23,7 @@ from services.api.deps import CoordinatorDep, StudyId
 from services.api.models import Page
 from services.api.problems import NOT_FOUND_RESPONSE, problem
 from services.coordinator.engine import Coordinator, IdempotencyConflict, StudyLimitExceeded
+from services.coordinator.study import now_utc
 from services.results.plots import QUANTITIES, plot_quantity
 from services.results.series import QuantityUnavailable
 from services.results.tables import results_csv
@@ -32,6 +33,7 @@ log = logging.getLogger(__name__)
 router = APIRouter(prefix="/studies", tags=["studies"])
 
 MCAP_MEDIA_TYPE = "application/x-mcap"
+REPLAYED_HEADER = "Idempotent-Replayed"  # "true" when a submission returned an existing study
 # How long one blocking coord.events call may wait (s); bounds a worker thread per open stream.
 EVENTS_WAIT_S = 5.0
 # Threads the open event streams may hold at once, apart from anyio's default pool (40), so
@@ -87,7 +89,12 @@ def submit_study(
         ),
     ] = None,
 ) -> StudyStatus:
-    """Queue a study; answers 202 with its status and a Location to poll."""
+    """Queue a study; answers 202 with its status and a Location to poll.
+
+    A retry with the same Idempotency-Key and document returns the study already created, marked
+    by the header ``Idempotent-Replayed: true``.
+    """
+    asked = now_utc()
     try:
         status = coord.submit(request, idempotency_key=_idempotency_key(idempotency_key))
     except (IdempotencyConflict, StudyLimitExceeded):
@@ -103,6 +110,10 @@ def submit_study(
             [{"type": "value_error", "loc": ("body",), "msg": str(exc)}]
         ) from exc
     response.headers["Location"] = f"/v1/studies/{status.id}"
+    if status.created < asked:  # a new study is created after the request came: this one was not
+        response.headers[REPLAYED_HEADER] = "true"
+        log.info("study %s exists for this Idempotency-Key: returned as it is", status.id)
+        return status
     log.info("study %s submitted (%d chunks)", status.id, status.chunks_total)
     return status
 

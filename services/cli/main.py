@@ -144,10 +144,20 @@ def _client(args: argparse.Namespace) -> Any:
 def cmd_submit(args: argparse.Namespace) -> int:
     """Submit studies (files or JSON lines) with content-derived idempotency keys."""
     docs: list[tuple[str, dict[str, Any]]] = []
-    for path in args.studies:
-        docs.extend(read_study_documents(path))
+    problems: list[str] = []
+    for path in args.studies:  # every file read and checked before anything is sent
+        try:
+            docs.extend(read_study_documents(path))
+        except UsageError as exc:
+            problems.append(str(exc))
     for source, doc in docs:
-        validate_study(doc, source)  # fail before anything is sent
+        try:
+            validate_study(doc, source)
+        except UsageError as exc:
+            problems.append(str(exc))
+    if problems:
+        raise UsageError("\n".join(problems) + f"\nnothing was submitted: {len(problems)} "
+                         "invalid; fix and rerun (studies are never submitted twice)")
     with _client(args) as client:
         ok = submit_batch(client, docs, wait=args.wait,
                           out_dir=Path(args.out) if args.out else None, progress=not args.quiet)

@@ -22,11 +22,16 @@ def submit_batch(client: Any, docs: Sequence[tuple[str, dict[str, Any]]], *, wai
     submitted: list[tuple[str, str, dict[str, Any]]] = []  # (source, name, status)
     for source, doc in docs:
         key = idempotency_key(doc)
-        status = client.submit(doc, idempotency_key=key)
+        status, existed = client.submit_or_find(doc, idempotency_key=key)
         name = safe_name(doc.get("name"), Path(source.split(":")[0]).stem)
         submitted.append((source, name, status))
-        say(f"submitted {source}: id {status['id']} ({status.get('chunks_total', '?')} chunks, "
-             f"key {key[:12]})")
+        if existed:
+            say(f"exists {source}: id {status['id']} ({status['status']}, "
+                f"{status.get('chunks_done', 0)}/{status.get('chunks_total', '?')} chunks, "
+                f"key {key[:12]}): not submitted again")
+        else:
+            say(f"submitted {source}: id {status['id']} ({status.get('chunks_total', '?')} "
+                f"chunks, key {key[:12]})")
     if not wait:
         return True
     ids = [status["id"] for _, _, status in submitted]

@@ -201,10 +201,12 @@ def test_unknown_plot_is_404_problem(svc: LiveService, finished: dict[str, Any])
 
 def test_idempotent_resubmission_returns_the_same_study(client: Client) -> None:
     doc = small_study(name="idempotent")
-    first = client.submit(doc, idempotency_key="key-same-body")
-    again = client.submit(doc, idempotency_key="key-same-body")
+    first, first_existed = client.submit_or_find(doc, idempotency_key="key-same-body")
+    again, again_existed = client.submit_or_find(doc, idempotency_key="key-same-body")
     assert again["id"] == first["id"]
-    assert client.submit(doc)["id"] != first["id"]  # no key: a new study
+    assert (first_existed, again_existed) == (False, True)  # Idempotent-Replayed: true
+    new, existed = client.submit_or_find(doc)
+    assert new["id"] != first["id"] and not existed  # no key: a new study
 
 
 def test_idempotency_key_with_another_body_is_409(client: Client, svc: LiveService) -> None:

@@ -95,9 +95,9 @@ def batch(tmp_path: Path, request: pytest.FixtureRequest) -> list[Path]:
 
 
 def ids(stdout: str) -> list[str]:
-    """Study ids from submit's "submitted SOURCE: id ID ..." lines."""
+    """Study ids from submit's "submitted|exists SOURCE: id ID ..." lines."""
     return [line.split("id ")[1].split()[0] for line in stdout.splitlines()
-            if line.startswith("submitted")]
+            if line.startswith(("submitted ", "exists "))]
 
 
 def study_count(url: str) -> int:
@@ -115,6 +115,8 @@ def test_a_batch_submitted_twice_creates_each_study_once(service: str, batch: li
     assert second.returncode == 0, second.stderr
     assert study_count(service) == before + 3
     assert ids(first.stdout) == ids(second.stdout) and len(set(ids(first.stdout))) == 3
+    assert [line.split()[0] for line in first.stdout.splitlines()] == ["submitted"] * 3
+    assert [line.split()[0] for line in second.stdout.splitlines()] == ["exists"] * 3
     # the same studies as JSON lines, reformatted, are still the same content
     lines = tmp_path / "batch.jsonl"
     lines.write_text("".join(json.dumps(json.loads(p.read_text()), indent=None,
@@ -153,6 +155,7 @@ def test_invalid_study_is_refused_before_anything_is_sent(service: str, batch: l
     before = study_count(service)
     proc = submit(str(batch[0]), str(bad), url=service)
     assert proc.returncode == 2 and "pad.stiffness" in proc.stderr
+    assert "nothing was submitted" in proc.stderr and proc.stdout == ""
     assert study_count(service) == before
 
 
