@@ -282,8 +282,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output on stderr (-vv for debug)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    # -v/-vv after the command too (`railsweep worker -v`); SUPPRESS keeps one given before it
+    verbosity = argparse.ArgumentParser(add_help=False)
+    verbosity.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS,
+                           help="more log output on stderr (-vv for debug)")
 
-    p = sub.add_parser("run", help="compute a study locally (embedded router and workers)")
+    def command(name: str, **kwargs: Any) -> argparse.ArgumentParser:
+        return sub.add_parser(name, parents=[verbosity], **kwargs)
+
+    p = command("run", help="compute a study locally (embedded router and workers)")
     p.add_argument("study", type=Path, help="study document (JSON)")
     p.add_argument("--out", default="out", help="output directory (default ./out)")
     p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
@@ -292,25 +299,25 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bus_flags(p)
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("serve", help="run the HTTP API with coordinator and local workers")
+    p = command("serve", help="run the HTTP API with coordinator and local workers")
     p.add_argument("--host", help="HTTP bind address (default 127.0.0.1; env RAILSWEEP_HOST)")
     p.add_argument("--port", type=int, help="HTTP port (default 8000; env RAILSWEEP_PORT)")
     p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
     _add_bus_flags(p, connect=True)
     p.set_defaults(func=cmd_serve)
 
-    p = sub.add_parser("worker", help="run one worker connected to a coordinator's router")
+    p = command("worker", help="run one worker connected to a coordinator's router")
     _add_bus_flags(p, listen=False, connect=True, workers=False, chunks=False)
     p.set_defaults(func=cmd_worker)
 
-    p = sub.add_parser("router", help="standalone zenoh router (router mode, no multicast "
+    p = command("router", help="standalone zenoh router (router mode, no multicast "
                        "scouting) that API and workers connect to")
     from services.bus.router import add_arguments as add_router_arguments
 
     add_router_arguments(p)
     p.set_defaults(func=cmd_router)
 
-    p = sub.add_parser("submit", help="submit studies to a running service")
+    p = command("submit", help="submit studies to a running service")
     p.add_argument("studies", nargs="+", type=Path,
                    help="study documents (JSON), or JSON-lines files (.jsonl) of studies")
     p.add_argument("--wait", action="store_true", help="wait for the studies and download "
@@ -323,14 +330,14 @@ def build_parser() -> argparse.ArgumentParser:
     for name, func, text in (("status", cmd_status, "status of a submitted study"),
                              ("results", cmd_results, "results document of a study"),
                              ("cancel", cmd_cancel, "cancel a study")):
-        p = sub.add_parser(name, help=text)
+        p = command(name, help=text)
         p.add_argument("id", help="study id")
         if name == "results":
             p.add_argument("--out", help="write the document to this file")
         _add_api_flags(p)
         p.set_defaults(func=func)
 
-    p = sub.add_parser("list", help="studies on the service (oldest first)")
+    p = command("list", help="studies on the service (oldest first)")
     p.add_argument("--status", choices=get_args(StudyState), help="only studies in this state")
     p.add_argument("--tag", help="only studies with this tag")
     p.add_argument("--offset", type=int, default=0, help="skip this many (default 0)")
@@ -339,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_api_flags(p)
     p.set_defaults(func=cmd_list)
 
-    p = sub.add_parser("replay", help="print, plot, rebuild or re-publish an archived study")
+    p = command("replay", help="print, plot, rebuild or re-publish an archived study")
     p.add_argument("archive_file", type=Path, metavar="FILE.mcap")
     p.add_argument("--plot", type=Path, metavar="DIR", help="write the standard plots to DIR")
     p.add_argument("--json", action="store_true", help="print the rebuilt results document")
@@ -351,13 +358,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bus_flags(p, connect=True, workers=False, chunks=False)
     p.set_defaults(func=cmd_replay)
 
-    p = sub.add_parser("plot", help="standard plots of a results document or an archive")
+    p = command("plot", help="standard plots of a results document or an archive")
     p.add_argument("source", type=Path, metavar="RESULTS.json|FILE.mcap")
     p.add_argument("--out", default="out", help="output directory (default ./out)")
     p.add_argument("--quantity", action="append", help="only this plot (repeatable)")
     p.set_defaults(func=cmd_plot)
 
-    p = sub.add_parser("paper", help="reproduce the paper's figures and tables with a report")
+    p = command("paper", help="reproduce the paper's figures and tables with a report")
     p.add_argument("--out", default="paper", help="output directory (default ./paper)")
     p.add_argument("--count", type=int, default=800,
                    help="log-spaced frequencies from 50 to 3000 Hz per variant (default 800)")

@@ -269,3 +269,12 @@ def test_study_over_the_work_cap_exits_2(tmp_path: Path) -> None:
                           "RAILSWEEP_MAX_WORK": "10"})
     assert proc.returncode == 2, proc.stderr
     assert "max_work" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(("argv", "level"), [
+    (["worker", "-v"], 1), (["-v", "worker"], 1), (["run", "x.json", "-vv"], 2),
+    (["list", "-v"], 1), (["status", "ID"], 0)])
+def test_verbosity_is_accepted_before_or_after_the_command(argv: list[str], level: int) -> None:
+    from services.cli.main import build_parser
+
+    assert build_parser().parse_args(argv).verbose == level
