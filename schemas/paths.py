@@ -41,19 +41,33 @@ def _field_annotation(forms: list[type[BaseModel]], key: str) -> Any:
     return None
 
 
+def field_models(forms: list[type[BaseModel]], key: str) -> list[type[BaseModel]]:
+    """The model classes field `key` of any of `forms` admits ([] for a value or no such field)."""
+    annotation = _field_annotation(forms, key)
+    return [] if annotation is None else _models(annotation)
+
+
+def _did_you_mean(key: str, candidates: list[str]) -> str:
+    import difflib
+
+    near = difflib.get_close_matches(key, candidates, n=1, cutoff=0.6)
+    return f"; did you mean {near[0]!r}?" if near else ""
+
+
 def check_path(root: type[BaseModel], path: str, allowed: frozenset[str]) -> None:
     """Raise PathError unless `path` names a field below `root` whose first part is in `allowed`."""
     parts = path.split(".")
     if parts[0] not in allowed:
         raise PathError(f"{path!r} is not a parameter path: it must start with one of "
-                        f"{', '.join(sorted(allowed))}")
+                        f"{', '.join(sorted(allowed))}{_did_you_mean(parts[0], sorted(allowed))}")
     forms: list[type[BaseModel]] = [root]
     for depth, key in enumerate(parts):
         annotation = _field_annotation(forms, key)
         if annotation is None:
             where = ".".join(parts[:depth]) or "the study"
             fields = sorted({f for form in forms for f in form.model_fields})
-            raise PathError(f"{path!r} names no parameter: {where} has no field {key!r} "
+            near = _did_you_mean(key, fields)
+            raise PathError(f"{path!r} names no parameter: {where} has no field {key!r}{near} "
                             f"(fields: {', '.join(fields)})")
         forms = _models(annotation)
         if depth < len(parts) - 1 and not forms:

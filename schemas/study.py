@@ -166,6 +166,21 @@ class StudyRequest(StudyCase):
             check_work(self, max_work)
         return self
 
+    @field_validator("sweep")
+    @classmethod
+    def _known_paths(cls, sweep: dict[str, list[Any]] | None) -> dict[str, list[Any]] | None:
+        # checked with the other fields (not after them), so a document with a misspelt sweep
+        # path and another error reports both
+        errors = []
+        for path in sweep or {}:
+            try:
+                check_path(StudyCase, path, frozenset(CASE_GROUPS))
+            except PathError as exc:
+                errors.append(((path,), "sweep_path", str(exc), path))
+        if errors:
+            raise validation_error("StudyRequest", errors)
+        return sweep
+
     @field_validator("tags")
     @classmethod
     def _distinct_tags(cls, tags: list[str]) -> list[str]:

@@ -125,7 +125,8 @@ def test_stretched_documents_get_202_or_a_located_422(http: httpx.Client,
         assert problem["status"] == 422 and problem["detail"]
         errors = problem.get("errors")
         assert errors is not None
-        assert all(e["field"].startswith("body") and e["message"] for e in errors), errors
+        assert all(not e["field"].startswith(("body", "query.", "header.")) and e["message"]
+                   for e in errors), errors
 
 
 @settings(max_examples=60, deadline=None)

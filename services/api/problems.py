@@ -14,6 +14,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from schemas.errors import explain
 from services.coordinator.engine import (
     CoordinatorNotRunning,
     IdempotencyConflict,
@@ -30,7 +31,9 @@ PROBLEM_BASE = "urn:railsweep:problem:"
 class FieldError(BaseModel):
     """One validation failure: where (dotted path) and why."""
 
-    field: str = Field(description="dotted path of the offending input, e.g. body.absorber.length")
+    field: str = Field(description="dotted path of the offending input: a field of the study "
+                                   "document (e.g. absorber.length; empty for the document as a "
+                                   "whole), or query.NAME / header.NAME / path.NAME")
     message: str
     type: str = Field(description="pydantic error type, e.g. greater_than")
 
@@ -72,12 +75,38 @@ def problem_response(
     return JSONResponse(body, status_code=status, media_type=PROBLEM_MEDIA_TYPE, headers=headers)
 
 
+def _line_column(text: str, pos: int) -> tuple[int, int]:
+    """1-based line and column of character offset `pos` in `text`."""
+    pos = max(0, min(pos, len(text)))
+    return text.count("\n", 0, pos) + 1, pos - (text.rfind("\n", 0, pos) + 1) + 1
+
+
 def field_errors(exc: RequestValidationError) -> list[FieldError]:
-    """Flatten pydantic/FastAPI errors to (dotted field path, message); the input is not echoed."""
-    out = []
+    """Every error as (field path, message, type); the input is not echoed.
+
+    Errors in the body are located by the study document's own paths (``absorber.length``, no
+    ``body.`` prefix) and explained by `schemas.errors.explain` (units, nearest valid name); a
+    JSON syntax error gives its line and column; others keep their source (``query.limit``).
+    """
+    body_errors: list[dict[str, Any]] = []
+    out: list[FieldError] = []
     for err in exc.errors():
-        loc = ".".join(str(part) for part in err.get("loc", ()))
-        out.append(FieldError(field=loc, message=str(err.get("msg", "")), type=err.get("type", "")))
+        loc = tuple(err.get("loc", ()))
+        if err.get("type") == "json_invalid" and loc[:1] == ("body",):
+            doc = exc.body if isinstance(exc.body, str) else ""
+            pos = loc[1] if len(loc) > 1 and isinstance(loc[1], int) else 0
+            line, column = _line_column(doc, pos)
+            reason = str((err.get("ctx") or {}).get("error") or "invalid JSON")
+            out.append(FieldError(field="", type="json_invalid",
+                                  message=f"JSON syntax error at line {line}, column {column}: "
+                                          f"{reason}"))
+        elif loc[:1] == ("body",):
+            body_errors.append({**err, "loc": loc[1:]})
+        else:
+            out.append(FieldError(field=".".join(str(p) for p in loc),
+                                  message=str(err.get("msg", "")), type=err.get("type", "")))
+    out[:0] = [FieldError(field=e.field, message=e.message, type=e.type)
+               for e in explain(body_errors)]
     return out
 
 
@@ -90,6 +119,7 @@ def problem(description: str) -> dict[str, Any]:
 API_PROBLEMS: dict[int | str, dict[str, Any]] = {
     400: problem("Request body that cannot be decoded (e.g. not UTF-8)"),
     413: problem("Request body over the size limit"),
+    415: problem("Request body not sent as application/json"),
     422: problem("Invalid input; `errors` lists each field path and reason"),
 }
 AUTH_PROBLEMS: dict[int | str, dict[str, Any]] = {401: problem("Missing or wrong bearer token")}
@@ -140,10 +170,26 @@ async def _http_exception(request: Request, exc: Exception) -> JSONResponse:
     return problem_response(exc.status_code, detail, instance=request.url.path, headers=headers)
 
 
+def _is_json(content_type: str | None) -> bool:
+    kind = (content_type or "").split(";", 1)[0].strip().lower()
+    return kind == "application/json" or (kind.startswith("application/") and
+                                           kind.endswith("+json"))
+
+
 async def _validation(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError)
+    raw = exc.errors()
+    content_type = request.headers.get("content-type")
+    if (request.method in ("POST", "PUT", "PATCH") and not _is_json(content_type)
+            and any(tuple(e.get("loc", ())) == ("body",) for e in raw)):
+        return problem_response(
+            415, f"send the study as JSON with the header Content-Type: application/json "
+                 f"(this request's Content-Type: {content_type or 'none'})",
+            type_="unsupported-media-type", instance=request.url.path)
     errors = field_errors(exc)
-    summary = "; ".join(f"{e.field}: {e.message}" for e in errors[:5])
+    summary = "; ".join(f"{e.field or '(document)'}: {e.message}" for e in errors[:5])
+    if len(errors) > 5:
+        summary += f"; and {len(errors) - 5} more (see errors)"
     return problem_response(
         422, summary or "invalid request", type_="validation", title="Invalid request",
         instance=request.url.path, errors=errors,

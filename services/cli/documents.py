@@ -44,15 +44,14 @@ def validate_study(doc: dict[str, Any], source: str) -> Any:
     """The StudyRequest of a document; UsageError naming each bad field otherwise."""
     from pydantic import ValidationError
 
+    from schemas.errors import explain
     from schemas.study import StudyRequest
 
     try:
         return StudyRequest.model_validate(doc)
     except ValidationError as exc:
-        lines = []
-        for err in exc.errors(include_url=False):
-            loc = ".".join(str(p) for p in err.get("loc", ())) or "(document)"
-            lines.append(f"  {loc}: {err.get('msg', 'invalid')}")
+        lines = [f"  {e.field or '(document)'}: {e.message}"
+                 for e in explain(exc.errors(include_url=False))]
         raise UsageError(f"{source}: invalid study ({len(lines)} error"
                          f"{'s' if len(lines) != 1 else ''}):\n" + "\n".join(lines)) from exc
     except ValueError as exc:  # a model validator may raise a plain ValueError naming the field

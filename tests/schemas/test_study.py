@@ -131,15 +131,29 @@ def test_sweep_over_frequencies_counts_each_variant() -> None:
 
 
 @pytest.mark.parametrize(("path", "message"), [
-    ("absorber.lenght", "no field 'lenght'"), ("rail.density.x", "is a value"),
-    ("name", "must start with"), ("sweep.x", "must start with"), ("railpad.stiffness", "start"),
+    ("absorber.lenght", "no field 'lenght'; did you mean 'length'?"),
+    ("rail.density.x", "is a value"), ("name", "must start with"), ("sweep.x", "must start with"),
+    ("railpad.stiffness", "start"), ("balast.stiffness", "did you mean 'ballast'?"),
 ])
 def test_a_sweep_path_that_does_not_exist_is_an_error_naming_it(path: str, message: str) -> None:
     doc = {"absorber": {}, "frequencies": FREQ, "sweep": {path: [1.0]}}
     with pytest.raises(ValidationError) as info:
         StudyRequest.model_validate(doc)
     (err,) = info.value.errors()
-    assert tuple(err["loc"]) == ("sweep", path) and message in err["msg"]
+    assert tuple(err["loc"]) == ("sweep", path)
+    assert message in err["msg"]
+
+
+def test_a_bad_sweep_path_and_a_bad_field_are_both_reported() -> None:
+    from schemas.errors import explain
+
+    doc = {"absorber": {}, "pad": {"stiffness": -1}, "frequencies": FREQ,
+           "sweep": {"absorber.lenght": [1.0]}}
+    with pytest.raises(ValidationError) as info:
+        StudyRequest.model_validate(doc)
+    problems = explain(info.value.errors())
+    assert [p.field for p in problems] == ["pad.stiffness", "sweep.absorber.lenght"]
+    assert problems[0].message.endswith("1 N/m")
 
 
 def test_sweeping_a_field_of_a_null_group_says_so() -> None:

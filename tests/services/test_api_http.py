@@ -99,21 +99,51 @@ def test_invalid_study_lists_each_field_path(http: httpx.Client) -> None:
     doc["pad"] = {"stiffness": "stiff"}
     body = assert_problem(http.post("/v1/studies", json=doc), 422)
     fields = {e["field"] for e in body["errors"]}
-    assert any(f.startswith("body.pad.stiffness") for f in fields), fields
-    assert any(f.startswith("body.frequencies") for f in fields), fields
+    assert any(f.startswith("pad.stiffness") for f in fields), fields
+    assert any(f.startswith("frequencies") for f in fields), fields
     assert all(e["message"] for e in body["errors"])
+
+
+def test_every_error_of_a_document_is_reported_by_its_own_path_with_units_and_suggestions(
+        http: httpx.Client) -> None:
+    doc = {**small_study(), "pad": {"stiffness": 0.5}, "absorber": {"lenght": 1.2},
+           "sweep": {"sleeper.mas": [200, 250]}}
+    body = assert_problem(http.post("/v1/studies", json=doc), 422)
+    by_field = {e["field"]: e["message"] for e in body["errors"]}
+    assert set(by_field) == {"pad.stiffness", "absorber.lenght", "sweep.sleeper.mas"}, by_field
+    assert by_field["pad.stiffness"].endswith("greater than or equal to 1 N/m")
+    assert "did you mean 'length'?" in by_field["absorber.lenght"]
+    assert "did you mean 'mass'?" in by_field["sweep.sleeper.mas"]
+    assert all(not f.startswith("body") for f in by_field)
+
+
+def test_a_post_that_is_not_json_is_415_saying_which_content_type_to_send(
+        http: httpx.Client) -> None:
+    for headers in ({}, {"content-type": "application/x-www-form-urlencoded"},
+                    {"content-type": "text/plain"}):
+        response = http.post("/v1/studies", content=json.dumps(small_study()), headers=headers)
+        body = assert_problem(response, 415)
+        assert "Content-Type: application/json" in body["detail"]
+        assert (headers.get("content-type") or "none") in body["detail"]
 
 
 def test_study_ids_are_server_generated_a_client_id_is_refused(http: httpx.Client) -> None:
     body = assert_problem(http.post("/v1/studies", json={**small_study(), "id": "0" * 32}), 422)
-    assert [e["field"] for e in body["errors"]] == ["body.id"]
+    assert [e["field"] for e in body["errors"]] == ["id"]
 
 
-def test_malformed_json_is_422_with_body_location(http: httpx.Client) -> None:
-    response = http.post("/v1/studies", content=b'{"name": ', headers={"content-type":
-                                                                        "application/json"})
+def test_malformed_json_is_422_giving_line_and_column(http: httpx.Client) -> None:
+    text = '{"name": "x",\n "absorber": {"length": 1.2,}}'
+    response = http.post("/v1/studies", content=text.encode(),
+                         headers={"content-type": "application/json"})
     body = assert_problem(response, 422)
-    assert body["errors"][0]["field"].startswith("body")
+    (error,) = body["errors"]
+    try:
+        json.loads(text)
+    except json.JSONDecodeError as exc:  # the json module's own count, independently
+        where = f"line {exc.lineno}, column {exc.colno}"
+    assert where == "line 2, column 29"
+    assert error["field"] == "" and f"JSON syntax error at {where}" in error["message"]
 
 
 def test_undecodable_body_is_400_problem(http: httpx.Client) -> None:

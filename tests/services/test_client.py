@@ -52,8 +52,8 @@ def test_invalid_study_raises_invalid_request_with_field_paths(client: Client) -
     with pytest.raises(ValueError) as caught:
         client.submit(doc)
     assert isinstance(caught.value, InvalidRequest)
-    assert [e["field"] for e in caught.value.errors] == ["body.track.sleeper_spacing"]
-    assert "body.track.sleeper_spacing" in str(caught.value)
+    assert [e["field"] for e in caught.value.errors] == ["track.sleeper_spacing"]
+    assert "track.sleeper_spacing: " in str(caught.value) and " m" in str(caught.value)
 
 
 def test_submit_accepts_a_study_request_model(client: Client) -> None:
