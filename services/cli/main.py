@@ -133,12 +133,18 @@ def cmd_router(args: argparse.Namespace) -> int:
 DEFAULT_API_URL = "http://127.0.0.1:8000"
 
 
+def _api_url(args: argparse.Namespace) -> str:
+    return getattr(args, "api", None) or os.environ.get("RAILSWEEP_API_URL") or DEFAULT_API_URL
+
+
+def _token(args: argparse.Namespace) -> str | None:
+    return getattr(args, "token", None) or os.environ.get("RAILSWEEP_API_TOKEN") or None
+
+
 def _client(args: argparse.Namespace) -> Any:
     from services.client import Client
 
-    url = args.api or os.environ.get("RAILSWEEP_API_URL") or DEFAULT_API_URL
-    token = args.token or os.environ.get("RAILSWEEP_API_TOKEN") or None
-    return Client(url, token=token)
+    return Client(_api_url(args), token=_token(args))
 
 
 def cmd_submit(args: argparse.Namespace) -> int:
@@ -204,9 +210,13 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_cancel(args: argparse.Namespace) -> int:
-    """Cancel a study."""
+    """Cancel a study: exit 0 once it is cancelled, 1 if it had already finished otherwise."""
     with _client(args) as client:
-        say(json.dumps(client.cancel(args.id), indent=2, default=str))
+        status = client.cancel(args.id)
+    say(json.dumps(status, indent=2, default=str))
+    if status.get("status") != "cancelled":
+        raise CommandFailed(f"study {args.id} had already finished ({status.get('status')}): "
+                            "nothing to cancel")
     return EXIT_OK
 
 
@@ -380,7 +390,7 @@ def _run_command(args: argparse.Namespace) -> int:
     import httpx
     import zenoh
 
-    from services.client import ApiError, InvalidRequest
+    from services.client import ApiError, InvalidRequest, Unauthorized
     from services.runs import StudyFailed, StudyRejected
 
     try:
@@ -392,10 +402,18 @@ def _run_command(args: argparse.Namespace) -> int:
     except InvalidRequest as exc:
         fields = "; ".join(f"{e.get('field', '?')}: {e.get('message', '')}" for e in exc.errors)
         raise UsageError(f"the service refused the study: {fields or exc}") from exc
+    except Unauthorized as exc:
+        given = "the token given was refused" if _token(args) else "no token was given"
+        raise CommandFailed(
+            f"the service at {_api_url(args)} answered 401 Unauthorized: {given}; pass the "
+            "server's token with --token or RAILSWEEP_API_TOKEN") from exc
     except ApiError as exc:
-        raise CommandFailed(f"the service answered {exc}") from exc
+        raise CommandFailed(f"the service at {_api_url(args)} answered {exc}") from exc
     except httpx.TransportError as exc:
-        raise CommandFailed(f"cannot reach the service: {exc}") from exc
+        reason = str(exc).split("] ", 1)[-1] or type(exc).__name__
+        raise CommandFailed(
+            f"cannot reach the service at {_api_url(args)} ({reason}); is `railsweep serve` "
+            "running there? Point --api (or RAILSWEEP_API_URL) at it") from exc
     except zenoh.ZError as exc:
         hint = ""
         if "already in use" in str(exc):

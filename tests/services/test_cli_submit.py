@@ -145,7 +145,21 @@ def test_wait_downloads_results_and_archives(service: str, batch: list[Path],
 def test_submit_without_the_token_fails_with_401(service: str, batch: list[Path]) -> None:
     proc = submit(str(batch[0]), url=service, token=None)
     assert proc.returncode == 1
-    assert "401" in proc.stderr
+    assert "401" in proc.stderr and "no token was given" in proc.stderr
+    assert "--token" in proc.stderr and "RAILSWEEP_API_TOKEN" in proc.stderr
+    wrong = submit(str(batch[0]), url=service, token="not-the-token")
+    assert wrong.returncode == 1 and "the token given was refused" in wrong.stderr
+    assert "not-the-token" not in wrong.stderr + wrong.stdout
+
+
+def test_an_unreachable_service_is_named_with_the_flag_that_sets_it(tmp_path: Path) -> None:
+    dead = f"http://127.0.0.1:{free_port()}"
+    proc = submit(str(tmp_path / "none.json"), url=dead)  # unreadable file: exit 2, sends nothing
+    assert proc.returncode == 2
+    status = cli("status", "0" * 32, url=dead)
+    assert status.returncode == 1
+    assert f"cannot reach the service at {dead}" in status.stderr and "--api" in status.stderr
+    assert "Traceback" not in status.stderr
 
 
 def test_invalid_study_is_refused_before_anything_is_sent(service: str, batch: list[Path],
@@ -176,8 +190,9 @@ def test_status_results_and_cancel_commands(service: str, batch: list[Path],
     assert json.loads((tmp_path / "r.json").read_text())["study"]["id"] == study_id
     cancel = subprocess.run([*base, "cancel", study_id, *flags], capture_output=True, text=True,
                             timeout=60, cwd=ROOT, env=env_with(), check=False)
-    assert cancel.returncode == 0, cancel.stderr
-    assert json.loads(cancel.stdout)["status"] in ("cancelled", "done")
+    after = json.loads(cancel.stdout)["status"]
+    assert after in ("cancelled", "done")
+    assert cancel.returncode == (0 if after == "cancelled" else 1), cancel.stderr
     missing = subprocess.run([*base, "status", "0" * 32, *flags], capture_output=True,
                              text=True, timeout=60, cwd=ROOT, env=env_with(), check=False)
     assert missing.returncode == 1 and "404" in missing.stderr
@@ -205,3 +220,13 @@ def test_list_shows_the_studies_as_a_table_or_json(service: str, batch: list[Pat
         assert json.loads(batch[0].read_text())["name"][:-2] in row
     done = cli("list", "--status", "cancelled", "--json", url=service)
     assert all(s["status"] == "cancelled" for s in json.loads(done.stdout)["data"])
+
+
+def test_cancel_of_a_finished_study_says_so_and_exits_1(service: str, batch: list[Path]) -> None:
+    done = submit(str(batch[1]), "--wait", "--out", str(batch[1].parent / "o"), url=service)
+    assert done.returncode == 0, done.stderr
+    (study_id,) = ids(done.stdout)
+    cancel = cli("cancel", study_id, url=service)
+    assert cancel.returncode == 1
+    assert f"study {study_id} had already finished (done): nothing to cancel" in cancel.stderr
+    assert json.loads(cancel.stdout)["status"] == "done"
