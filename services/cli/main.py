@@ -415,11 +415,18 @@ def _run_command(args: argparse.Namespace) -> int:
             f"cannot reach the service at {_api_url(args)} ({reason}); is `railsweep serve` "
             "running there? Point --api (or RAILSWEEP_API_URL) at it") from exc
     except zenoh.ZError as exc:
+        text = str(exc).split(" at /")[0]
+        if "Unable to connect" in text:
+            endpoints = getattr(args, "connect", None) or os.environ.get("RAILSWEEP_CONNECT")
+            raise CommandFailed(
+                f"cannot reach the zenoh router at {endpoints or 'the --connect endpoint'}: is "
+                "`railsweep router` (or a `railsweep serve` with its embedded router) running "
+                "there? Set the endpoint with --connect or RAILSWEEP_CONNECT") from exc
         hint = ""
-        if "already in use" in str(exc):
+        if "already in use" in text:
             hint = (" (is another railsweep running there? choose another endpoint with --listen "
                     "or RAILSWEEP_LISTEN)")
-        raise CommandFailed(f"zenoh: {str(exc).split(' at /')[0]}{hint}") from exc
+        raise CommandFailed(f"zenoh: {text}{hint}") from exc
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -756,8 +756,11 @@ class Coordinator:
                 held.query.drop()
             lost = self._queue.requeue_worker(worker_id)
             self._stats["requeued_lost"] += len(lost)
-            log.warning("worker %s lost; %d chunks requeued: %s", worker_id, len(lost),
-                        [f"{lease.study_id}/{lease.chunk_id}" for lease in lost])
+            if lost:  # it went mid-chunk: worth a warning
+                log.warning("worker %s lost; %d chunks requeued: %s", worker_id, len(lost),
+                            [f"{lease.study_id}/{lease.chunk_id}" for lease in lost])
+            else:  # a worker leaving with nothing leased (e.g. every normal shutdown)
+                log.info("worker %s left (no chunks leased)", worker_id)
             self._forget_dead_workers()
         self._changed.notify_all()
 

@@ -61,6 +61,11 @@ def test_run_succeeds_and_says_where_outputs_went(small_run: tuple[Path, Any]) -
     assert "plots:" in proc.stdout
 
 
+def test_a_normal_run_logs_no_warning(small_run: tuple[Path, Any]) -> None:
+    _, proc = small_run  # workers leaving at the end hold nothing: no "worker lost" warning
+    assert "WARNING" not in proc.stderr and "lost" not in proc.stderr, proc.stderr
+
+
 def test_run_writes_one_archive_where_it_says(small_run: tuple[Path, Any]) -> None:
     out, _ = small_run
     assert sorted(p.relative_to(out.parent) for p in out.parent.rglob("*.mcap")) == [
@@ -260,6 +265,17 @@ def test_serve_on_a_busy_http_port_exits_1_naming_the_port_before_starting_anyth
     assert f"HTTP port {port} on 127.0.0.1 is already in use" in proc.stderr
     assert "--port" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "archive").exists()  # refused before router, workers or archive
+
+
+def test_serve_connecting_to_a_dead_router_says_which_and_how_to_change_it(
+        tmp_path: Path) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc = railsweep("serve", "--connect", endpoint, "--workers", "0", "--port",
+                     str(free_port()), "--archive", str(tmp_path / "archive"), timeout=60)
+    assert proc.returncode == 1
+    (line,) = proc.stderr.strip().splitlines()
+    assert f"cannot reach the zenoh router at {endpoint}" in line and "--connect" in line
+    assert "Single(" not in line  # none of zenoh's Rust debug text
 
 
 def test_study_over_the_work_cap_exits_2(tmp_path: Path) -> None:
