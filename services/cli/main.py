@@ -29,6 +29,13 @@ from services.cli.submit import submit_batch
 from services.cli.terminal import ProgressBar, say, table
 from services.ids import safe_name
 from services.runs import run_study
+from services.settings import (
+    InvalidSettings,
+    Settings,
+    configure_logging,
+    log_level,
+    settings_from_flags,
+)
 
 log = logging.getLogger("railsweep.cli")
 
@@ -36,24 +43,12 @@ log = logging.getLogger("railsweep.cli")
 # --------------------------------------------------------------------------- settings
 
 
-def build_settings(args: argparse.Namespace) -> Any:
+def build_settings(args: argparse.Namespace) -> Settings:
     """One Settings object from the environment, overridden by the flags given."""
-    from pydantic import ValidationError
-
-    from services.settings import Settings
-
-    overrides: dict[str, Any] = {}
-    for flag in ("listen", "connect", "namespace", "workers", "chunk_size", "archive", "host",
-                 "port", "api_token"):
-        value = getattr(args, flag, None)
-        if value is not None:
-            overrides[flag] = value
     try:
-        return Settings(**overrides)
-    except ValidationError as exc:
-        msgs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
-                         for e in exc.errors(include_url=False))
-        raise UsageError(f"invalid settings: {msgs}") from exc
+        return settings_from_flags(vars(args))
+    except InvalidSettings as exc:
+        raise UsageError(str(exc)) from exc
 
 
 def local_worker_settings(args: argparse.Namespace) -> Any:
@@ -69,12 +64,6 @@ def local_worker_settings(args: argparse.Namespace) -> Any:
     return settings
 
 
-# --------------------------------------------------------------------------- the embedded run
-
-
-# --------------------------------------------------------------------------- batch submission
-
-
 # --------------------------------------------------------------------------- subcommands
 
 
@@ -83,8 +72,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     (source, doc), *rest = read_study_documents(args.study)
     if rest:
         raise UsageError(f"{args.study}: `run` takes one study; use `submit` for batches")
-    request = validate_study(doc, source)
     settings = local_worker_settings(args)
+    request = validate_study(doc, source, settings.max_work)
     if settings.workers == 0:
         log.warning("no local workers (--workers 0): the study waits for workers started with "
                     "`railsweep worker --connect %s`",
@@ -156,9 +145,10 @@ def cmd_submit(args: argparse.Namespace) -> int:
             docs.extend(read_study_documents(path))
         except UsageError as exc:
             problems.append(str(exc))
+    max_work = build_settings(args).max_work  # RAILSWEEP_MAX_WORK here; the server has its own
     for source, doc in docs:
         try:
-            validate_study(doc, source)
+            validate_study(doc, source, max_work)
         except UsageError as exc:
             problems.append(str(exc))
     if problems:
@@ -291,63 +281,55 @@ def build_parser() -> argparse.ArgumentParser:
                     "(Liu, Wu & Li 2009 model) on zenoh workers.")
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output on stderr (-vv for debug)")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    # -v/-vv after the command too (`railsweep worker -v`); SUPPRESS keeps one given before it
-    verbosity = argparse.ArgumentParser(add_help=False)
-    verbosity.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS,
-                           help="more log output on stderr (-vv for debug)")
 
-    def command(name: str, **kwargs: Any) -> argparse.ArgumentParser:
-        return sub.add_parser(name, parents=[verbosity], **kwargs)
-
-    p = command("run", help="compute a study locally (embedded router and workers)")
+    p = sub.add_parser("run", help="compute a study locally (embedded router and workers)")
     p.add_argument("study", type=Path, help="study document (JSON)")
     p.add_argument("--out", default="out", help="output directory (default ./out)")
     p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
     p.add_argument("--no-plots", action="store_true", help="skip the plots")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_bus_flags(p)
     p.set_defaults(func=cmd_run)
 
-    p = command("serve", help="run the HTTP API with coordinator and local workers")
+    p = sub.add_parser("serve", help="run the HTTP API with coordinator and local workers")
     p.add_argument("--host", help="HTTP bind address (default 127.0.0.1; env RAILSWEEP_HOST)")
     p.add_argument("--port", type=int, help="HTTP port (default 8000; env RAILSWEEP_PORT)")
     p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
     _add_bus_flags(p, connect=True)
     p.set_defaults(func=cmd_serve)
 
-    p = command("worker", help="run one worker connected to a coordinator's router")
+    p = sub.add_parser("worker", help="run one worker connected to a coordinator's router")
     _add_bus_flags(p, listen=False, connect=True, workers=False, chunks=False)
     p.set_defaults(func=cmd_worker)
 
-    p = command("router", help="standalone zenoh router (router mode, no multicast "
+    p = sub.add_parser("router", help="standalone zenoh router (router mode, no multicast "
                        "scouting) that API and workers connect to")
     from services.bus.router import add_arguments as add_router_arguments
 
     add_router_arguments(p)
     p.set_defaults(func=cmd_router)
 
-    p = command("submit", help="submit studies to a running service")
+    p = sub.add_parser("submit", help="submit studies to a running service")
     p.add_argument("studies", nargs="+", type=Path,
                    help="study documents (JSON), or JSON-lines files (.jsonl) of studies")
     p.add_argument("--wait", action="store_true", help="wait for the studies and download "
                    "results and archives")
     p.add_argument("--out", help="directory for the downloads of --wait (default ./out)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_api_flags(p)
     p.set_defaults(func=cmd_submit)
 
     for name, func, text in (("status", cmd_status, "status of a submitted study"),
                              ("results", cmd_results, "results document of a study"),
                              ("cancel", cmd_cancel, "cancel a study")):
-        p = command(name, help=text)
+        p = sub.add_parser(name, help=text)
         p.add_argument("id", help="study id")
         if name == "results":
             p.add_argument("--out", help="write the document to this file")
         _add_api_flags(p)
         p.set_defaults(func=func)
 
-    p = command("list", help="studies on the service (oldest first)")
+    p = sub.add_parser("list", help="studies on the service (oldest first)")
     p.add_argument("--status", choices=get_args(StudyState), help="only studies in this state")
     p.add_argument("--tag", help="only studies with this tag")
     p.add_argument("--offset", type=int, default=0, help="skip this many (default 0)")
@@ -356,7 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_api_flags(p)
     p.set_defaults(func=cmd_list)
 
-    p = command("replay", help="print, plot, rebuild or re-publish an archived study")
+    p = sub.add_parser("replay", help="print, plot, rebuild or re-publish an archived study")
     p.add_argument("archive_file", type=Path, metavar="FILE.mcap")
     p.add_argument("--plot", type=Path, metavar="DIR", help="write the standard plots to DIR")
     p.add_argument("--json", action="store_true", help="print the rebuilt results document")
@@ -368,20 +350,26 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bus_flags(p, connect=True, workers=False, chunks=False)
     p.set_defaults(func=cmd_replay)
 
-    p = command("plot", help="standard plots of a results document or an archive")
+    p = sub.add_parser("plot", help="standard plots of a results document or an archive")
     p.add_argument("source", type=Path, metavar="RESULTS.json|FILE.mcap")
     p.add_argument("--out", default="out", help="output directory (default ./out)")
     p.add_argument("--quantity", action="append", help="only this plot (repeatable)")
     p.set_defaults(func=cmd_plot)
 
-    p = command("paper", help="reproduce the paper's figures and tables with a report")
+    p = sub.add_parser("paper", help="reproduce the paper's figures and tables with a report")
     p.add_argument("--out", default="paper", help="output directory (default ./paper)")
     p.add_argument("--count", type=int, default=800,
                    help="log-spaced frequencies from 50 to 3000 Hz per variant (default 800)")
     p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_bus_flags(p)
     p.set_defaults(func=cmd_paper)
+    for command in sub.choices.values():
+        # -v/-vv and -q are accepted after the subcommand too: counts add up; -q's SUPPRESS
+        # means "not given here", so one given before the subcommand stands
+        command.add_argument("-v", "--verbose", action="count", dest="verbose_after",
+                             default=0, help="more log output on stderr (-vv for debug)")
+        command.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                             help="no progress bar")
     return parser
 
 
@@ -433,9 +421,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `railsweep` console script; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    level = {0: logging.WARNING, 1: logging.INFO}.get(args.verbose, logging.DEBUG)
-    logging.basicConfig(level=level, stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    configure_logging(log_level(args.verbose + args.verbose_after))
     try:
         return _run_command(args)
     except UsageError as exc:
