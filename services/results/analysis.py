@@ -10,7 +10,9 @@ import numpy as np
 
 from core.metrics import (
     ISO3095_LIMIT,
+    a_weighting_db,
     band_average,
+    exact_third_octave,
     level_db,
     noise_reduction_db,
     third_octave_centres,
@@ -45,15 +47,30 @@ class NoiseReduction:
     """Estimated drop of rail-radiated noise (dB) of a treated variant against the bare track.
 
     Rail radiation is taken proportional to the rail's vibration energy (README.md, "The model"),
-    so the reduction per band is 10 log10(E_bare / E_treated) of the band-mean rail energies, and
-    the overall figure the same over the sum of the band means (every band weighted equally, as
-    for a pink force spectrum; no A-weighting).
+    so the reduction per band is 10 log10(E_bare / E_treated) of the band-mean rail energies.
+    Overall figures, over the bands of the study: `overall_a_db` weights each band's energy by
+    the A-weighting at its centre (the usual basis for rail noise: sum of w_b E_b with
+    w_b = 10^(A_b / 10)), `overall_db` weights every band equally (a pink force spectrum, no
+    A-weighting). Both assume the same roughness/force spectrum with and without absorber.
     """
 
     label: str
     band_centres_hz: np.ndarray
     per_band_db: np.ndarray
     overall_db: float
+    overall_a_db: float = math.nan
+
+
+def overall_reduction_db(e_without: np.ndarray, e_with: np.ndarray,
+                         weights_db: np.ndarray | None = None) -> float:
+    """10 log10 of the band energies summed without / with, each band weighted by
+    10^(weights_db / 10) (equal weights when None); bands not finite in both are left out."""
+    e0, e1 = np.asarray(e_without, dtype=float), np.asarray(e_with, dtype=float)
+    ok = np.isfinite(e0) & np.isfinite(e1) & (e1 > 0)
+    if not ok.any():
+        return math.nan
+    w = np.ones_like(e0) if weights_db is None else 10 ** (np.asarray(weights_db) / 10)
+    return float(noise_reduction_db(np.sum(w[ok] * e0[ok]), np.sum(w[ok] * e1[ok])))
 
 
 def noise_reductions(variants: Sequence[VariantSeries]) -> list[NoiseReduction]:
@@ -71,6 +88,7 @@ def noise_reductions(variants: Sequence[VariantSeries]) -> list[NoiseReduction]:
     if "rail" not in ref.energy:
         raise QuantityUnavailable("noise reduction needs the rail energy output")
     centres = bands_in(ref.frequency_hz)
+    a_db = a_weighting_db(exact_third_octave(centres))  # IEC 61672's table is at exact centres
     e_ref = band_means(ref.frequency_hz, ref.energy["rail"], centres)
     out = []
     for v in treated:
@@ -82,9 +100,8 @@ def noise_reductions(variants: Sequence[VariantSeries]) -> list[NoiseReduction]:
         ok = np.isfinite(e) & np.isfinite(e_ref) & (e > 0)
         with np.errstate(divide="ignore", invalid="ignore"):
             per_band = np.where(ok, noise_reduction_db(e_ref, e), np.nan)
-        overall = (float(noise_reduction_db(np.sum(e_ref[ok]), np.sum(e[ok]))) if ok.any()
-                   else math.nan)
-        out.append(NoiseReduction(v.label, centres, per_band, overall))
+        out.append(NoiseReduction(v.label, centres, per_band, overall_reduction_db(e_ref, e),
+                                  overall_reduction_db(e_ref, e, a_db)))
     return out
 
 

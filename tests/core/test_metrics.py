@@ -37,3 +37,14 @@ def test_levels_and_noise_reduction():
     assert_allclose(
         metrics.noise_reduction_db(np.array([4.0]), np.array([1.0])), [6.0206], rtol=1e-4
     )
+
+
+def test_a_weighting_matches_the_iec_61672_table_at_the_third_octave_centres():
+    # IEC 61672-1 Table 3 (A-weighting, dB, rounded to 0.1 dB), nominal band centres
+    table = {50: -30.2, 63: -26.2, 80: -22.5, 100: -19.1, 125: -16.1, 160: -13.4, 200: -10.9,
+             250: -8.6, 315: -6.6, 400: -4.8, 500: -3.2, 630: -1.9, 800: -0.8, 1000: 0.0,
+             1250: 0.6, 1600: 1.0, 2000: 1.2, 2500: 1.3, 3150: 1.2, 4000: 1.0, 5000: 0.5}
+    nominal = np.array(list(table), dtype=float)
+    got = metrics.a_weighting_db(metrics.exact_third_octave(nominal))
+    assert_allclose(got, list(table.values()), atol=0.05 + 1e-9)
+    assert abs(float(metrics.a_weighting_db(np.array(1000.0)))) < 1e-3

@@ -98,6 +98,22 @@ def test_noise_reduction_is_the_rail_energy_ratio_in_db(small_results: dict[str,
     assert finite.sum() >= 5
     np.testing.assert_allclose(r.per_band_db[finite], 10.0, rtol=1e-12)
     assert r.overall_db == pytest.approx(10.0, rel=1e-12)
+    assert r.overall_a_db == pytest.approx(10.0, rel=1e-12)  # any weighting of a flat 10 dB
+
+
+def test_a_weighted_overall_reduction_weights_each_band_by_its_a_weighting() -> None:
+    from core.metrics import a_weighting_db, exact_third_octave
+    from services.results.analysis import overall_reduction_db
+
+    centres = np.array([100.0, 1000.0])
+    bare = np.array([1.0, 1.0])
+    treated = np.array([1.0, 0.1])  # 10 dB less in the 1 kHz band only
+    assert overall_reduction_db(bare, treated) == pytest.approx(10 * np.log10(2 / 1.1))
+    w = 10 ** (a_weighting_db(exact_third_octave(centres)) / 10)  # 100 Hz: -19.1 dB
+    expected = 10 * np.log10((w[0] + w[1]) / (w[0] + 0.1 * w[1]))
+    got = overall_reduction_db(bare, treated, a_weighting_db(exact_third_octave(centres)))
+    assert got == pytest.approx(expected, rel=1e-12)
+    assert got > 9.0  # A-weighting discounts the unchanged 100 Hz band
 
 
 def test_absorber_lowers_rail_noise_in_the_pinned_pinned_bands(small_results: dict[str, Any]
