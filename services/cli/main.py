@@ -26,7 +26,7 @@ from services.cli.errors import (
     UsageError,
 )
 from services.cli.submit import submit_batch
-from services.cli.terminal import ProgressBar, say, table
+from services.cli.terminal import ProgressBar, print_summary, say, table
 from services.ids import safe_name
 from services.runs import run_study
 from services.settings import (
@@ -85,6 +85,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                         plots=not args.no_plots,
                         progress=None if args.quiet else ProgressBar,
                         fallback_name=Path(args.study).stem)
+    print_summary(json.loads(outputs.results.read_text(encoding="utf-8")))
     say(f"results: {outputs.results}")
     say(f"archive: {outputs.archive}")
     if outputs.plots:
@@ -156,7 +157,8 @@ def cmd_submit(args: argparse.Namespace) -> int:
                          "invalid; fix and rerun (studies are never submitted twice)")
     with _client(args) as client:
         ok = submit_batch(client, docs, wait=args.wait,
-                          out_dir=Path(args.out) if args.out else None, progress=not args.quiet)
+                          out_dir=Path(args.out) if args.out else None, progress=not args.quiet,
+                          plot=not args.no_plots)
     return EXIT_OK if ok else EXIT_FAILED
 
 
@@ -316,6 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait", action="store_true", help="wait for the studies and download "
                    "results and archives")
     p.add_argument("--out", help="directory for the downloads of --wait (default ./out)")
+    p.add_argument("--no-plots", action="store_true", help="with --wait: skip the plots")
     _add_api_flags(p)
     p.set_defaults(func=cmd_submit)
 

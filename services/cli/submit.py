@@ -8,15 +8,17 @@ from pathlib import Path
 from typing import Any
 
 from schemas.status import FINAL_STATES
-from services.cli.terminal import ProgressBar, say
+from services.cli.terminal import ProgressBar, print_summary, say
 from services.ids import idempotency_key, safe_name
 
 
 def submit_batch(client: Any, docs: Sequence[tuple[str, dict[str, Any]]], *, wait: bool,
-                 out_dir: Path | None, progress: bool = True) -> bool:
+                 out_dir: Path | None, progress: bool = True, plot: bool = True) -> bool:
     """Submit each document with its content-derived Idempotency-Key; optionally wait and download.
 
     A rerun of the same batch returns the studies already created instead of creating new ones.
+    With `wait`, each study's results, archive and (with `plot`) standard plots go to `out_dir`
+    named after the study, and its summary is printed.
     Returns True when every study was accepted (and, with `wait`, finished `done`).
     """
     submitted: list[tuple[str, str, dict[str, Any]]] = []  # (source, name, status)
@@ -49,10 +51,19 @@ def submit_batch(client: Any, docs: Sequence[tuple[str, dict[str, Any]]], *, wai
             say(f"study {study_id} ({name}) {status['status']}: {status.get('error') or ''}")
             continue
         results_path = out / f"{stem}.json"
-        results_path.write_text(json.dumps(client.results(study_id)), encoding="utf-8")
+        doc = client.results(study_id)
+        results_path.write_text(json.dumps(doc), encoding="utf-8")
         archive_path = out / f"{stem}.mcap"
         client.download_archive(study_id, archive_path)
-        say(f"study {study_id} ({name}) done: results {results_path}, archive {archive_path}")
+        if plot:
+            from services.results.plots import write_standard_plots  # matplotlib: only now
+
+            plots = write_standard_plots(doc, out, prefix=f"{stem}-")
+        else:
+            plots = []
+        print_summary(doc)
+        say(f"study {study_id} ({name}) done: results {results_path}, archive {archive_path}"
+            + (f", {len(plots)} plots {out / (stem + '-*.png')}" if plots else ""))
     return ok
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import io
 import sys
 import time
-from collections.abc import Sequence
-from typing import TextIO
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, TextIO
 
 
 def format_seconds(seconds: float) -> str:
@@ -20,13 +20,17 @@ def format_seconds(seconds: float) -> str:
 
 
 class ProgressBar:
-    """Chunks done out of total, redrawn in place with carriage returns.
+    """Chunks done out of total, with elapsed time and a linear ETA, on stderr.
 
-    ETA is linear in the chunks done since the bar started: elapsed * (total - done) / done.
+    On a terminal: a rich progress bar redrawn in place. Otherwise (a log file, a pipe): one plain
+    line per change of the chunk count, never a carriage return. ETA is linear in the chunks done
+    since the bar started: elapsed * (total - done) / done. `note(text)` shows what is awaited
+    (e.g. "starting 2 workers") until the first chunk is done.
     """
 
     def __init__(self, total: int, label: str = "", stream: TextIO | None = None,
-                 width: int = 30, clock=time.monotonic) -> None:
+                 width: int = 30, clock: Callable[[], float] = time.monotonic,
+                 terminal: bool | None = None) -> None:
         self.total = max(int(total), 0)
         self.label = label
         self.stream = stream if stream is not None else sys.stderr
@@ -34,7 +38,24 @@ class ProgressBar:
         self._clock = clock
         self._start = clock()
         self.done = 0
+        self._note = ""
         self._last_line = ""
+        self._last_count: tuple[int, int] | None = None
+        isatty = getattr(self.stream, "isatty", None)
+        self.terminal = bool(isatty()) if terminal is None and isatty is not None else bool(
+            terminal)
+        self._rich: Any = None
+        self._task: Any = None
+        if self.terminal:
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress, TextColumn
+
+            console = Console(file=self.stream, force_terminal=True, highlight=False)
+            self._rich = Progress(TextColumn("{task.description}"), BarColumn(bar_width=width),
+                                  TextColumn("{task.fields[info]}"), console=console,
+                                  auto_refresh=False, transient=False)
+            self._task = self._rich.add_task(label, total=self.total or None, info="")
+            self._rich.start()
 
     def eta_seconds(self) -> float:
         """Estimated seconds until done (nan before the first chunk)."""
@@ -43,35 +64,56 @@ class ProgressBar:
         elapsed = self._clock() - self._start
         return elapsed * (self.total - self.done) / self.done
 
+    def info(self) -> str:
+        """Counts, percentage, elapsed time and ETA (and the note before the first chunk)."""
+        frac = self.done / self.total if self.total else 1.0
+        elapsed = format_seconds(self._clock() - self._start)
+        eta = format_seconds(self.eta_seconds()) if self.done < self.total else "0:00"
+        note = f" ({self._note})" if self._note and self.done == 0 else ""
+        return (f"{self.done}/{self.total} chunks {100 * frac:5.1f}% elapsed {elapsed} "
+                f"ETA {eta}{note}")
+
     def render(self) -> str:
-        """The bar as one line of text (no newline)."""
+        """The bar as one line of plain text (no newline)."""
         frac = self.done / self.total if self.total else 1.0
         filled = int(round(frac * self.width))
         bar = "#" * filled + "-" * (self.width - filled)
-        elapsed = format_seconds(self._clock() - self._start)
-        eta = format_seconds(self.eta_seconds()) if self.done < self.total else "0:00"
         prefix = f"{self.label} " if self.label else ""
-        return (f"{prefix}[{bar}] {self.done}/{self.total} chunks {100 * frac:5.1f}% "
-                f"elapsed {elapsed} ETA {eta}")
+        return f"{prefix}[{bar}] {self.info()}"
+
+    def note(self, text: str) -> None:
+        """Say what the run waits for until its first chunk is done (shown once, as a line)."""
+        self._note = text
+        self._draw(force=True)
 
     def update(self, done: int, total: int | None = None) -> None:
         """Set the chunks done (and optionally the total) and redraw."""
         if total is not None:
             self.total = max(int(total), 0)
         self.done = min(max(int(done), 0), self.total) if self.total else int(done)
+        self._draw()
+
+    def _draw(self, force: bool = False) -> None:
+        if self._rich is not None:
+            self._rich.update(self._task, completed=self.done, total=self.total or None,
+                              info=self.info())
+            self._rich.refresh()
+            return
+        count = (self.done, self.total)
+        if count == self._last_count and not force:
+            return  # plain lines only when something happened: no repeats into a log
         line = self.render()
-        if line != self._last_line:
-            pad = " " * max(len(self._last_line) - len(line), 0)
-            self.stream.write("\r" + line + pad)
-            self.stream.flush()
-            self._last_line = line
+        self.stream.write(line + "\n")
+        self.stream.flush()
+        self._last_line, self._last_count = line, count
 
     def close(self) -> None:
-        """Finish the line."""
-        if self._last_line:
-            self.stream.write("\n")
-            self.stream.flush()
-            self._last_line = ""
+        """Finish the bar."""
+        if self._rich is not None:
+            self._rich.update(self._task, completed=self.done, info=self.info())
+            self._rich.stop()
+            self._rich = None
+        self._last_line = ""
 
     def __enter__(self) -> ProgressBar:
         return self
@@ -95,8 +137,10 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[object]], *, title: st
 
     out = stream if stream is not None else sys.stdout
     terminal = out.isatty()
-    grid = Table(*headers, title=title, box=box.SIMPLE_HEAVY if terminal else box.SIMPLE,
-                 title_justify="left", header_style="bold" if terminal else "")
+    if title:  # its own line: a table's title would wrap to the table's width
+        out.write(f"{title}\n")
+    grid = Table(*headers, box=box.SIMPLE_HEAVY if terminal else box.SIMPLE,
+                 header_style="bold" if terminal else "")
     for row in rows:
         grid.add_row(*("" if cell is None else str(cell) for cell in row))
     if terminal:
@@ -107,3 +151,11 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[object]], *, title: st
                 emoji=False).print(grid)
         out.write("".join(line.rstrip() + "\n" for line in buffer.getvalue().splitlines()))
     out.flush()
+
+
+def print_summary(results: Mapping[str, Any]) -> None:
+    """The end-of-study summary tables (services.results.summary) of a results document."""
+    from services.results.summary import summarise, summary_tables
+
+    for title, headers, rows in summary_tables(summarise(results)):
+        table(headers, rows, title=title)

@@ -140,6 +140,9 @@ def test_wait_downloads_results_and_archives(service: str, batch: list[Path],
             summary = make_reader(f).get_summary()
         assert summary is not None and summary.statistics.message_count >= 3
         assert f"results {out / f'{name}.json'}" in proc.stdout
+        assert (out / f"{name}-receptance.png").stat().st_size > 0  # plots named by the study
+    assert "summary (reductions against the bare track)" in proc.stdout
+    assert "peak decay rate, dB/m" in proc.stdout
 
 
 def test_submit_without_the_token_fails_with_401(service: str, batch: list[Path]) -> None:

@@ -1,0 +1,135 @@
+"""The summary of a results document that `railsweep run` and `submit --wait` print at the end.
+
+Per variant: the peak EN 15461 decay rate (reliable points only) and its frequency, how many
+one-third-octave bands meet the ISO 3095 reference-track minimum, the rail energy reduction
+and the rail-noise reduction estimates against the study's bare track. Per ISO 3095 band: the
+limit and each variant's band-mean decay rate. Pure data: the CLI draws the tables.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from services.results.analysis import band_means, bands_in, iso3095_curve, noise_reductions
+from services.results.series import QuantityUnavailable, VariantSeries, read_variants
+
+
+@dataclass(frozen=True)
+class VariantSummary:
+    """One row of the summary (nan where the study lacks the output)."""
+
+    label: str
+    peak_decay_db_per_m: float  # highest reliable EN 15461 decay rate
+    peak_frequency_hz: float
+    iso_bands_met: int  # bands whose band-mean decay rate reaches the ISO 3095 minimum
+    iso_bands: int  # ISO 3095 bands within the study's frequencies
+    iso_failed_hz: tuple[float, ...]
+    rail_energy_reduction_db: float  # vs the bare track, rail energy integrated over frequency
+    noise_reduction_db: float  # vs the bare track, bands weighted equally
+    noise_reduction_a_db: float  # vs the bare track, A-weighted bands
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Rows per variant and the band table (centre Hz, ISO 3095 limit dB/m, rate per variant)."""
+
+    variants: list[VariantSummary]
+    bands: list[tuple[float, float, list[float]]]
+
+
+def _rail_energy_reduction(bare: VariantSeries | None, v: VariantSeries) -> float:
+    """10 log10 of the rail energy integrated over frequency (trapezoid; a white force
+    spectrum), bare / this variant; nan for the bare track itself or without energies."""
+    if bare is None or v is bare or "rail" not in v.energy or "rail" not in bare.energy:
+        return math.nan
+    if v.frequency_hz.shape != bare.frequency_hz.shape or v.frequency_hz.size < 2:
+        return math.nan
+    ok = np.isfinite(v.energy["rail"]) & np.isfinite(bare.energy["rail"])
+    if ok.sum() < 2:
+        return math.nan
+    f = v.frequency_hz[ok]
+    e0 = float(np.trapezoid(bare.energy["rail"][ok], f))
+    e1 = float(np.trapezoid(v.energy["rail"][ok], f))
+    return 10 * math.log10(e0 / e1) if e0 > 0 and e1 > 0 else math.nan
+
+
+def summarise(results: Mapping[str, Any]) -> Summary:
+    """The summary of a (complete or partial) results document."""
+    variants = read_variants(results)
+    iso_f, iso_dr = iso3095_curve()
+    limits = dict(zip(iso_f.tolist(), iso_dr.tolist(), strict=True))
+    bare = next((v for v in variants if not v.has_absorber), None)
+    try:
+        reductions = {r.label: r for r in noise_reductions(variants)}
+    except QuantityUnavailable:
+        reductions = {}
+    rows: list[VariantSummary] = []
+    band_rates: dict[float, list[float]] = {}
+    for v in variants:
+        peak, peak_f = math.nan, math.nan
+        met, failed, in_range = 0, [], 0
+        dr = v.decay_rate_en15461
+        if dr is not None:
+            good = np.isfinite(dr)
+            if v.decay_rate_unreliable is not None:
+                good &= ~v.decay_rate_unreliable.astype(bool)
+            if good.any():
+                i = int(np.nanargmax(np.where(good, dr, -np.inf)))
+                peak, peak_f = float(dr[i]), float(v.frequency_hz[i])
+            centres = bands_in(v.frequency_hz)
+            means = band_means(v.frequency_hz, dr, centres)
+            for c, m in zip(centres.tolist(), means.tolist(), strict=True):
+                if c in limits:
+                    band_rates.setdefault(c, [math.nan] * len(variants))[len(rows)] = m
+                    if math.isfinite(m):
+                        in_range += 1
+                        if m >= limits[c]:
+                            met += 1
+                        else:
+                            failed.append(c)
+        r = reductions.get(v.label)
+        rows.append(VariantSummary(
+            v.label, peak, peak_f, met, in_range, tuple(failed),
+            _rail_energy_reduction(bare, v),
+            r.overall_db if r is not None else math.nan,
+            r.overall_a_db if r is not None else math.nan))
+    bands = [(c, limits[c], band_rates[c]) for c in sorted(band_rates)]
+    return Summary(rows, bands)
+
+
+def _num(value: float, fmt: str = ".1f") -> str:
+    return format(value, fmt) if math.isfinite(value) else "-"
+
+
+def summary_tables(summary: Summary) -> list[tuple[str, list[str], list[list[str]]]]:
+    """The summary as (title, headers, rows) tables of text, for a terminal or a log."""
+    per_variant = []
+    for s in summary.variants:
+        iso = (f"{s.iso_bands_met}/{s.iso_bands}" if s.iso_bands else "-")
+        if s.iso_failed_hz:
+            iso += " (below: " + ", ".join(f"{f:g}" for f in s.iso_failed_hz) + " Hz)"
+        peak = (f"{_num(s.peak_decay_db_per_m)} at {s.peak_frequency_hz:.0f} Hz"
+                if math.isfinite(s.peak_decay_db_per_m) else "-")
+        per_variant.append([s.label, peak, iso, _num(s.rail_energy_reduction_db),
+                            _num(s.noise_reduction_a_db), _num(s.noise_reduction_db)])
+    tables = [("summary (reductions against the bare track)",
+               ["variant", "peak decay rate, dB/m", "ISO 3095 bands met",
+                "rail energy reduction, dB", "noise reduction, dB(A)",
+                "noise reduction, dB (bands equal)"], per_variant)]
+    if summary.bands:
+        labels = [s.label for s in summary.variants]
+        rows = []
+        for centre, limit, rates in summary.bands:
+            cells = [f"{_num(r)}{'' if not math.isfinite(r) or r >= limit else ' <'}"
+                     for r in rates]
+            rows.append([f"{centre:g}", f"{limit:g}", *cells])
+        tables.append(("EN 15461 decay rate per one-third-octave band, dB/m "
+                       "(< : below the ISO 3095 minimum)",
+                       ["band, Hz", "ISO 3095 min", *labels], rows))
+    return tables
+
