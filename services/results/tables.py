@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from core.metrics import ENERGY_REFERENCE
+
 # Keys whose lists are not per-frequency outputs (inputs, index ranges, mode tables), even when
 # their length happens to equal the number of frequencies.
 _SKIP = frozenset({"parameters", "params", "resolved", "request", "outputs", "transfer_z",
@@ -36,12 +38,68 @@ def _per_frequency(obj: Any, prefix: str, nf: int) -> Iterator[tuple[str, list[A
                 yield from _per_frequency(item, name, nf)
 
 
+RECEPTANCE_UNIT = "m/N"
+ENERGY_UNIT = "m^3 s^-2 N^-2"
+
+
+def _unit(name: str) -> str | None:
+    """The unit of a per-frequency column (None for flags and unknown series)."""
+    if name.startswith(("point_receptance", "transfer_receptance")):
+        return RECEPTANCE_UNIT
+    if name.startswith(("energy", "rigid_bending")):
+        return ENERGY_UNIT
+    if name.startswith("decay_rate") and not name.startswith("decay_rate_unreliable"):
+        return "dB/m"
+    return None
+
+
+def _level(values: Sequence[Any], reference: float, power: bool) -> list[float | None]:
+    """dB of each value (10 log10 of energies, 20 log10 of magnitudes) re `reference`."""
+    out: list[float | None] = []
+    for v in values:
+        ok = isinstance(v, int | float) and math.isfinite(v) and v > 0
+        out.append((10.0 if power else 20.0) * math.log10(v / reference) if ok else None)
+    return out
+
+
+def _with_derived(columns: list[tuple[str, list[Any]]]) -> list[tuple[str, list[Any]]]:
+    """Magnitude and level beside each complex series' re/im, a level beside each energy."""
+    out: list[tuple[str, list[Any]]] = []
+    names = [n for n, _ in columns]
+    for k, (name, values) in enumerate(columns):
+        out.append((name, values))
+        base = name[:-3]
+        if name.endswith(".im") and k > 0 and names[k - 1] == f"{base}.re":
+            re = columns[k - 1][1]
+            mag = [math.hypot(a, b) if isinstance(a, int | float) and isinstance(b, int | float)
+                   else None for a, b in zip(re, values, strict=True)]
+            out.append((f"{base}.abs", mag))
+            out.append((f"{base}.level", _level(mag, 1.0, power=False)))
+        elif _unit(name) == ENERGY_UNIT:
+            out.append((f"{name}.level", _level(values, ENERGY_REFERENCE, power=True)))
+    return out
+
+
+def column_header(name: str) -> str:
+    """A column's name with its unit: ``point_receptance.re [m/N]``,
+    ``point_receptance.level [dB re 1 m/N]``, ``energy.rail.level [dB re 1e-18 ...]``."""
+    unit = _unit(name)
+    if unit is None:
+        return name
+    if name.endswith(".level"):
+        ref = "1" if unit == RECEPTANCE_UNIT else f"{ENERGY_REFERENCE:g}"
+        return f"{name} [dB re {ref} {unit}]"
+    return f"{name} [{unit}]"
+
+
 def results_csv(document: Mapping[str, Any]) -> str:
     """CSV text: ``variant`` (index), ``label``, ``content_hash``, ``frequency_hz`` (Hz), then
-    every per-frequency array of the document (SI units as in the JSON).
+    every per-frequency array of the document, its unit in the header (``name [unit]``).
 
-    Complex arrays stored as ``{"re": [...], "im": [...]}`` become ``<name>.re`` and
-    ``<name>.im``; lists of per-point objects are indexed by their ``z`` (m) when they have one.
+    Complex arrays stored as ``{"re": [...], "im": [...]}`` become ``<name>.re``, ``<name>.im``,
+    ``<name>.abs`` (magnitude) and ``<name>.level`` (dB re 1 m/N); each energy gets a
+    ``<name>.level`` (dB re core.metrics.ENERGY_REFERENCE); lists of per-point objects are
+    indexed by their ``z`` (m) when they have one. Unknown values are empty cells.
     """
     header: dict[str, None] = dict.fromkeys(_IDENTITY + ("frequency_hz",))
     rows: list[dict[str, Any]] = []
@@ -49,8 +107,9 @@ def results_csv(document: Mapping[str, Any]) -> str:
         freqs = variant.get("frequency_hz") or []
         identity = {"variant": variant.get("index", position), "label": variant.get("label"),
                     "content_hash": variant.get("content_hash")}
-        columns = [(name, values) for name, values in _per_frequency(variant, "", len(freqs))
-                   if name != "frequency_hz"]
+        columns = _with_derived([(name, values) for name, values
+                                 in _per_frequency(variant, "", len(freqs))
+                                 if name != "frequency_hz"])
         for name, _ in columns:
             header.setdefault(name, None)
         for i, f in enumerate(freqs):
@@ -58,9 +117,9 @@ def results_csv(document: Mapping[str, Any]) -> str:
             row.update({name: values[i] for name, values in columns})
             rows.append(row)
     out = io.StringIO()
-    writer = csv.DictWriter(out, fieldnames=list(header), lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow([column_header(name) for name in header])
+    writer.writerows([[row.get(name) for name in header] for row in rows])
     return out.getvalue()
 
 

@@ -122,9 +122,9 @@ def test_results_csv_holds_the_same_numbers(client: Client, finished: dict[str, 
     assert rows[0]["label"] == first["label"]
     for i in (0, 70, COUNT - 1):
         assert float(rows[i]["frequency_hz"]) == first["frequency_hz"][i]
-        assert float(rows[i]["point_receptance.re"]) == first["point_receptance"]["re"][i]
-        assert float(rows[i]["point_receptance.im"]) == first["point_receptance"]["im"][i]
-        assert float(rows[i]["transfer_receptance[0.6].re"]) == \
+        assert float(rows[i]["point_receptance.re [m/N]"]) == first["point_receptance"]["re"][i]
+        assert float(rows[i]["point_receptance.im [m/N]"]) == first["point_receptance"]["im"][i]
+        assert float(rows[i]["transfer_receptance[0.6].re [m/N]"]) == \
             first["transfer_receptance"][0]["re"][i]
 
 
