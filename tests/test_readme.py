@@ -55,8 +55,34 @@ def test_readme_first_command_runs_the_main_job(tmp_path):
     assert f"archive: {out / 'fig3-with-without.mcap'}" in done.stdout
     doc = json.loads((out / "fig3-with-without.json").read_text())
     assert [v["parameters"]["absorber"] is None for v in doc["variants"]] == [True, False]
-    assert all(len(v["frequency_hz"]) == 300 for v in doc["variants"])
+    study = json.loads((ROOT / readme_commands()[0].split()[-3]).read_text())
+    assert all(len(v["frequency_hz"]) == study["frequencies"]["count"] for v in doc["variants"])
     assert (out / "fig3-with-without.mcap").stat().st_size > 0
     assert len(list(out.glob("*.png"))) >= 5
     # one archive per run, where it printed it: no ./archive/<id>.mcap left in the working dir
     assert sorted(p.name for p in tmp_path.rglob("*.mcap")) == ["fig3-with-without.mcap"]
+
+
+def test_the_readme_example_grid_resolves_the_bars_bending_peaks():
+    """Plots of the first command must not be jagged: above 1.2 kHz, where the bars' bending
+    resonances are, the highest bending-energy peak on the example's grid is within 0.5 dB of
+    the peak on a grid five times denser (300 points, the old default, missed it by 2 dB)."""
+    import json
+
+    import numpy as np
+
+    from core.solver import solve
+    from schemas.study import StudyRequest
+
+    path = re.search(r"railsweep run (\S+)", readme_commands()[0]).group(1)
+    variants = StudyRequest.model_validate(json.loads((ROOT / path).read_text())).resolve()
+    treated = next(v for v in variants if v.parameters.absorber is not None)
+    track, z_force, transfer_z = treated.to_core()
+    grid = np.asarray(treated.frequency_hz)
+    grid = grid[grid > 1200.0]
+    fine = np.geomspace(grid[0], grid[-1], 5 * grid.size)
+    coarse = solve(track, grid, z_force=z_force, transfer_z=transfer_z).arrays()
+    dense = solve(track, fine, z_force=z_force, transfer_z=transfer_z).arrays()
+    for key in ("energy_upper_bending", "energy_bottom_bending"):
+        missed_db = 10 * np.log10(dense[key].max() / coarse[key].max())
+        assert missed_db < 0.5, (key, missed_db)

@@ -13,6 +13,7 @@ from matplotlib.figure import Figure
 from core.metrics import ENERGY_REFERENCE
 from services.paper.studies import PaperStudy
 from services.results.analysis import energy_level_db
+from services.results.plots import frequency_axis
 from services.results.series import VariantSeries
 from services.results.tables import write_csv
 
@@ -41,7 +42,7 @@ _STYLES = [{"color": "k", "linestyle": ":"}, {"color": "C1", "linestyle": "-."},
 
 
 def _axis(ax: Axes, ylabel: str, log_y: bool = False) -> None:
-    ax.set_xscale("log")
+    frequency_axis(ax)  # labelled 63, 125, ..., 1k, 2k
     if log_y:
         ax.set_yscale("log")
     ax.set_xlim(50, 3000)

@@ -59,8 +59,10 @@ def paper_studies(count: int = 800) -> list[PaperStudy]:
                 for case, b, _, u, _ in TABLE2 if case in cases]
 
     return [
-        study("fig3", "unit force at mid-span (quarter of absorber)", "midspan", with_without),
-        study("fig4", "unit force above a sleeper (middle of absorber)", "sleeper", with_without),
+        study("fig3", "unit force at mid-span, 0.3 m from the absorber's centre", "midspan",
+              with_without),
+        study("fig4", "unit force above a sleeper, at the absorber's centre", "sleeper",
+              with_without),
         study("fig7", "absorber length, force at mid-span", "midspan", lengths),
         study("fig8", "absorber length, force above a sleeper", "sleeper", lengths),
         study("fig9", "bottom-bar cross-section (Table 2 cases 1-3), force at mid-span",

@@ -15,10 +15,9 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import FixedLocator, FuncFormatter, LogLocator, NullFormatter
 
-from core.metrics import (
-    ENERGY_REFERENCE,
-)
+from core.metrics import ENERGY_REFERENCE, NOMINAL_THIRD_OCTAVES
 from services.results.analysis import (
     band_means,
     bands_in,
@@ -37,8 +36,41 @@ PNG_SIZE = (int(FIGSIZE_IN[0] * DPI), int(FIGSIZE_IN[1] * DPI))
 _ENERGY_UNIT = "m\u00b3 s\u207b\u00b2 N\u207b\u00b2"
 
 
+#: What each standard plot shows, in its title after the study's name.
+TITLES = {
+    "receptance": "point receptance at the force, magnitude and phase",
+    "transfer_receptance": "transfer receptance from the force to points along the rail",
+    "decay_rate": "track decay rate: DR\u2085 (5 spans, the paper's) and EN 15461",
+    "decay_rate_bands": "track decay rate per one-third-octave band against ISO 3095",
+    "energy": "vibration energy of the rail and of the absorber's bars",
+    "energy_bands": "vibration energy per one-third-octave band",
+    "rigid_bending": "absorber bar energy: rigid-body motion (modes 1-2) and bending",
+    "noise_reduction": "estimated rail-noise reduction by the absorber",
+}
+#: Labelled frequency ticks: octave-band centres (IEC 61260), the third octaves between as
+#: unlabelled minor ticks.
+OCTAVE_CENTRES_HZ = (16, 31.5, 63, 125, 250, 500, 1000, 2000, 4000, 8000, 16000)
+
+
 class UnknownQuantity(KeyError):
     """The plot name is not one of QUANTITIES."""
+
+
+def hz_label(f: float) -> str:
+    """A frequency tick label: 63, 125, 500, 1k, 2k, 31.5, 1.25k."""
+    if f >= 1000:
+        return f"{f / 1000:g}k"
+    return f"{f:g}"
+
+
+def frequency_axis(ax: Axes) -> None:
+    """Log frequency axis labelled at the octave-band centres (63, 125, ..., 1k, 2k, 4k), with
+    the one-third-octave centres as minor ticks; limited to the data drawn."""
+    ax.set_xscale("log")
+    ax.xaxis.set_major_locator(FixedLocator(OCTAVE_CENTRES_HZ))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda f, _pos: hz_label(f)))
+    ax.xaxis.set_minor_locator(FixedLocator(NOMINAL_THIRD_OCTAVES))
+    ax.xaxis.set_minor_formatter(NullFormatter())
 
 
 # --------------------------------------------------------------------------- drawing
@@ -58,11 +90,13 @@ def _style(i: int, v: VariantSeries) -> dict[str, Any]:
     return {"color": colours[i % len(colours)], "linestyle": "-", "linewidth": 1.2}
 
 
-def _finish(ax: Axes, ylabel: str, log_x: bool = True) -> None:
+def _finish(ax: Axes, ylabel: str | None, log_x: bool = True) -> None:
     if log_x:
-        ax.set_xscale("log")
-    ax.set_ylabel(ylabel)
-    ax.grid(True, which="both", alpha=0.3)
+        frequency_axis(ax)
+    if ylabel:
+        ax.set_ylabel(ylabel)
+    ax.grid(True, which="major", alpha=0.35)
+    ax.grid(True, which="minor", alpha=0.12)
 
 
 def _log_y(ax: Axes) -> None:
@@ -70,11 +104,23 @@ def _log_y(ax: Axes) -> None:
     values = [np.asarray(line.get_ydata(), dtype=float) for line in ax.get_lines()]
     if any(np.any(np.isfinite(v) & (v > 0)) for v in values):
         ax.set_yscale("log")
+        ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))  # 1-2-5 labels
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
 
 
-def _legend(ax: Axes) -> None:
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize="small")
+def _legend(fig: Figure, axes: Sequence[Axes] | None = None) -> None:
+    """One legend for the whole figure, below the axes (never over the data); each label once."""
+    seen: dict[str, Any] = {}
+    for ax in axes if axes is not None else fig.axes:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            if label and not label.startswith("_"):
+                seen.setdefault(label, handle)
+    if seen:
+        longest = max(len(label) for label in seen)
+        ncols = max(1, min(len(seen), 3 if longest < 30 else 2 if longest < 48 else 1))
+        fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncols=ncols,
+                   fontsize="small", frameon=False)
 
 
 def draw_receptance(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries],
@@ -90,8 +136,8 @@ def draw_receptance(fig: Figure, axes: list[Axes], variants: Sequence[VariantSer
     _finish(phase, "phase, degrees")
     phase.set_ylim(-185, 5)
     phase.set_xlabel("frequency, Hz")
-    mag.set_title(title)
-    _legend(mag)
+    fig.suptitle(title)
+    _legend(fig)
 
 
 def draw_transfer(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries],
@@ -111,8 +157,8 @@ def draw_transfer(fig: Figure, axes: list[Axes], variants: Sequence[VariantSerie
     _log_y(ax)
     _finish(ax, "|transfer receptance|, m/N")
     ax.set_xlabel("frequency, Hz")
-    ax.set_title(title)
-    _legend(ax)
+    fig.suptitle(title)
+    _legend(fig)
 
 
 def draw_decay_rate(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries],
@@ -138,8 +184,8 @@ def draw_decay_rate(fig: Figure, axes: list[Axes], variants: Sequence[VariantSer
     if len(top.lines) + len(bottom.lines) <= 2:  # only the two zero lines
         raise QuantityUnavailable("the study has no decay-rate output")
     bottom.set_xlabel("frequency, Hz")
-    top.set_title(title)
-    _legend(top)
+    fig.suptitle(title)
+    _legend(fig)
 
 
 def draw_decay_rate_bands(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries],
@@ -161,8 +207,8 @@ def draw_decay_rate_bands(fig: Figure, axes: list[Axes], variants: Sequence[Vari
     _log_y(ax)
     _finish(ax, "decay rate, dB/m")
     ax.set_xlabel("one-third-octave band centre frequency, Hz")
-    ax.set_title(title)
-    _legend(ax)
+    fig.suptitle(title)
+    _legend(fig)
 
 
 def _energy_label() -> str:
@@ -178,9 +224,8 @@ def draw_energy(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries]
             if key in v.energy and (key == "rail" or v.has_absorber):
                 ax.plot(v.frequency_hz, energy_level_db(v.energy[key]), label=v.label,
                         **_style(i, v))
-        _finish(ax, "dB")
+        _finish(ax, None)
         ax.set_title(f"{name}", fontsize="medium", loc="left")
-        _legend(ax)
     _finish_energy_figure(fig, axes, title, "the study has no energy output")
 
 
@@ -191,6 +236,7 @@ def _finish_energy_figure(fig: Figure, axes: list[Axes], title: str, missing: st
     fig.suptitle(title)
     axes[-1].set_xlabel("frequency, Hz")
     fig.supylabel(_energy_label(), fontsize="medium")
+    _legend(fig, axes)
 
 
 def draw_energy_bands(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries],
@@ -215,12 +261,12 @@ def draw_energy_bands(fig: Figure, axes: list[Axes], variants: Sequence[VariantS
     if not rail_ax.lines:
         raise QuantityUnavailable("the study has no energy output")
     for ax, name in ((rail_ax, "rail"), (bars_ax, "mass-bars")):
-        _finish(ax, "dB")
+        _finish(ax, None)
         ax.set_title(f"{name}, one-third-octave band means", fontsize="medium", loc="left")
-        _legend(ax)
     fig.suptitle(title)
     bars_ax.set_xlabel("one-third-octave band centre frequency, Hz")
     fig.supylabel(_energy_label(), fontsize="medium")
+    _legend(fig)
 
 
 def draw_rigid_bending(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries],
@@ -236,10 +282,9 @@ def draw_rigid_bending(fig: Figure, axes: list[Axes], variants: Sequence[Variant
                 if key in v.split:
                     ax.plot(v.frequency_hz, energy_level_db(v.split[key]), color=colour,
                             linestyle=ls, linewidth=1.2, label=f"{v.label}: {part}")
-        _finish(ax, "dB")
+        _finish(ax, None)
         ax.set_title(f"{bar} mass-bar: rigid body (solid) and bending (dotted)",
                      fontsize="medium", loc="left")
-        _legend(ax)
     _finish_energy_figure(fig, axes, title, "the study has no rigid/bending split (no absorber?)")
 
 
@@ -254,15 +299,15 @@ def draw_noise_reduction(fig: Figure, axes: list[Axes], variants: Sequence[Varia
     width = 0.8 / n
     for i, r in enumerate(reductions):
         ax.bar(x - 0.4 + (i + 0.5) * width, np.nan_to_num(r.per_band_db), width=width,
-               color=f"C{i}", label=f"{r.label}: overall {r.overall_db:.1f} dB "
-                                   "(bands weighted equally)")
+               color=f"C{i}", label=f"{r.label}: overall {r.overall_a_db:.1f} dB(A), "
+                                   f"{r.overall_db:.1f} dB with bands weighted equally")
     ax.axhline(0.0, color="k", linewidth=0.8)
-    ax.set_xticks(x, [f"{c:g}" for c in centres], rotation=60, fontsize="small")
+    ax.set_xticks(x, [hz_label(c) for c in centres], rotation=60, fontsize="small")
     ax.set_xlabel("one-third-octave band centre frequency, Hz")
-    ax.set_ylabel("rail-noise reduction, dB (rail energy without / with absorber)")
+    ax.set_ylabel("reduction, dB (10 log\u2081\u2080 rail energy without / with)")
     ax.grid(True, axis="y", alpha=0.3)
-    ax.set_title(title)
-    _legend(ax)
+    fig.suptitle(title)
+    _legend(fig)
 
 
 _Drawer = Callable[[Figure, list[Axes], Sequence[VariantSeries], str], None]
@@ -307,7 +352,7 @@ def plot_quantity(results: Mapping[str, Any], quantity: str) -> bytes:
         raise QuantityUnavailable("no frequency of the study has been computed yet")
     nrows, draw = QUANTITIES[quantity]
     fig, axes = _new_figure(nrows)
-    draw(fig, axes, variants, f"{_study_name(results)}: {quantity.replace('_', ' ')}")
+    draw(fig, axes, variants, f"{_study_name(results)}: {TITLES[quantity]}")
     return figure_png(fig)
 
 

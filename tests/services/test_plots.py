@@ -175,3 +175,57 @@ def test_a_partial_study_plots_what_it_has(small_results: dict[str, Any]) -> Non
         t["re"] = t["im"] = [None] * len(bare["frequency_hz"])
     for quantity in ("receptance", "transfer_receptance"):
         assert png_shape(plot_quantity(partial, quantity)) == PNG_SIZE
+
+
+def _drawn(results: dict[str, Any], quantity: str) -> Any:
+    from services.results.plots import _new_figure
+
+    nrows, draw = QUANTITIES[quantity]
+    fig, axes = _new_figure(nrows)
+    draw(fig, axes, read_variants(results), f"small: {quantity}")
+    fig.canvas.draw()
+    return fig, axes
+
+
+@pytest.mark.parametrize("quantity", [q for q in QUANTITIES if q != "noise_reduction"])
+def test_frequency_axes_are_labelled_at_octave_centres_in_hz(small_results: dict[str, Any],
+                                                            quantity: str) -> None:
+    fig, axes = _drawn(small_results, quantity)
+    ax = axes[-1]
+    lo, hi = ax.get_xlim()
+    labels = [t.get_text() for t, x in zip(ax.get_xticklabels(), ax.get_xticks(), strict=True)
+              if lo <= x <= hi]
+    octaves = ["63", "125", "250", "500", "1k", "2k", "4k"]
+    assert len(labels) >= 4 and labels == octaves[octaves.index(labels[0]):][:len(labels)], labels
+    assert not any("10^" in s or "$" in s for s in labels)
+
+
+@pytest.mark.parametrize("quantity", list(QUANTITIES))
+def test_one_legend_per_figure_outside_the_axes(small_results: dict[str, Any],
+                                               quantity: str) -> None:
+    fig, axes = _drawn(small_results, quantity)
+    assert all(ax.get_legend() is None for ax in axes)
+    (legend,) = fig.legends
+    box = legend.get_window_extent()
+    for ax in axes:
+        assert not box.overlaps(ax.get_window_extent()), quantity  # never over the data
+
+
+@pytest.mark.parametrize("quantity", ["energy", "energy_bands", "rigid_bending"])
+def test_stacked_energy_panels_share_one_db_label(small_results: dict[str, Any],
+                                                 quantity: str) -> None:
+    fig, axes = _drawn(small_results, quantity)
+    assert all(ax.get_ylabel() == "" for ax in axes)
+    assert fig.get_supylabel().startswith("energy level, dB re 1e-18")
+
+
+def test_titles_say_what_the_plot_is(small_results: dict[str, Any]) -> None:
+    from services.results.plots import TITLES
+
+    assert set(TITLES) == set(QUANTITIES)
+    assert "rigid-body motion" in TITLES["rigid_bending"] and "ISO 3095" in TITLES[
+        "decay_rate_bands"]
+    fig, _ = _drawn(small_results, "noise_reduction")
+    (legend,) = fig.legends
+    assert all("dB(A)" in t.get_text() and "weighted equally" in t.get_text()
+               for t in legend.get_texts())
