@@ -69,7 +69,7 @@ def frequency_axis(ax: Axes) -> None:
     ax.set_xscale("log")
     ax.xaxis.set_major_locator(FixedLocator(OCTAVE_CENTRES_HZ))
     ax.xaxis.set_major_formatter(FuncFormatter(lambda f, _pos: hz_label(f)))
-    ax.xaxis.set_minor_locator(FixedLocator(NOMINAL_THIRD_OCTAVES))
+    ax.xaxis.set_minor_locator(FixedLocator(NOMINAL_THIRD_OCTAVES.tolist()))
     ax.xaxis.set_minor_formatter(NullFormatter())
 
 
