@@ -19,15 +19,10 @@ import numpy as np
 
 from core import absorber as absorber_mod
 from core import geometry, kernels, metrics, timoshenko
+from core.blocking import BLOCK, BLOCK_NODE_FREQUENCIES
 from core.params import Support, Track
 
 _KEY = 1e9  # positions are merged on a 1 nm grid
-# Frequencies solved together. Results are grouping-dependent in the last bits (batched kernels), so
-# callers that split a sweep (the coordinator's chunks) use multiples of BLOCK to stay bitwise
-# equal. Long tracks use a smaller power-of-two block (it divides BLOCK, so the same alignment
-# holds) to keep the working set near BLOCK_NODE_FREQUENCIES node-frequencies.
-BLOCK = 256
-BLOCK_NODE_FREQUENCIES = 1 << 19
 
 
 def pad_stiffness(support: Support, omega: np.ndarray) -> np.ndarray:

@@ -101,11 +101,13 @@ class EmbeddedService(Coordinator):
         self.local = LocalWorkers(settings)
 
     def start(self) -> None:
-        super().start()
+        # Workers first: their interpreter start, imports and solver warm-up (seconds) overlap
+        # the router's and coordinator's start; they connect once warm, and retry until then.
+        self.local.start()
         try:
-            self.local.start()
-        except (OSError, ValueError):
-            super().stop()
+            super().start()
+        except BaseException:
+            self.local.stop()
             raise
 
     def stop(self) -> None:

@@ -69,15 +69,15 @@ def wait_for_study(coord: Any, study_id: str, bar: ProgressSink | None = None,
 
 def run_on(coord: Any, request: Any, out_dir: Path, *, plots: bool = True,
            progress: ProgressFactory | None = None, fallback_name: str = "study",
-           copy_archive: bool = True) -> RunOutputs:
+           copy_archive: bool = True, when_final: Callable[[], None] | None = None
+           ) -> RunOutputs:
     """Submit `request` to a started coordinator, wait, and write results, archive and plots.
 
     With `copy_archive` the archive is copied to ``out_dir/<name>.mcap`` (and that path is
-    returned); without, the returned path is the coordinator's own file.
+    returned); without, the returned path is the coordinator's own file. `when_final` is called
+    as soon as the study is final, before its outputs are written (e.g. to let workers go).
     StudyRejected if the coordinator refuses it, StudyFailed unless it ends done.
     """
-    from services.results.plots import write_standard_plots
-
     name = safe_name(getattr(request, "name", None), fallback_name)
     out_dir.mkdir(parents=True, exist_ok=True)
     from services.coordinator.registry import StudyLimitExceeded
@@ -88,11 +88,16 @@ def run_on(coord: Any, request: Any, out_dir: Path, *, plots: bool = True,
         raise StudyRejected(f"study {name}: {exc}") from exc
     log.info("study %s (%s) submitted: %d chunks", status.id, name, status.chunks_total)
     bar = progress(status.chunks_total, label=name) if progress is not None else None
+    starting = getattr(getattr(coord, "local", None), "count", 0)
+    if bar is not None and starting and hasattr(bar, "note"):
+        bar.note(f"starting {starting} worker{'s' if starting != 1 else ''}")
     try:
         status = wait_for_study(coord, status.id, bar)
     finally:
         if bar is not None:
             bar.close()
+    if when_final is not None:
+        when_final()
     if status.status != "done":
         raise StudyFailed(f"study {name} ({status.id}) {status.status}"
                             + (f": {status.error}" if status.error else ""))
@@ -103,8 +108,20 @@ def run_on(coord: Any, request: Any, out_dir: Path, *, plots: bool = True,
     if copy_archive:
         archive_path = out_dir / f"{name}.mcap"
         shutil.copyfile(coord.archive_path(status.id), archive_path)
-    plot_paths = write_standard_plots(doc, out_dir, prefix=f"{name}-") if plots else []
+    plot_paths: list[Path] = []
+    if plots:
+        from services.results.plots import write_standard_plots  # matplotlib only when plotting
+
+        plot_paths = write_standard_plots(doc, out_dir, prefix=f"{name}-")
     return RunOutputs(status.id, name, results_path, archive_path, plot_paths)
+
+
+def max_chunks(request: Any, chunk_size: int) -> int:
+    """An upper bound of the chunks the coordinator plans for `request` (at least 1)."""
+    from services.coordinator.planning import aligned_chunk_size
+
+    size = aligned_chunk_size(chunk_size)
+    return max(1, sum(-(-v.frequency_count // size) for v in request.resolve()))
 
 
 def run_study(request: Any, settings: Any, out_dir: Path, *, archive_in_out: bool = False,
@@ -122,8 +139,14 @@ def run_study(request: Any, settings: Any, out_dir: Path, *, archive_in_out: boo
     if archive_in_out:
         out_dir.mkdir(parents=True, exist_ok=True)
         settings = settings.model_copy(update={"archive": out_dir})
-    with EmbeddedService(settings) as coord:
-        outputs = run_on(coord, request, out_dir, copy_archive=False, **kwargs)
+    if settings.workers > 1 and settings.embedded:  # no more local workers than chunks
+        chunks = max_chunks(request, settings.chunk_size)
+        settings = settings.model_copy(update={"workers": min(settings.workers, chunks)})
+    service = EmbeddedService(settings)
+    with service as coord:
+        # workers go as soon as the study is final: their exit overlaps writing the outputs
+        outputs = run_on(coord, request, out_dir, copy_archive=False,
+                         when_final=service.local.signal_stop, **kwargs)
     if archive_in_out:
         named = out_dir / f"{outputs.name}.mcap"
         os.replace(outputs.archive, named)

@@ -49,6 +49,7 @@ QUERY_TIMEOUT_S = 15.0  # longer than the coordinator's long-poll hold (coordina
 DEFAULT_CAPACITY = 2  # chunks held at once: one computing, one fetched ahead (hides the round trip)
 BACKOFF_S = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)  # waits between attempts to reach the coordinator
 WAIT_NOTICE_S = 5.0  # how often a waiting worker says whom it is waiting for
+WAIT_GRACE_S = 2.0  # waiting shorter than this is not reported (a router starting alongside)
 
 
 class InjectedFault(RuntimeError):
@@ -93,11 +94,13 @@ def warm_up() -> float:
 
 
 class _WaitNotice:
-    """Says what a worker waits for: at the first miss, then every `every` s while it lasts."""
+    """Says what a worker waits for: after `grace` s of waiting, then every `every` s."""
 
-    def __init__(self, message: str, every: float = WAIT_NOTICE_S) -> None:
+    def __init__(self, message: str, every: float = WAIT_NOTICE_S,
+                 grace: float = WAIT_GRACE_S) -> None:
         self.message = message
         self.every = every
+        self.grace = grace
         self._since: float | None = None
         self._next = 0.0
 
@@ -105,6 +108,7 @@ class _WaitNotice:
         now = time.monotonic()
         if self._since is None:
             self._since = now
+            self._next = now + self.grace  # a router starting alongside is not news
         if now >= self._next:
             waited = now - self._since
             log.warning("%s%s", self.message, f" ({waited:.0f} s so far)" if waited >= 1 else "")

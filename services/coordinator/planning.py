@@ -23,8 +23,9 @@ class ChunkPlan:
 
 
 def solver_block() -> int:
-    """Frequencies `core.solver.solve` solves together by default (core.solver.BLOCK)."""
-    from core.solver import BLOCK
+    """Frequencies `core.solver.solve` solves together by default (core.blocking.BLOCK, which
+    does not import the solver's numba kernels: the coordinator never solves)."""
+    from core.blocking import BLOCK
 
     return BLOCK
 

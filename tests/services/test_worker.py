@@ -177,7 +177,7 @@ def test_worker_waits_for_a_router_that_starts_later_and_says_whom_it_waits_for(
 
 
 def test_a_wait_notice_repeats_every_few_seconds_while_the_wait_lasts(caplog) -> None:
-    notice = _WaitNotice("waiting for X", every=0.2)
+    notice = _WaitNotice("waiting for X", every=0.2, grace=0.0)
     with caplog.at_level(logging.WARNING, logger="services.worker"):
         t_end = time.monotonic() + 0.5
         while time.monotonic() < t_end:
