@@ -1,0 +1,162 @@
+"""How fast `railsweep run` starts and finishes, against what it cannot avoid (run by hand).
+
+    python benchmarks/startup.py [--repeat 3]
+
+Measured side by side in one run, medians of `--repeat` (wall clock, this machine as it is):
+
+- a one-frequency `railsweep run --no-plots` against importing the project's dependencies in a
+  fresh Python (target: at most 2x);
+- a 5,000-frequency `railsweep run --no-plots` against the same solve in-process, solver warm
+  (target: at most 1.3x);
+- the six standard plots of a two-variant study (receptance, decay rate, decay-rate bands, energy,
+  rigid/bending, noise reduction) in a fresh Python, matplotlib's import apart (target: 0.5 s);
+- whether the progress output says "starting N workers" before the first chunk.
+
+The machine's load shows in every number; the ratios compare runs made under the same load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DEPENDENCIES = "numpy, scipy, numba, pydantic, pydantic_settings, zenoh, mcap, zstandard"
+ONE = {"name": "one", "absorber": {"model": "beam", "length": 1.2},
+       "frequencies": {"values": [500.0]}}
+MANY = {"name": "many", "absorber": {"model": "beam", "length": 1.2},
+        "frequencies": {"start": 50, "stop": 3000, "count": 5000, "spacing": "log"}}
+PLOTTED = {"name": "plotted", "absorber": {"model": "beam", "length": 1.2},
+           "excitation": {"position": "midspan"},
+           "frequencies": {"start": 50, "stop": 3000, "count": 1000, "spacing": "log"},
+           "variants": [{"name": "without absorber", "absorber": None},
+                        {"name": "with 1.2 m absorber"}]}
+SIX = ["receptance", "decay_rate", "decay_rate_bands", "energy", "rigid_bending",
+       "noise_reduction"]
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _railsweep() -> list[str]:
+    exe = Path(sys.executable).with_name("railsweep")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "services.cli"]
+
+
+def timed_run(study: dict, work: Path) -> tuple[float, str]:
+    """Wall seconds of `railsweep run STUDY --no-plots` in a fresh process, and its stderr."""
+    path = work / f"{study['name']}.json"
+    path.write_text(json.dumps(study))
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("RAILSWEEP_ARCHIVE", None)
+    t0 = time.perf_counter()
+    done = subprocess.run([*_railsweep(), "run", str(path), "--out", str(work / "out"),
+                           "--no-plots", "--listen", f"tcp/127.0.0.1:{_port()}"],
+                          capture_output=True, text=True, env=env, cwd=work, check=False)
+    elapsed = time.perf_counter() - t0
+    if done.returncode != 0:
+        raise RuntimeError(f"railsweep run failed: {done.stderr[-2000:]}")
+    return elapsed, done.stderr
+
+
+def python_seconds(code: str) -> float:
+    """Wall seconds of `python -c code` in a fresh interpreter."""
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT,
+                   env={**os.environ, "PYTHONPATH": str(ROOT)})
+    return time.perf_counter() - t0
+
+
+def in_process_solve_seconds(study: dict, repeat: int) -> float:
+    """Median seconds of core.solver.solve over the study's variants, solver already warm."""
+    import numpy as np
+
+    from core.solver import solve
+    from schemas.study import StudyRequest
+
+    variants = StudyRequest.model_validate(study).resolve()
+    times = []
+    for i in range(repeat + 1):
+        t0 = time.perf_counter()
+        for v in variants:
+            track, z_force, transfer_z = v.to_core()
+            solve(track, np.asarray(v.frequency_hz), z_force=z_force, transfer_z=transfer_z)
+        if i:  # the first pass loads the compiled kernels
+            times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+PLOT_CODE = """
+import json, sys, time
+t0 = time.perf_counter()
+from services.results.plots import write_standard_plots
+t1 = time.perf_counter()
+doc = json.load(open(sys.argv[1]))
+t2 = time.perf_counter()
+write_standard_plots(doc, sys.argv[2], prefix="b-", quantities=%r)
+t3 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "plots_s": t3 - t2}))
+"""
+
+
+def plot_seconds(results: Path, out: Path) -> dict[str, float]:
+    """Import and drawing seconds of the six standard plots in a fresh interpreter."""
+    done = subprocess.run([sys.executable, "-c", PLOT_CODE % SIX, str(results), str(out)],
+                          capture_output=True, text=True, check=True, cwd=ROOT,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+    n = max(1, args.repeat)
+    with tempfile.TemporaryDirectory(prefix="railsweep-startup-") as tmp:
+        work = Path(tmp)
+        imports, one, many, plots, plot_imports = [], [], [], [], []
+        stderr_one = ""
+        timed_run(PLOTTED, work)  # results for the plots; also warms the OS file cache
+        plotted = work / "out" / "plotted.json"
+        for _ in range(n):  # interleaved, so each ratio compares runs under the same load
+            imports.append(python_seconds(f"import {DEPENDENCIES}"))
+            t, stderr_one = timed_run(ONE, work)
+            one.append(t)
+            many.append(timed_run(MANY, work)[0])
+            p = plot_seconds(plotted, work / "plots")
+            plots.append(p["plots_s"])
+            plot_imports.append(p["import_s"])
+        solve_s = in_process_solve_seconds(MANY, n)
+    med = statistics.median
+    rows = [
+        ("one-frequency run", med(one), "dependency import", med(imports), 2.0),
+        ("5,000-frequency run (--no-plots)", med(many), "in-process solve", solve_s, 1.3),
+    ]
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; medians of {n}")
+    print(f"{'measured':34s} {'s':>7s}   {'against':20s} {'s':>7s} {'ratio':>6s} {'target':>7s}")
+    for name, value, ref_name, ref, target in rows:
+        ratio = value / ref
+        print(f"{name:34s} {value:7.2f}   {ref_name:20s} {ref:7.2f} {ratio:6.2f} "
+              f"{'<= ' + format(target, 'g'):>7s} {'ok' if ratio <= target else 'OVER'}")
+    print(f"{'six standard plots (drawing)':34s} {med(plots):7.2f}   {'target':20s} "
+          f"{0.5:7.2f} {med(plots) / 0.5:6.2f} {'<= 1':>7s} "
+          f"{'ok' if med(plots) <= 0.5 else 'OVER'}  (matplotlib import apart: "
+          f"{med(plot_imports):.2f} s)")
+    said = "starting" in stderr_one and "worker" in stderr_one
+    print(f"progress says 'starting N workers' before the first chunk: {'yes' if said else 'NO'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
