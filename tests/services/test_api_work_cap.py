@@ -48,5 +48,5 @@ def test_a_study_over_max_work_is_refused_naming_the_field(tmp_path: Path, max_w
     assert response.status_code == 422
     assert response.headers["content-type"].startswith(PROBLEM_JSON)
     problem = response.json()
-    assert [e["field"] for e in problem["errors"]] == ["body.sweep"]
+    assert [e["field"] for e in problem["errors"]] == ["sweep"]
     assert str(BIG_WORK) in problem["detail"] and str(max_work) in problem["detail"]
