@@ -172,12 +172,34 @@ def get_results(
     study_id: StudyId,
     coord: CoordinatorDep,
     format: Literal["json", "csv"] = "json",
+    variants: Annotated[
+        Literal["all", "computed"] | None,
+        Query(description="all: every variant, null where not computed; computed: only the "
+                          "variants with at least one computed frequency (each keeps its "
+                          "`index`). Default: computed for a cancelled or failed study, else "
+                          "all"),
+    ] = None,
 ) -> Response:
-    """The results document as JSON, or ``?format=csv`` for one row per variant and frequency."""
+    """The results document as JSON, or ``?format=csv`` for one row per variant and frequency.
+
+    A cancelled or failed study leaves out, by default, the variants it never computed (instead
+    of their full-length lists of nulls); ``?variants=all`` returns them.
+    """
     document = coord.results(study_id)
+    status = (document.get("study") or {}).get("status")
+    if (variants or ("computed" if status in ("cancelled", "failed") else "all")) == "computed":
+        document = {**document, "variants": [v for v in document.get("variants", [])
+                                             if _computed_any(v)]}
     if format == "csv":
         return PlainTextResponse(results_csv(document), media_type="text/csv")
     return JSONResponse(document)
+
+
+def _computed_any(variant: dict[str, Any]) -> bool:
+    """True when some frequency of the variant was computed (its `missing` does not cover all)."""
+    total = len(variant.get("frequency_hz") or [])
+    gaps = sum(stop - start for start, stop in variant.get("missing") or [])
+    return total > gaps
 
 
 async def _event_stream(

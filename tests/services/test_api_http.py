@@ -352,3 +352,18 @@ def test_openapi_names_operations_and_documents_errors_as_problem_json(http: htt
                 assert list(response["content"]) == [PROBLEM_JSON], (op["operationId"], code)
     errors = spec["components"]["schemas"]["Problem"]["properties"]["errors"]
     assert "FieldError" in json.dumps(errors)
+
+
+def test_a_cancelled_study_leaves_out_the_variants_it_never_computed(http: httpx.Client) -> None:
+    study_id = http.post("/v1/studies", json=small_study(count=400)).json()["id"]
+    queued = http.get(f"/v1/studies/{study_id}/results").json()
+    assert len(queued["variants"]) == 2  # not final: every variant, nulls included
+    assert http.delete(f"/v1/studies/{study_id}").json()["status"] == "cancelled"
+    default = http.get(f"/v1/studies/{study_id}/results")
+    assert default.json()["study"]["status"] == "cancelled"
+    assert default.json()["variants"] == []  # no worker computed anything
+    full = http.get(f"/v1/studies/{study_id}/results", params={"variants": "all"})
+    variants = full.json()["variants"]
+    assert [v["index"] for v in variants] == [0, 1]
+    assert all(v["point_receptance"]["re"] == [None] * 400 for v in variants)
+    assert len(default.content) * 5 < len(full.content)
