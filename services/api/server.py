@@ -46,6 +46,13 @@ class _Server(uvicorn.Server):
                     signal.Signals(s).name for s in self._captured_signals))
                 self._captured_signals.clear()
 
+    async def startup(self, sockets: list[socket.socket] | None = None) -> None:
+        await super().startup(sockets=sockets)
+        if sockets is not None and self.started:
+            # uvicorn leaves the "Uvicorn running on http://HOST:PORT" line out for sockets it
+            # was given; deployments and tests read the port from it (port 0)
+            self._log_started_message(sockets)
+
 
 class PortUnavailable(OSError):
     """The HTTP port cannot be bound (taken by another process, or not allowed)."""
