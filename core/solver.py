@@ -16,17 +16,11 @@ import numpy as np
 
 from core import absorber as absorber_mod
 from core import assembly, geometry, infinite, metrics, outputs, timoshenko
+from core.blocking import BLOCK, BLOCK_NODE_FREQUENCIES
 from core.layout import Layout
 from core.params import Track
 from core.response import AbsorberField, Response
 from core.supports import pad_stiffness
-
-# Frequencies solved together. Results are grouping-dependent in the last bits (batched kernels), so
-# callers that split a sweep (the coordinator's chunks) use multiples of BLOCK to stay bitwise
-# equal. Long tracks use a smaller power-of-two block (it divides BLOCK, so the same alignment
-# holds) to keep the working set near BLOCK_NODE_FREQUENCIES node-frequencies.
-BLOCK = 256
-BLOCK_NODE_FREQUENCIES = 1 << 19
 
 __all__ = ["BLOCK", "AbsorberField", "Response", "absorber_field", "pad_stiffness", "solve"]
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import email.message
 import json
 import logging
 import time
@@ -24,9 +23,10 @@ from schemas.status import FINAL_STATES, StudyState, StudyStatus
 from schemas.study import StudyRequest
 from services.api.deps import CoordinatorDep, StudyId, get_coordinator, get_settings
 from services.api.models import Page
-from services.api.problems import NOT_FOUND_RESPONSE, problem
+from services.api.problems import NOT_FOUND_RESPONSE, is_json, problem
 from services.coordinator.engine import Coordinator
 from services.coordinator.registry import IdempotencyConflict, StudyLimitExceeded
+from services.coordinator.study import now_utc
 from services.results.plots import QUANTITIES, plot_quantity
 from services.results.series import QuantityUnavailable
 from services.results.tables import results_csv
@@ -36,6 +36,7 @@ log = logging.getLogger(__name__)
 router = APIRouter(prefix="/studies", tags=["studies"])
 
 MCAP_MEDIA_TYPE = "application/x-mcap"
+REPLAYED_HEADER = "Idempotent-Replayed"  # "true" when a submission returned an existing study
 # How long one blocking coord.events call may wait (s); bounds a worker thread per open stream.
 EVENTS_WAIT_S = 5.0
 # Threads the open event streams may hold at once, apart from anyio's default pool (40), so
@@ -74,16 +75,6 @@ def _idempotency_key(raw: str | None) -> str | None:
 IDEMPOTENCY_KEY_MAX = 255
 
 
-def _is_json(content_type: str | None) -> bool:
-    if not content_type:
-        return True
-    message = email.message.Message()
-    message["content-type"] = content_type
-    subtype = message.get_content_subtype()
-    return message.get_content_maintype() == "application" and (
-        subtype == "json" or subtype.endswith("+json"))
-
-
 def _validated(body: bytes, content_type: str | None, max_work: int) -> StudyRequest:
     """The study document in `body`, validated (and resolved) as FastAPI would, under this
     server's work cap `max_work` (settings.max_work: a sweep over it fails before its variants
@@ -93,13 +84,14 @@ def _validated(body: bytes, content_type: str | None, max_work: int) -> StudyReq
         raise RequestValidationError([{"type": "missing", "loc": ("body",),
                                        "msg": "Field required", "input": None}])
     doc: Any = body
-    if _is_json(content_type):
+    if is_json(content_type):  # else 415 (problems._validation), as for FastAPI's own bodies
         try:
             doc = json.loads(body)
         except json.JSONDecodeError as exc:
             raise RequestValidationError([{"type": "json_invalid", "loc": ("body", exc.pos),
                                            "msg": "JSON decode error", "input": {},
-                                           "ctx": {"error": exc.msg}}]) from None
+                                           "ctx": {"error": exc.msg}}],
+                                         body=exc.doc) from None  # for its line and column
         except (ValueError, RecursionError) as exc:  # not UTF-8/16/32, or nested too deep
             raise HTTPException(400, "There was an error parsing the body") from exc
     try:
@@ -133,8 +125,10 @@ class OffLoopSubmitRoute(APIRoute):
                 return submit_study(request, response, coord, key)
 
             status = await anyio.to_thread.run_sync(work)
+            # Location, and Idempotent-Replayed for a study this key already created
             return JSONResponse(status.model_dump(mode="json", by_alias=True), status_code=202,
-                                headers={"Location": response.headers["location"]})
+                                headers={k: v for k, v in response.headers.items()
+                                         if k in ("location", REPLAYED_HEADER.lower())})
 
         return handler
 
@@ -152,7 +146,12 @@ def submit_study(
         ),
     ] = None,
 ) -> StudyStatus:
-    """Queue a study; answers 202 with its status and a Location to poll."""
+    """Queue a study; answers 202 with its status and a Location to poll.
+
+    A retry with the same Idempotency-Key and document returns the study already created, marked
+    by the header ``Idempotent-Replayed: true``.
+    """
+    asked = now_utc()
     try:
         status = coord.submit(request, idempotency_key=_idempotency_key(idempotency_key))
     except (IdempotencyConflict, StudyLimitExceeded):
@@ -168,6 +167,10 @@ def submit_study(
             [{"type": "value_error", "loc": ("body",), "msg": str(exc)}]
         ) from exc
     response.headers["Location"] = f"/v1/studies/{status.id}"
+    if status.created < asked:  # a new study is created after the request came: this one was not
+        response.headers[REPLAYED_HEADER] = "true"
+        log.info("study %s exists for this Idempotency-Key: returned as it is", status.id)
+        return status
     log.info("study %s submitted (%d chunks)", status.id, status.chunks_total)
     return status
 
@@ -217,12 +220,34 @@ def get_results(
     study_id: StudyId,
     coord: CoordinatorDep,
     format: Literal["json", "csv"] = "json",
+    variants: Annotated[
+        Literal["all", "computed"] | None,
+        Query(description="all: every variant, null where not computed; computed: only the "
+                          "variants with at least one computed frequency (each keeps its "
+                          "`index`). Default: computed for a cancelled or failed study, else "
+                          "all"),
+    ] = None,
 ) -> Response:
-    """The results document as JSON, or ``?format=csv`` for one row per variant and frequency."""
+    """The results document as JSON, or ``?format=csv`` for one row per variant and frequency.
+
+    A cancelled or failed study leaves out, by default, the variants it never computed (instead
+    of their full-length lists of nulls); ``?variants=all`` returns them.
+    """
     document = coord.results(study_id)
+    status = (document.get("study") or {}).get("status")
+    if (variants or ("computed" if status in ("cancelled", "failed") else "all")) == "computed":
+        document = {**document, "variants": [v for v in document.get("variants", [])
+                                             if _computed_any(v)]}
     if format == "csv":
         return PlainTextResponse(results_csv(document), media_type="text/csv")
     return JSONResponse(document)
+
+
+def _computed_any(variant: dict[str, Any]) -> bool:
+    """True when some frequency of the variant was computed (its `missing` does not cover all)."""
+    total = len(variant.get("frequency_hz") or [])
+    gaps = sum(stop - start for start, stop in variant.get("missing") or [])
+    return total > gaps
 
 
 async def _event_stream(

@@ -1,7 +1,12 @@
 """The `railsweep` command: argument parsing, each subcommand delegating to the module that owns it.
 
-Exit codes: 0 success, 1 the work failed (study failed, service error), 2 bad usage or an invalid
-study document (the message names the field), 130 interrupted.
+Exit codes: 0 success, 1 the work failed (study failed, service error), 2 bad usage, an invalid
+study document (the message names the field) or an archive directory another process owns, 130
+interrupted.
+
+Over 400 lines on purpose: the parser of every subcommand and the one place that maps each
+command's errors to an exit code and an actionable message are read best together; the work itself
+lives in the modules each subcommand delegates to.
 """
 
 from __future__ import annotations
@@ -9,11 +14,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
+from schemas.status import StudyState
 from services.cli.documents import load_results, read_study_documents, validate_study
 from services.cli.errors import (
     EXIT_FAILED,
@@ -24,7 +31,7 @@ from services.cli.errors import (
     UsageError,
 )
 from services.cli.submit import submit_batch
-from services.cli.terminal import ProgressBar, say
+from services.cli.terminal import ProgressBar, print_summary, say, table
 from services.ids import safe_name
 from services.runs import run_study
 from services.settings import (
@@ -77,9 +84,13 @@ def cmd_run(args: argparse.Namespace) -> int:
                     "`railsweep worker --connect %s`",
                     ",".join(settings.connect or settings.listen))
     out_dir = Path(args.out)
-    outputs = run_study(request, settings, out_dir, plots=not args.no_plots,
+    # the archive is an output like the others, in --out, unless an archive dir was chosen
+    archive_chosen = args.archive is not None or "RAILSWEEP_ARCHIVE" in os.environ
+    outputs = run_study(request, settings, out_dir, archive_in_out=not archive_chosen,
+                        plots=not args.no_plots,
                         progress=None if args.quiet else ProgressBar,
                         fallback_name=Path(args.study).stem)
+    print_summary(json.loads(outputs.results.read_text(encoding="utf-8")))
     say(f"results: {outputs.results}")
     say(f"archive: {outputs.archive}")
     if outputs.plots:
@@ -90,9 +101,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_serve(args: argparse.Namespace) -> int:
     """Start the HTTP API with the coordinator (embedded router and local workers by default)."""
-    from services.api.server import serve
+    from services.api.server import PortUnavailable, serve
 
-    serve(local_worker_settings(args))
+    try:
+        serve(local_worker_settings(args))
+    except PortUnavailable as exc:
+        raise CommandFailed(exc.strerror or str(exc)) from exc
     return EXIT_OK
 
 
@@ -114,27 +128,42 @@ def cmd_router(args: argparse.Namespace) -> int:
 DEFAULT_API_URL = "http://127.0.0.1:8000"
 
 
-def _client(args: argparse.Namespace) -> Any:
-    import os
+def _api_url(args: argparse.Namespace) -> str:
+    return getattr(args, "api", None) or os.environ.get("RAILSWEEP_API_URL") or DEFAULT_API_URL
 
+
+def _token(args: argparse.Namespace) -> str | None:
+    return getattr(args, "token", None) or os.environ.get("RAILSWEEP_API_TOKEN") or None
+
+
+def _client(args: argparse.Namespace) -> Any:
     from services.client import Client
 
-    url = args.api or os.environ.get("RAILSWEEP_API_URL") or DEFAULT_API_URL
-    token = args.token or os.environ.get("RAILSWEEP_API_TOKEN") or None
-    return Client(url, token=token)
+    return Client(_api_url(args), token=_token(args))
 
 
 def cmd_submit(args: argparse.Namespace) -> int:
     """Submit studies (files or JSON lines) with content-derived idempotency keys."""
     docs: list[tuple[str, dict[str, Any]]] = []
-    for path in args.studies:
-        docs.extend(read_study_documents(path))
+    problems: list[str] = []
+    for path in args.studies:  # every file read and checked before anything is sent
+        try:
+            docs.extend(read_study_documents(path))
+        except UsageError as exc:
+            problems.append(str(exc))
     max_work = build_settings(args).max_work  # RAILSWEEP_MAX_WORK here; the server has its own
     for source, doc in docs:
-        validate_study(doc, source, max_work)  # fail before anything is sent
+        try:
+            validate_study(doc, source, max_work)
+        except UsageError as exc:
+            problems.append(str(exc))
+    if problems:
+        raise UsageError("\n".join(problems) + f"\nnothing was submitted: {len(problems)} "
+                         "invalid; fix and rerun (studies are never submitted twice)")
     with _client(args) as client:
         ok = submit_batch(client, docs, wait=args.wait,
-                          out_dir=Path(args.out) if args.out else None, progress=not args.quiet)
+                          out_dir=Path(args.out) if args.out else None, progress=not args.quiet,
+                          plot=not args.no_plots)
     return EXIT_OK if ok else EXIT_FAILED
 
 
@@ -158,10 +187,33 @@ def cmd_results(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def cmd_cancel(args: argparse.Namespace) -> int:
-    """Cancel a study."""
+def cmd_list(args: argparse.Namespace) -> int:
+    """List the service's studies (oldest first), optionally by status or tag."""
     with _client(args) as client:
-        say(json.dumps(client.cancel(args.id), indent=2, default=str))
+        page = client.list(status=args.status, tag=args.tag, offset=args.offset,
+                           limit=args.limit)
+    if args.json:
+        say(json.dumps(page, indent=2, default=str))
+        return EXIT_OK
+    studies = page.get("data") or []
+    rows = [[s["id"], s.get("name") or "", s["status"],
+             f"{s.get('chunks_done', 0)}/{s.get('chunks_total', 0)}",
+             str(s.get("created", ""))[:19].replace("T", " "), ",".join(s.get("tags") or [])]
+            for s in studies]
+    shown = f"{args.offset + 1}-{args.offset + len(studies)} of " if studies else ""
+    table(["id", "name", "status", "chunks", "created (UTC)", "tags"], rows,
+          title=f"studies: {shown}{page.get('count', len(studies))}")
+    return EXIT_OK
+
+
+def cmd_cancel(args: argparse.Namespace) -> int:
+    """Cancel a study: exit 0 once it is cancelled, 1 if it had already finished otherwise."""
+    with _client(args) as client:
+        status = client.cancel(args.id)
+    say(json.dumps(status, indent=2, default=str))
+    if status.get("status") != "cancelled":
+        raise CommandFailed(f"study {args.id} had already finished ({status.get('status')}): "
+                            "nothing to cancel")
     return EXIT_OK
 
 
@@ -271,6 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait", action="store_true", help="wait for the studies and download "
                    "results and archives")
     p.add_argument("--out", help="directory for the downloads of --wait (default ./out)")
+    p.add_argument("--no-plots", action="store_true", help="with --wait: skip the plots")
     _add_api_flags(p)
     p.set_defaults(func=cmd_submit)
 
@@ -283,6 +336,15 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--out", help="write the document to this file")
         _add_api_flags(p)
         p.set_defaults(func=func)
+
+    p = sub.add_parser("list", help="studies on the service (oldest first)")
+    p.add_argument("--status", choices=get_args(StudyState), help="only studies in this state")
+    p.add_argument("--tag", help="only studies with this tag")
+    p.add_argument("--offset", type=int, default=0, help="skip this many (default 0)")
+    p.add_argument("--limit", type=int, default=50, help="at most this many (default 50)")
+    p.add_argument("--json", action="store_true", help="print the page as JSON")
+    _add_api_flags(p)
+    p.set_defaults(func=cmd_list)
 
     p = sub.add_parser("replay", help="print, plot, rebuild or re-publish an archived study")
     p.add_argument("archive_file", type=Path, metavar="FILE.mcap")
@@ -325,7 +387,7 @@ def _run_command(args: argparse.Namespace) -> int:
     import zenoh
 
     from services.archive.lock import ArchiveLocked
-    from services.client import ApiError, InvalidRequest
+    from services.client import ApiError, InvalidRequest, Unauthorized
     from services.runs import StudyFailed, StudyRejected
 
     try:
@@ -339,16 +401,31 @@ def _run_command(args: argparse.Namespace) -> int:
     except InvalidRequest as exc:
         fields = "; ".join(f"{e.get('field', '?')}: {e.get('message', '')}" for e in exc.errors)
         raise UsageError(f"the service refused the study: {fields or exc}") from exc
+    except Unauthorized as exc:
+        given = "the token given was refused" if _token(args) else "no token was given"
+        raise CommandFailed(
+            f"the service at {_api_url(args)} answered 401 Unauthorized: {given}; pass the "
+            "server's token with --token or RAILSWEEP_API_TOKEN") from exc
     except ApiError as exc:
-        raise CommandFailed(f"the service answered {exc}") from exc
+        raise CommandFailed(f"the service at {_api_url(args)} answered {exc}") from exc
     except httpx.TransportError as exc:
-        raise CommandFailed(f"cannot reach the service: {exc}") from exc
+        reason = str(exc).split("] ", 1)[-1] or type(exc).__name__
+        raise CommandFailed(
+            f"cannot reach the service at {_api_url(args)} ({reason}); is `railsweep serve` "
+            "running there? Point --api (or RAILSWEEP_API_URL) at it") from exc
     except zenoh.ZError as exc:
+        text = str(exc).split(" at /")[0]
+        if "Unable to connect" in text:
+            endpoints = getattr(args, "connect", None) or os.environ.get("RAILSWEEP_CONNECT")
+            raise CommandFailed(
+                f"cannot reach the zenoh router at {endpoints or 'the --connect endpoint'}: is "
+                "`railsweep router` (or a `railsweep serve` with its embedded router) running "
+                "there? Set the endpoint with --connect or RAILSWEEP_CONNECT") from exc
         hint = ""
-        if "already in use" in str(exc):
+        if "already in use" in text:
             hint = (" (is another railsweep running there? choose another endpoint with --listen "
                     "or RAILSWEEP_LISTEN)")
-        raise CommandFailed(f"zenoh: {str(exc).split(' at /')[0]}{hint}") from exc
+        raise CommandFailed(f"zenoh: {text}{hint}") from exc
 
 
 def main(argv: Sequence[str] | None = None) -> int:

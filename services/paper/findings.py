@@ -1,5 +1,5 @@
-"""The paper's findings (physics.md section 5) checked against the numbers `railsweep paper`
-computed, each a Finding with the criterion it was held to.
+"""The paper's findings (its figures' discussion and conclusions) checked against the numbers
+`railsweep paper` computed, each a Finding with the criterion it was held to.
 
 CRITERIA is the one source of those criteria's values: the checks and the criterion texts in
 report.md both read it (changing a value is a physics decision; it shows in the report digest).

@@ -99,21 +99,51 @@ def test_invalid_study_lists_each_field_path(http: httpx.Client) -> None:
     doc["pad"] = {"stiffness": "stiff"}
     body = assert_problem(http.post("/v1/studies", json=doc), 422)
     fields = {e["field"] for e in body["errors"]}
-    assert any(f.startswith("body.pad.stiffness") for f in fields), fields
-    assert any(f.startswith("body.frequencies") for f in fields), fields
+    assert any(f.startswith("pad.stiffness") for f in fields), fields
+    assert any(f.startswith("frequencies") for f in fields), fields
     assert all(e["message"] for e in body["errors"])
+
+
+def test_every_error_of_a_document_is_reported_by_its_own_path_with_units_and_suggestions(
+        http: httpx.Client) -> None:
+    doc = {**small_study(), "pad": {"stiffness": 0.5}, "absorber": {"lenght": 1.2},
+           "sweep": {"sleeper.mas": [200, 250]}}
+    body = assert_problem(http.post("/v1/studies", json=doc), 422)
+    by_field = {e["field"]: e["message"] for e in body["errors"]}
+    assert set(by_field) == {"pad.stiffness", "absorber.lenght", "sweep.sleeper.mas"}, by_field
+    assert by_field["pad.stiffness"].endswith("greater than or equal to 1 N/m")
+    assert "did you mean 'length'?" in by_field["absorber.lenght"]
+    assert "did you mean 'mass'?" in by_field["sweep.sleeper.mas"]
+    assert all(not f.startswith("body") for f in by_field)
+
+
+def test_a_post_that_is_not_json_is_415_saying_which_content_type_to_send(
+        http: httpx.Client) -> None:
+    for headers in ({}, {"content-type": "application/x-www-form-urlencoded"},
+                    {"content-type": "text/plain"}):
+        response = http.post("/v1/studies", content=json.dumps(small_study()), headers=headers)
+        body = assert_problem(response, 415)
+        assert "Content-Type: application/json" in body["detail"]
+        assert (headers.get("content-type") or "none") in body["detail"]
 
 
 def test_study_ids_are_server_generated_a_client_id_is_refused(http: httpx.Client) -> None:
     body = assert_problem(http.post("/v1/studies", json={**small_study(), "id": "0" * 32}), 422)
-    assert [e["field"] for e in body["errors"]] == ["body.id"]
+    assert [e["field"] for e in body["errors"]] == ["id"]
 
 
-def test_malformed_json_is_422_with_body_location(http: httpx.Client) -> None:
-    response = http.post("/v1/studies", content=b'{"name": ', headers={"content-type":
-                                                                        "application/json"})
+def test_malformed_json_is_422_giving_line_and_column(http: httpx.Client) -> None:
+    text = '{"name": "x",\n "absorber": {"length": 1.2,}}'
+    response = http.post("/v1/studies", content=text.encode(),
+                         headers={"content-type": "application/json"})
     body = assert_problem(response, 422)
-    assert body["errors"][0]["field"].startswith("body")
+    (error,) = body["errors"]
+    try:
+        json.loads(text)
+    except json.JSONDecodeError as exc:  # the json module's own count, independently
+        where = f"line {exc.lineno}, column {exc.colno}"
+    assert where == "line 2, column 29"
+    assert error["field"] == "" and f"JSON syntax error at {where}" in error["message"]
 
 
 def test_undecodable_body_is_400_problem(http: httpx.Client) -> None:
@@ -195,6 +225,32 @@ def test_body_at_the_cap_is_not_refused(http: httpx.Client) -> None:
     response = http.post("/v1/studies", content=padded,
                          headers={"content-type": "application/json"})
     assert response.status_code == 202, response.text
+
+
+# -- /docs works offline -------------------------------------------------------------------------
+
+def test_docs_page_and_its_assets_come_from_this_server_not_a_cdn(http: httpx.Client) -> None:
+    import re
+    from pathlib import Path
+
+    import swagger_ui_bundle
+
+    page = http.get("/docs")
+    assert page.status_code == 200
+    assert "text/html" in page.headers["content-type"]
+    assert not re.search(r"https?://", page.text), "no URL to another host in the page"
+    assert "validatorUrl" in page.text  # and Swagger UI's validator badge is off
+    assets = re.findall(r'(?:src|href)="([^"]+)"', page.text)
+    assert {a.rsplit("/", 1)[-1] for a in assets} >= {"swagger-ui-bundle.js", "swagger-ui.css"}
+    for asset in assets:
+        assert asset.startswith("/docs/assets/"), asset
+        response = http.get(asset)
+        assert response.status_code == 200, asset
+        packaged = Path(swagger_ui_bundle.swagger_ui_path) / asset.rsplit("/", 1)[-1]
+        assert response.content == packaged.read_bytes(), asset
+    assert http.get("/openapi.json").json()["info"]["title"] == "railsweep"
+    assert http.get("/docs/assets/../../openapi.json").status_code in (200, 404)  # normalised
+    assert http.get("/redoc").status_code == 404  # ReDoc would need a CDN
 
 
 # -- 401 ----------------------------------------------------------------------------------------
@@ -296,3 +352,18 @@ def test_openapi_names_operations_and_documents_errors_as_problem_json(http: htt
                 assert list(response["content"]) == [PROBLEM_JSON], (op["operationId"], code)
     errors = spec["components"]["schemas"]["Problem"]["properties"]["errors"]
     assert "FieldError" in json.dumps(errors)
+
+
+def test_a_cancelled_study_leaves_out_the_variants_it_never_computed(http: httpx.Client) -> None:
+    study_id = http.post("/v1/studies", json=small_study(count=400)).json()["id"]
+    queued = http.get(f"/v1/studies/{study_id}/results").json()
+    assert len(queued["variants"]) == 2  # not final: every variant, nulls included
+    assert http.delete(f"/v1/studies/{study_id}").json()["status"] == "cancelled"
+    default = http.get(f"/v1/studies/{study_id}/results")
+    assert default.json()["study"]["status"] == "cancelled"
+    assert default.json()["variants"] == []  # no worker computed anything
+    full = http.get(f"/v1/studies/{study_id}/results", params={"variants": "all"})
+    variants = full.json()["variants"]
+    assert [v["index"] for v in variants] == [0, 1]
+    assert all(v["point_receptance"]["re"] == [None] * 400 for v in variants)
+    assert len(default.content) * 5 < len(full.content)

@@ -122,9 +122,9 @@ def test_results_csv_holds_the_same_numbers(client: Client, finished: dict[str, 
     assert rows[0]["label"] == first["label"]
     for i in (0, 70, COUNT - 1):
         assert float(rows[i]["frequency_hz"]) == first["frequency_hz"][i]
-        assert float(rows[i]["point_receptance.re"]) == first["point_receptance"]["re"][i]
-        assert float(rows[i]["point_receptance.im"]) == first["point_receptance"]["im"][i]
-        assert float(rows[i]["transfer_receptance[0.6].re"]) == \
+        assert float(rows[i]["point_receptance.re [m/N]"]) == first["point_receptance"]["re"][i]
+        assert float(rows[i]["point_receptance.im [m/N]"]) == first["point_receptance"]["im"][i]
+        assert float(rows[i]["transfer_receptance[0.6].re [m/N]"]) == \
             first["transfer_receptance"][0]["re"][i]
 
 
@@ -201,10 +201,12 @@ def test_unknown_plot_is_404_problem(svc: LiveService, finished: dict[str, Any])
 
 def test_idempotent_resubmission_returns_the_same_study(client: Client) -> None:
     doc = small_study(name="idempotent")
-    first = client.submit(doc, idempotency_key="key-same-body")
-    again = client.submit(doc, idempotency_key="key-same-body")
+    first, first_existed = client.submit_or_find(doc, idempotency_key="key-same-body")
+    again, again_existed = client.submit_or_find(doc, idempotency_key="key-same-body")
     assert again["id"] == first["id"]
-    assert client.submit(doc)["id"] != first["id"]  # no key: a new study
+    assert (first_existed, again_existed) == (False, True)  # Idempotent-Replayed: true
+    new, existed = client.submit_or_find(doc)
+    assert new["id"] != first["id"] and not existed  # no key: a new study
 
 
 def test_idempotency_key_with_another_body_is_409(client: Client, svc: LiveService) -> None:

@@ -95,9 +95,9 @@ def batch(tmp_path: Path, request: pytest.FixtureRequest) -> list[Path]:
 
 
 def ids(stdout: str) -> list[str]:
-    """Study ids from submit's "submitted SOURCE: id ID ..." lines."""
+    """Study ids from submit's "submitted|exists SOURCE: id ID ..." lines."""
     return [line.split("id ")[1].split()[0] for line in stdout.splitlines()
-            if line.startswith("submitted")]
+            if line.startswith(("submitted ", "exists "))]
 
 
 def study_count(url: str) -> int:
@@ -115,6 +115,8 @@ def test_a_batch_submitted_twice_creates_each_study_once(service: str, batch: li
     assert second.returncode == 0, second.stderr
     assert study_count(service) == before + 3
     assert ids(first.stdout) == ids(second.stdout) and len(set(ids(first.stdout))) == 3
+    assert [line.split()[0] for line in first.stdout.splitlines()] == ["submitted"] * 3
+    assert [line.split()[0] for line in second.stdout.splitlines()] == ["exists"] * 3
     # the same studies as JSON lines, reformatted, are still the same content
     lines = tmp_path / "batch.jsonl"
     lines.write_text("".join(json.dumps(json.loads(p.read_text()), indent=None,
@@ -138,12 +140,29 @@ def test_wait_downloads_results_and_archives(service: str, batch: list[Path],
             summary = make_reader(f).get_summary()
         assert summary is not None and summary.statistics.message_count >= 3
         assert f"results {out / f'{name}.json'}" in proc.stdout
+        assert (out / f"{name}-receptance.png").stat().st_size > 0  # plots named by the study
+    assert "summary (reductions against the bare track)" in proc.stdout
+    assert "peak decay rate, dB/m" in proc.stdout
 
 
 def test_submit_without_the_token_fails_with_401(service: str, batch: list[Path]) -> None:
     proc = submit(str(batch[0]), url=service, token=None)
     assert proc.returncode == 1
-    assert "401" in proc.stderr
+    assert "401" in proc.stderr and "no token was given" in proc.stderr
+    assert "--token" in proc.stderr and "RAILSWEEP_API_TOKEN" in proc.stderr
+    wrong = submit(str(batch[0]), url=service, token="not-the-token")
+    assert wrong.returncode == 1 and "the token given was refused" in wrong.stderr
+    assert "not-the-token" not in wrong.stderr + wrong.stdout
+
+
+def test_an_unreachable_service_is_named_with_the_flag_that_sets_it(tmp_path: Path) -> None:
+    dead = f"http://127.0.0.1:{free_port()}"
+    proc = submit(str(tmp_path / "none.json"), url=dead)  # unreadable file: exit 2, sends nothing
+    assert proc.returncode == 2
+    status = cli("status", "0" * 32, url=dead)
+    assert status.returncode == 1
+    assert f"cannot reach the service at {dead}" in status.stderr and "--api" in status.stderr
+    assert "Traceback" not in status.stderr
 
 
 def test_invalid_study_is_refused_before_anything_is_sent(service: str, batch: list[Path],
@@ -153,6 +172,7 @@ def test_invalid_study_is_refused_before_anything_is_sent(service: str, batch: l
     before = study_count(service)
     proc = submit(str(batch[0]), str(bad), url=service)
     assert proc.returncode == 2 and "pad.stiffness" in proc.stderr
+    assert "nothing was submitted" in proc.stderr and proc.stdout == ""
     assert study_count(service) == before
 
 
@@ -173,8 +193,43 @@ def test_status_results_and_cancel_commands(service: str, batch: list[Path],
     assert json.loads((tmp_path / "r.json").read_text())["study"]["id"] == study_id
     cancel = subprocess.run([*base, "cancel", study_id, *flags], capture_output=True, text=True,
                             timeout=60, cwd=ROOT, env=env_with(), check=False)
-    assert cancel.returncode == 0, cancel.stderr
-    assert json.loads(cancel.stdout)["status"] in ("cancelled", "done")
+    after = json.loads(cancel.stdout)["status"]
+    assert after in ("cancelled", "done")
+    assert cancel.returncode == (0 if after == "cancelled" else 1), cancel.stderr
     missing = subprocess.run([*base, "status", "0" * 32, *flags], capture_output=True,
                              text=True, timeout=60, cwd=ROOT, env=env_with(), check=False)
     assert missing.returncode == 1 and "404" in missing.stderr
+
+
+def cli(*args: str, url: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "services.cli", *args, "--api", url,
+                           "--token", TOKEN], capture_output=True, text=True, timeout=60,
+                          cwd=ROOT, env=env_with(), check=False)
+
+
+def test_list_shows_the_studies_as_a_table_or_json(service: str, batch: list[Path]) -> None:
+    submitted = ids(submit(*map(str, batch), url=service).stdout)
+    as_json = cli("list", "--json", "--limit", "500", url=service)
+    assert as_json.returncode == 0, as_json.stderr
+    page = json.loads(as_json.stdout)
+    assert set(submitted) <= {s["id"] for s in page["data"]}
+    shown = cli("list", "--limit", "500", url=service)
+    assert shown.returncode == 0, shown.stderr
+    assert "\x1b[" not in shown.stdout  # no terminal escapes into a pipe
+    header = shown.stdout.splitlines()[0]
+    assert header.startswith("studies: ") and header.endswith(f"of {page['count']}")
+    for study_id in submitted:
+        (row,) = [line for line in shown.stdout.splitlines() if study_id in line]
+        assert json.loads(batch[0].read_text())["name"][:-2] in row
+    done = cli("list", "--status", "cancelled", "--json", url=service)
+    assert all(s["status"] == "cancelled" for s in json.loads(done.stdout)["data"])
+
+
+def test_cancel_of_a_finished_study_says_so_and_exits_1(service: str, batch: list[Path]) -> None:
+    done = submit(str(batch[1]), "--wait", "--out", str(batch[1].parent / "o"), url=service)
+    assert done.returncode == 0, done.stderr
+    (study_id,) = ids(done.stdout)
+    cancel = cli("cancel", study_id, url=service)
+    assert cancel.returncode == 1
+    assert f"study {study_id} had already finished (done): nothing to cancel" in cancel.stderr
+    assert json.loads(cancel.stdout)["status"] == "done"

@@ -22,7 +22,7 @@ import uvicorn
 from fastapi import FastAPI
 
 from services.api.main import create_app
-from services.api.server import GRACEFUL_SHUTDOWN_S, uvicorn_config
+from services.api.server import GRACEFUL_SHUTDOWN_S, listening_socket, uvicorn_config
 from services.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -85,18 +85,6 @@ def small_study(name: str = "api-test", count: int = 40, **extra: Any) -> dict[s
     }
     doc.update(extra)
     return doc
-
-
-def listening_socket(host: str, port: int) -> socket.socket:
-    """A bound TCP socket for uvicorn.
-
-    Made with proto IPPROTO_TCP: asyncio sets TCP_NODELAY on accepted connections only then, and
-    without it every keep-alive response waits ~40 ms for the client's delayed ACK (Nagle).
-    """
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM, socket.IPPROTO_TCP)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind((host, port))
-    return sock
 
 
 @contextmanager
