@@ -16,7 +16,8 @@ The document (SI units; every group optional except `frequencies`, defaults from
                   | {third_octave: [lowest, highest]},
      "outputs": {transfer_z, decay_rate_5span, decay_rate_en15461, energy, rigid_bending,
                  absorber_modes, forces},
-     "sweep": {"absorber.length": [0.6, 1.2, 2.4], ...}  |  "variants": [{partial document}, ...]}
+     "sweep": {"absorber.length": [0.6, 1.2, 2.4], ...}  |  "variants": [{partial document}, ...]
+              |  "optimize": {...}  |  "calibrate": {...}}   (schemas.design)
 
 `StudyRequest.model_validate(doc)` validates the document and resolves it into variants at once, so
 every error (a sweep path that names no parameter, a swept value out of bounds, geometry that does
@@ -57,6 +58,7 @@ from schemas.base import (
     relocated,
     validation_error,
 )
+from schemas.design import CalibrateSpec, OptimizeSpec
 from schemas.frequencies import (
     FrequencyGrid,
     FrequencyList,
@@ -99,6 +101,7 @@ __all__ = [
 CASE_GROUPS = ("rail", "pad", "sleeper", "ballast", "track", "absorber", "excitation",
                "frequencies", "outputs")
 _MAX_REPORTED_ERRORS = 20
+_STUDY_KINDS = ("sweep", "variants", "optimize", "calibrate")
 
 JsonValue = Annotated[Any, AfterValidator(check_json)]
 SweepPath = Annotated[str, Strict(), Field(min_length=1, max_length=200,
@@ -145,6 +148,11 @@ class StudyRequest(StudyCase):
         None, min_length=1, max_length=MAX_VARIANTS,
         description="explicit variants, each a partial document merged onto this one")
 
+    optimize: OptimizeSpec | None = Field(
+        None, description="optimise parameters for objectives (a design study, schemas.design)")
+    calibrate: CalibrateSpec | None = Field(
+        None, description="fit parameters to measured decay rates (a design study)")
+
     _variants: list[Variant] = PrivateAttr(default_factory=list)
 
     @model_validator(mode="after")
@@ -153,11 +161,17 @@ class StudyRequest(StudyCase):
             return self
         context = info.context if isinstance(info.context, Mapping) else {}
         max_work = int(context.get("max_work", DEFAULT_MAX_WORK))
-        if self.sweep is not None and self.variants is not None:
-            raise validation_error("StudyRequest", [(("variants",), "exclusive",
-                                                     "give either sweep or variants, not both",
-                                                     None)])
-        if self.sweep is not None:
+        given = [k for k in _STUDY_KINDS if getattr(self, k) is not None]
+        if len(given) > 1:
+            raise validation_error("StudyRequest", [((k,), "exclusive", (
+                f"a study carries at most one of {', '.join(_STUDY_KINDS)}; this one gives "
+                f"{' and '.join(given)}"), None) for k in given[1:]])
+        if self.optimize is not None or self.calibrate is not None:
+            from schemas.design_study import check_design
+
+            self._variants = [_variant(self, 0, None, {})]
+            check_design(self, max_work)
+        elif self.sweep is not None:
             self._variants = _expand_sweep(self, self.sweep, max_work)
         elif self.variants is not None:
             self._variants = _expand_variants(self, self.variants, max_work)
@@ -174,7 +188,11 @@ class StudyRequest(StudyCase):
         return tags
 
     def resolve(self) -> list[Variant]:
-        """Every variant of the study, fully resolved, in order (index 0..n-1)."""
+        """Every variant of the study, fully resolved, in order (index 0..n-1).
+
+        A design study (optimize, calibrate) resolves to its base case; its trials' variants
+        come from schemas.design_study.trial_variant as the optimiser asks for them.
+        """
         return list(self._variants)
 
     @property
