@@ -229,6 +229,8 @@ class OptimizeSpec(Model):
         if len(self.objectives) > 1 and self.sampler in ("tpe", "cmaes"):
             raise ValueError(f"the {self.sampler} sampler takes one objective; use nsga2 (or "
                              "auto) for several")
+        if self.sampler == "cmaes" and self.constraints:
+            raise ValueError("the cmaes sampler takes no constraints; use tpe (or auto)")
         return self
 
     def constraint_items(self) -> list[tuple[str, Limits]]:

@@ -1,0 +1,1 @@
+"""Design studies: quantities of a solved variant, and the optimise / calibrate drivers."""
