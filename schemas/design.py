@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BeforeValidator, Field, field_validator, model_validator
@@ -165,7 +165,7 @@ class Objective(Model):
         return self.maximize if self.maximize is not None else str(self.minimize)
 
     @property
-    def direction(self) -> str:
+    def direction(self) -> Literal["maximize", "minimize"]:
         """"maximize" or "minimize"."""
         return "maximize" if self.maximize is not None else "minimize"
 

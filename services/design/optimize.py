@@ -1,5 +1,6 @@
 """The optimise driver: Optuna (TPE or CMA-ES for one objective, NSGA-II for several), seeded,
-with constraints through its constraints function; best trial or Pareto front of the feasible."""
+with constraints through Trial.set_constraint (Optuna 5); the best trial or the Pareto front of
+the feasible ones."""
 
 from __future__ import annotations
 
@@ -10,14 +11,13 @@ from typing import Any
 import optuna
 
 from schemas.design import OptimizeSpec
-from services.design.optuna_batches import OptunaBatches, constraints_func
+from services.design.optuna_batches import OptunaBatches
 from services.design.quantities import OptimizeOutcome
 from services.design.trials import ReplayMismatch, Trial, TrialRecord
 
 
 def make_sampler(spec: OptimizeSpec) -> optuna.samplers.BaseSampler:
     """The sampler the document asks for ("auto": TPE for one objective, NSGA-II for several)."""
-    cons = constraints_func() if spec.constraints else None
     kind = spec.sampler
     if kind == "auto":
         kind = "tpe" if len(spec.objectives) == 1 else "nsga2"
@@ -26,10 +26,9 @@ def make_sampler(spec: OptimizeSpec) -> optuna.samplers.BaseSampler:
     if kind == "nsga2":
         # Several generations within the budget, each at least one batch.
         population = max(spec.batch, min(50, spec.trials // 5), 4)
-        return optuna.samplers.NSGAIISampler(seed=spec.seed, population_size=population,
-                                             constraints_func=cons)
-    return optuna.samplers.TPESampler(seed=spec.seed, multivariate=True, constant_liar=True,
-                                      constraints_func=cons)
+        return optuna.samplers.NSGAIISampler(seed=spec.seed, population_size=population)
+    # Constraints reach the samplers through Trial.set_constraint (services.design.optuna_batches)
+    return optuna.samplers.TPESampler(seed=spec.seed, multivariate=True, constant_liar=True)
 
 
 def violations(spec: OptimizeSpec, constraints: Sequence[float]) -> list[float]:
@@ -129,7 +128,8 @@ class OptimizeDriver:
             return []
         if len(self.signs) == 1:
             return [max(ok, key=lambda r: (self.signs[0] * r.values[0], -r.number))]
-        return pareto_front(ok, self.signs)
+        distinct = {r.values: r for r in reversed(ok)}  # a design sampled twice counts once
+        return pareto_front(sorted(distinct.values(), key=lambda r: r.number), self.signs)
 
     def summary(self) -> dict[str, Any]:
         """The results document's `optimization` block, without variant results."""

@@ -10,37 +10,28 @@ seed, reaching the optimiser's exact state without recomputing a trial.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
+from typing import Literal
 
 import optuna
-from optuna.distributions import FloatDistribution
+from optuna.distributions import BaseDistribution, FloatDistribution
 from optuna.trial import TrialState as OptunaState
 
 from schemas.design import Bounds
 from services.design.trials import ReplayMismatch, Trial, TrialRecord, same_params
 
-VIOLATIONS_ATTR = "violations"
-
-
-def _violations(trial: optuna.trial.FrozenTrial) -> Sequence[float]:
-    return list(trial.user_attrs.get(VIOLATIONS_ATTR, ()))
-
-
-def constraints_func() -> Callable[[optuna.trial.FrozenTrial], Sequence[float]]:
-    """Optuna's constraints function: the violations stored on the trial (<= 0 is feasible)."""
-    return _violations
-
 
 class OptunaBatches:
     """An in-memory Optuna study asked `batch` trials at a time, `budget` in all."""
 
-    def __init__(self, parameters: dict[str, Bounds], directions: list[str],
+    def __init__(self, parameters: dict[str, Bounds],
+                 directions: Sequence[Literal["minimize", "maximize"]],
                  sampler: optuna.samplers.BaseSampler, budget: int, batch: int,
                  stage: str = "optimize", first_number: int = 0) -> None:
         optuna.logging.set_verbosity(optuna.logging.WARNING)
         self.parameters = parameters
-        self.distributions = {p: FloatDistribution(b.low, b.high, log=b.log)
-                              for p, b in parameters.items()}
+        self.distributions: dict[str, BaseDistribution] = {
+            p: FloatDistribution(b.low, b.high, log=b.log) for p, b in parameters.items()}
         self.study = optuna.create_study(directions=directions, sampler=sampler)
         self.budget, self.batch, self.stage = budget, batch, stage
         self.first_number = first_number
@@ -74,8 +65,9 @@ class OptunaBatches:
         if not same_params(record.params, self.params_of(record.number)):
             raise ReplayMismatch(f"trial {record.number}: archived parameters {record.params} "
                                  f"differ from those asked, {self.params_of(record.number)}")
-        if values is not None:
-            self._open[record.number].set_user_attr(VIOLATIONS_ATTR, list(violations))
+        if values is not None:  # Optuna 5 constraints: <= 0 feasible, read by the samplers
+            for i, v in enumerate(violations):
+                self._open[record.number].set_constraint(f"constraint_{i}", v)
         self._results[record.number] = (record, values if values is not None else [])
         if len(self._results) == len(self._open):
             for number in sorted(self._open):
