@@ -146,20 +146,31 @@ class DesignLoop:
 
     # ------------------------------------------------------------------ reporting
     def summary(self) -> dict[str, Any]:
-        """The results document's `optimization` block (without variant results)."""
-        return self.driver.summary()
+        """The results document's `optimization` block: the driver's summary, the parameter
+        bounds, and which variants of the document are the bare track and the best designs."""
+        summary = self.driver.summary()
+        spec = self.request.optimize or self.request.calibrate
+        assert spec is not None
+        summary["parameters"] = {p: b.model_dump() for p, b in spec.parameters.items()}
+        summary["bare_variant_index"] = 0 if self.offset else None
+        summary["best_variant_indices"] = [self.variant_index(n)
+                                           for n in self._best_numbers(summary)]
+        return summary
 
     def best_numbers(self) -> list[int]:
         """Trials whose full variant results the results document carries: the best (or the
         Pareto front) for optimize, the fitted trial for calibrate."""
-        summary = self.summary()
+        return self._best_numbers(self.driver.summary())
+
+    @staticmethod
+    def _best_numbers(summary: Mapping[str, Any]) -> list[int]:
         if summary["kind"] == "optimize":
             return list(summary["best_numbers"])
         return [] if summary.get("trial") is None else [int(summary["trial"])]
 
     def best_so_far(self) -> dict[str, Any]:
         """A short view of the best so far, for the SSE trial event."""
-        summary = self.summary()
+        summary = self.driver.summary()
         if summary["kind"] == "optimize":
             return {"best_numbers": summary["best_numbers"][:20],
                     "best": summary["best"], "trials_done": summary["trials_done"]}
