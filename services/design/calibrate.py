@@ -258,7 +258,7 @@ class CalibrateDriver:
         t = float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof)) if dof > 0 else math.nan
         fitted: dict[str, Any] = {}
         for i, (path, bounds) in enumerate(zip(self.paths, self.bounds, strict=True)):
-            value = params[path]
+            value = float(params[path])
             at_bound = bool(u[i] <= 1e-9 or u[i] >= 1 - 1e-9)
             entry: dict[str, Any] = {"value": value, "standard_error": None, "ci95": None,
                                      "at_bound": at_bound}
@@ -268,7 +268,7 @@ class CalibrateDriver:
                                  _from_unit_unclipped(bounds, float(hi_u))]
                 slope = (_from_unit_unclipped(bounds, u[i] + 1e-6)
                          - _from_unit_unclipped(bounds, u[i] - 1e-6)) / 2e-6
-                entry["standard_error"] = abs(slope) * float(sigma_u[i])
+                entry["standard_error"] = float(abs(slope) * sigma_u[i])
             fitted[path] = entry
         out["fitted"] = fitted
         out["trial"] = record.number
