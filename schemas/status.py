@@ -9,7 +9,7 @@ from pydantic import BaseModel, Field
 
 StudyState = Literal["queued", "running", "done", "failed", "cancelled"]
 FINAL_STATES: frozenset[str] = frozenset({"done", "failed", "cancelled"})
-EventKind = Literal["progress", "chunk", "status"]
+EventKind = Literal["progress", "chunk", "status", "trial"]
 
 
 class StudyStatus(BaseModel):

@@ -4,7 +4,7 @@ Layers, top to bottom (a module may import its own unit or a unit of a lower lay
 the same or a higher layer; every import counts, also those inside functions):
 
     cli -> paper | api | client -> runs -> local -> coordinator | worker -> archive | results
-        -> bus -> settings | ids -> schemas -> core
+        | design -> bus -> settings | ids -> schemas -> core
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("schemas",),
     ("services.settings", "services.ids"),
     ("services.bus",),
-    ("services.archive", "services.results"),
+    ("services.archive", "services.results", "services.design"),
     ("services.coordinator", "services.worker"),
     ("services.local",),
     ("services.runs",),

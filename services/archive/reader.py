@@ -10,6 +10,8 @@ topic      schema (pydantic model)       messages
 /chunk     archive_records.ChunkRecord   one per accepted chunk result (each chunk once)
 /progress  schemas.messages.ProgressEvent progress events
 /summary   schemas.messages.StudySummary one, written by `ArchiveWriter.finish`
+/trial     archive_records.TrialArchive- one per finished trial of a design study
+           Record
 ========== ============================ ===============================================
 
 Log and publish times are ns since the Unix epoch. The writer flushes a closed MCAP chunk after
@@ -51,9 +53,11 @@ from services.archive.records import (
     TOPIC_PROGRESS,
     TOPIC_STUDY,
     TOPIC_SUMMARY,
+    TOPIC_TRIAL,
     ChunkRecord,
     StudyRecord,
     StudyRecordSchema,
+    TrialArchiveRecord,
     check_study_id,
     decode_array,
 )
@@ -72,6 +76,7 @@ CHANNEL_MODELS: dict[str, type[BaseModel]] = {
     TOPIC_CHUNK: ChunkRecord,
     TOPIC_PROGRESS: ProgressEvent,
     TOPIC_SUMMARY: StudySummary,
+    TOPIC_TRIAL: TrialArchiveRecord,
 }
 
 
@@ -218,6 +223,7 @@ class ArchivedStudy:
     chunks: dict[str, ArchivedChunk] = field(default_factory=dict)
     progress: list[ProgressEvent] = field(default_factory=list)
     summary: StudySummary | None = None
+    trials: list[tuple[int, dict[str, Any]]] = field(default_factory=list)  # (log ns, trial)
     complete: bool = False
     message_counts: dict[str, int] = field(default_factory=dict)
     start_ns: int = 0
@@ -265,6 +271,10 @@ def study_from_messages(path: Path, messages: Iterable[RawMessage],
                 study.progress.append(ProgressEvent.model_validate_json(raw.data))
             elif raw.topic == TOPIC_SUMMARY:
                 study.summary = StudySummary.model_validate_json(raw.data)
+            elif raw.topic == TOPIC_TRIAL:
+                trial = TrialArchiveRecord.model_validate_json(raw.data).trial
+                if all(t["number"] != trial.get("number") for _, t in study.trials):
+                    study.trials.append((raw.log_time, trial))
         except ValidationError as exc:
             raise ArchiveError(f"{path}: invalid {raw.topic} record: {exc.errors()[0]['loc']} "
                                f"{exc.errors()[0]['msg']}") from None

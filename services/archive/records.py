@@ -36,6 +36,7 @@ TOPIC_STUDY = "/study"
 TOPIC_CHUNK = "/chunk"
 TOPIC_PROGRESS = "/progress"
 TOPIC_SUMMARY = "/summary"
+TOPIC_TRIAL = "/trial"
 
 _STUDY_ID_RE = re.compile(
     r"^(?:[0-9a-f]{8,64}|[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12})$")
@@ -162,6 +163,15 @@ class StudyRecord(_Record):
         None, description="every planned chunk id, if the coordinator recorded its plan")
     meta: dict[str, Any] = Field(default_factory=dict,
                                  description="coordinator bookkeeping (name, tags, chunk size)")
+
+
+class TrialArchiveRecord(_Record):
+    """One finished trial of a design study on /trial (services.design.trials.TrialRecord)."""
+
+    schema_version: int = SCHEMA_VERSION
+    study_id: str
+    trial: dict[str, Any] = Field(description="number, params, state, values, constraints, "
+                                              "stage, error, extra")
 
 
 class StudyRecordSchema(StudyRecord):

@@ -36,8 +36,10 @@ from services.archive.records import (
     TOPIC_PROGRESS,
     TOPIC_STUDY,
     TOPIC_SUMMARY,
+    TOPIC_TRIAL,
     ChunkRecord,
     StudyRecord,
+    TrialArchiveRecord,
     encode_array,
 )
 
@@ -203,6 +205,14 @@ class ArchiveWriter:
             self._add(TOPIC_CHUNK, data, now, now)
             self._chunk_ids.add(result.chunk_id)
         return True
+
+    def write_trial(self, trial: Mapping[str, Any]) -> None:
+        """Archive one finished trial of a design study (TrialRecord.to_json()) and flush."""
+        data = _dump(TrialArchiveRecord(study_id=self.study_id, trial=dict(trial))
+                     .model_dump(mode="json"))
+        with self._lock:
+            now = self._now()
+            self._add(TOPIC_TRIAL, data, now, now)
 
     def write_progress(self, event: ProgressEvent) -> None:
         """Archive one progress event and flush."""

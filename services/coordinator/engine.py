@@ -53,6 +53,7 @@ from schemas.status import StudyEvent, StudyStatus, WorkerInfo
 from services.archive.reader import ArchiveError, archive_path, read_archive, scan_archive_dir
 from services.archive.writer import ArchiveWriter
 from services.bus.sessions import open_session, put
+from services.coordinator import design as coordination
 from services.coordinator.planning import ChunkPlan, aligned_chunk_size, plan_chunks
 from services.coordinator.study import (
     Study,
@@ -307,8 +308,9 @@ class Coordinator:
                         "this Idempotency-Key was used for a different study document; use a "
                         "new key for a new study")
                 return existing.snapshot()
-        variants = list(request.resolve())
-        work = sum(v.frequency_count for v in variants)
+        design = coordination.is_design(request)
+        variants = [] if design else list(request.resolve())
+        work = coordination.work(request) if design else sum(v.frequency_count for v in variants)
         if work > self.settings.max_work:
             raise StudyLimitExceeded(
                 f"the study asks for {work} solved frequencies over {len(variants)} variants, "
@@ -322,6 +324,9 @@ class Coordinator:
                       plan={c.chunk_id: c for c in plan}, name=getattr(request, "name", None),
                       tags=list(getattr(request, "tags", None) or []),
                       idempotency_key=idempotency_key, fingerprint=fingerprint)
+        if design:  # the loop's first variants; the rest are planned as trials come back
+            plan = coordination.start(study, chunk_size)
+            variants = study.variants
         meta = {"name": study.name, "tags": study.tags, "created": study.created.isoformat(),
                 "idempotency_key": idempotency_key, "fingerprint": fingerprint,
                 "chunk_size": chunk_size}
@@ -345,6 +350,8 @@ class Coordinator:
                 self._idempotency[idempotency_key] = study_id
             study.set_status("queued")
             self._queue.add(study_id, study.plan)
+            if design:
+                self._design_records(study, coordination.pending_records(study))
             self._changed.notify_all()
             snapshot = study.snapshot()
         self._inbox.put(("wake", None))
@@ -378,8 +385,12 @@ class Coordinator:
         """The results document (partial while the study runs)."""
         with self._lock:
             study = self._study(study_id)
+            if study.design is not None and not study.released:
+                return coordination.results(study)
             if not study.released:
                 inputs = results_inputs(study)
+        if study.design is not None:
+            return coordination.results(study, self._archived_arrays(study_id))
         if study.released:  # final: its arrays are read back from the finished archive
             inputs = results_inputs(study, self._archived_arrays(study_id))
         return results_document(inputs)
@@ -681,9 +692,27 @@ class Coordinator:
             study.archived_id = event.id
         log.info("chunk %s/%s accepted from %s (%d/%d, %.3f s)", study.id, chunk.chunk_id,
                  result.worker_id, study.chunks_done, study.chunks_total, result.elapsed_s)
-        if study.chunks_done == study.chunks_total:
+        if study.design is not None:
+            planned, records = coordination.on_chunk(study, chunk)
+            self._design_records(study, records)
+            if planned:
+                self._queue.add(study.id, [c.chunk_id for c in planned])
+        if study.chunks_done == study.chunks_total and (
+                study.design is None or coordination.done(study)):
             self._end_study(study, "done", None)
         self._changed.notify_all()
+
+    def _design_records(self, study: Study, records: builtins.list[Any]) -> None:
+        """Archive and stream a design study's finished trials (event with the best so far)."""
+        for record in records:
+            event = study.add_event("trial", coordination.trial_event(study, record))
+            if study.archive is not None:
+                self._archive_write(study.id, study.archive.write_trial, record.to_json())
+                self._archive_write(study.id, self._archived, study, event.id)
+            else:
+                study.archived_id = event.id
+            log.info("study %s: trial %d %s %s", study.id, record.number, record.state,
+                     list(record.values))
 
     def _on_failure(self, study: Study, chunk: ChunkPlan, result: ChunkResult) -> None:
         lease = self._queue.lease_of(study.id, chunk.chunk_id)
@@ -790,6 +819,8 @@ class Coordinator:
                     continue
                 # no new "queued" event: the rebuilt events keep the ids clients already saw
                 study.set_status("queued", event=False)
+                if study.design is not None:  # trials recovered from archived chunks
+                    self._design_records(study, coordination.pending_records(study))
                 if not study.missing():  # stopped after its last chunk, before finishing
                     self._end_study(study, "done", None)
                     log.info("study %s: every chunk was archived; finished as done", study.id)

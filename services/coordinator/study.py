@@ -53,6 +53,7 @@ class Study:
     # id of the last chunk/progress event whose archive records are on disk; later chunk events
     # are not served yet, so an id a client saw is never given to another event after a crash
     archived_id: int = 0
+    design: Any = None  # services.coordinator.design.DesignState of an optimize/calibrate study
 
     @property
     def final(self) -> bool:
@@ -107,7 +108,7 @@ class Study:
         if self.final:
             return len(self.events)
         for event in self.events[self.archived_id:]:
-            if event.kind in ("chunk", "progress"):
+            if event.kind in ("chunk", "progress", "trial"):
                 return event.id - 1
         return len(self.events)
 
@@ -270,7 +271,7 @@ def study_from_archive(archived: Any, chunk_size: int) -> Study:
     # a study accepted once is restored whatever today's max_work
     request = StudyRequest.model_validate(archived.request, context={"max_work": 2**62})
     variants = [Variant.model_validate(v) for v in archived.variants]
-    _, plan = _restore_chunk_size(archived, variants, chunk_size)
+    size, plan = _restore_chunk_size(archived, variants, chunk_size)
     meta = archived.study.meta or {}
     created = (datetime.fromisoformat(meta["created"]) if meta.get("created")
                else datetime.fromtimestamp(archived.start_ns / 1e9, UTC))
@@ -280,9 +281,16 @@ def study_from_archive(archived: Any, chunk_size: int) -> Study:
                   tags=list(meta.get("tags") or getattr(request, "tags", None) or []),
                   created=created, idempotency_key=meta.get("idempotency_key"),
                   fingerprint=meta.get("fingerprint"))
+    if request.optimize is not None or request.calibrate is not None:
+        from services.coordinator import design as coordination
+
+        coordination.restore(study, [t for _, t in archived.trials],
+                             {cid: c.arrays for cid, c in archived.chunks.items()}, size)
     study.set_status("queued")
     chunks = [c for c in sorted(archived.chunks.values(), key=lambda c: c.log_time_ns)
               if c.chunk_id in study.plan]
+    # a design study's trial events sit among its chunk events in archive order
+    trials = sorted(archived.trials, key=lambda t: t[0])
     summary = archived.summary if archived.complete else None
     if chunks or (summary is not None and summary.workers):
         study.set_status("running")
@@ -292,6 +300,8 @@ def study_from_archive(archived: Any, chunk_size: int) -> Study:
             progress.setdefault(record.chunks_done, record.model_dump(
                 mode="json", exclude={"schema_version"}))
     for chunk in chunks:
+        while trials and trials[0][0] < chunk.log_time_ns:
+            _restore_trial_event(study, trials.pop(0)[1])
         planned = study.plan[chunk.chunk_id]
         result = chunk.to_result(study.id)
         study.results[chunk.chunk_id] = dict(result.arrays)
@@ -301,6 +311,8 @@ def study_from_archive(archived: Any, chunk_size: int) -> Study:
         study.add_event("progress", progress.get(study.chunks_done) or {
             "study_id": study.id, "chunks_done": study.chunks_done,
             "chunks_total": study.chunks_total, "elapsed_s": 0.0, "eta_seconds": None})
+    for _, trial in trials:
+        _restore_trial_event(study, trial)
     if summary is not None:
         study.workers.update(summary.workers)
         study.set_status(summary.status, summary.error)
@@ -312,3 +324,10 @@ def study_from_archive(archived: Any, chunk_size: int) -> Study:
     study.updated = now_utc()
     study.archived_id = len(study.events)
     return study
+
+
+def _restore_trial_event(study: Study, trial: dict[str, Any]) -> None:
+    from services.coordinator import design as coordination
+    from services.design.trials import TrialRecord
+
+    study.add_event("trial", coordination.trial_event(study, TrialRecord.from_json(trial)))

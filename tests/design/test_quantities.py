@@ -13,9 +13,9 @@ from core.metrics import ISO3095_LIMIT, exact_third_octave
 from schemas.design import QUANTITIES
 from schemas.results import build_results_document
 from schemas.study import StudyRequest
-from services import plots
 from services.design.local import solve_variant
 from services.design.quantities import QuantityUnavailable, quantity
+from services.results import plots
 from tests.design.conftest import case
 
 REQUEST = StudyRequest.model_validate({**case(250, 2000), "variants": [
