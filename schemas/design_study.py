@@ -7,7 +7,7 @@ whose `loc` names the field (optimize.parameters.<path>.low, optimize.objectives
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from pydantic import ValidationError
 
@@ -22,11 +22,12 @@ from schemas.design import (
     grid_bands,
     nominal_band,
 )
-from schemas.paths import PathError, check_path, set_path
+from schemas.paths import PathError, check_path
 from schemas.variant import Variant
 
-if TYPE_CHECKING:
-    from schemas.study import StudyRequest
+# `request` below is a schemas.study.StudyRequest; schemas.study calls check_design, so this module
+# does not import it back (the import graph has no cycles, tests/test_import_graph.py).
+StudyRequest = Any
 
 # Groups a design parameter may live in (frequencies and outputs are not physics to optimise).
 PARAMETER_GROUPS = frozenset({"rail", "pad", "sleeper", "ballast", "track", "absorber",
@@ -60,33 +61,21 @@ def needs_bare(request: StudyRequest) -> bool:
 def trial_variant(request: StudyRequest, params: Mapping[str, float], index: int,
                   label: str | None = None) -> Variant:
     """The study's case with `params` (dotted path -> value) set: one trial's variant."""
-    from schemas.study import StudyCase, _base_document, _copy_groups, _label, _variant
-
-    doc = _copy_groups(_base_document(request))
-    for path, value in params.items():
-        set_path(doc, StudyCase, path, value)
-    case = StudyCase.model_validate(doc)
-    return _variant(case, index, label or _label(params), dict(params))
+    return request.trial_variant(params, index, label)
 
 
 def bare_variant(request: StudyRequest, index: int) -> Variant:
     """The study's case without absorber: the reference of the energy-reduction quantities."""
-    from schemas.study import StudyCase, _base_document, _variant
-
-    doc = _base_document(request)
-    doc["absorber"] = None
-    return _variant(StudyCase.model_validate(doc), index, "bare track", {"absorber": None})
+    return request.bare_variant(index)
 
 
 def _parameter_errors(request: StudyRequest, key: str, parameters: dict[str, Bounds]
                       ) -> list[Error]:
-    from schemas.study import StudyCase
-
     errors: list[Error] = []
     good = True
     for path in parameters:
         try:
-            check_path(StudyCase, path, PARAMETER_GROUPS)
+            check_path(type(request), path, PARAMETER_GROUPS)
         except PathError as exc:
             errors.append(((key, "parameters", path), "parameter_path", str(exc), path))
             good = False

@@ -195,6 +195,23 @@ class StudyRequest(StudyCase):
         """
         return list(self._variants)
 
+    def trial_variant(self, params: Mapping[str, Any], index: int,
+                      label: str | None = None) -> Variant:
+        """This study's case with `params` (dotted path -> value) set: a design trial's variant.
+
+        PathError or ValidationError (field paths of the case) if the values do not fit."""
+        doc = _copy_groups(_base_document(self))
+        for path, value in params.items():
+            set_path(doc, StudyCase, path, value)
+        return _variant(StudyCase.model_validate(doc), index, label or _label(params),
+                        dict(params))
+
+    def bare_variant(self, index: int) -> Variant:
+        """This study's case without absorber (the reference of the energy reductions)."""
+        doc = _base_document(self)
+        doc["absorber"] = None
+        return _variant(StudyCase.model_validate(doc), index, "bare track", {"absorber": None})
+
     @property
     def work(self) -> int:
         """Total frequencies to solve, summed over the variants."""

@@ -21,12 +21,14 @@ import numpy as np
 
 from schemas.variant import Variant
 from services.coordinator.planning import ChunkPlan, chunk_id_for
-from services.coordinator.study import Study
 from services.design.loop import DesignLoop
 from services.design.results import design_results_document, reported_indices
 from services.design.trials import TrialRecord
 
 ChunkArrays = Mapping[str, Mapping[str, np.ndarray]]
+# `study` below is a services.coordinator.study.Study, which calls `restore` and `trial_event`
+# while rebuilding a study from its archive: this module does not import it back.
+Study = Any
 
 
 @dataclass

@@ -13,12 +13,12 @@ import httpx
 import pytest
 
 from schemas.study import StudyRequest
-from services.archive import archive_path, read_archive
+from services.archive.reader import archive_path, read_archive
 from services.design.local import solve_variant
 from services.design.loop import DesignLoop
 from tests.design.conftest import band_frequencies
-from tests.services.test_api_support import LiveService, live_service, service_settings
-from tests.test_faults_support import (
+from tests.support.api import LiveService, live_service, service_settings
+from tests.support.faults import (
     Cluster,
     assert_archive_holds_each_chunk_once,
     poll_until,
