@@ -148,10 +148,14 @@ class StudyRequest(StudyCase):
         None, min_length=1, max_length=MAX_VARIANTS,
         description="explicit variants, each a partial document merged onto this one")
 
+    # Left out of dumps when null, so the documents (and fingerprints) of every other study are
+    # what they were before design studies existed.
     optimize: OptimizeSpec | None = Field(
-        None, description="optimise parameters for objectives (a design study, schemas.design)")
+        None, exclude_if=lambda v: v is None,
+        description="optimise parameters for objectives (a design study, schemas.design)")
     calibrate: CalibrateSpec | None = Field(
-        None, description="fit parameters to measured decay rates (a design study)")
+        None, exclude_if=lambda v: v is None,
+        description="fit parameters to measured decay rates (a design study)")
 
     _variants: list[Variant] = PrivateAttr(default_factory=list)
 
