@@ -72,6 +72,7 @@ def run_on(coord: Any, request: Any, out_dir: Path, *, plots: bool = True,
 
     StudyRejected if the coordinator refuses it, StudyFailed unless it ends done.
     """
+    from services.design.plots import write_design_plots
     from services.results.plots import write_standard_plots
 
     name = safe_name(getattr(request, "name", None), fallback_name)
@@ -98,6 +99,8 @@ def run_on(coord: Any, request: Any, out_dir: Path, *, plots: bool = True,
     archive_path = out_dir / f"{name}.mcap"
     shutil.copyfile(coord.archive_path(status.id), archive_path)
     plot_paths = write_standard_plots(doc, out_dir, prefix=f"{name}-") if plots else []
+    if plots and "optimization" in doc:
+        plot_paths += write_design_plots(doc, out_dir, prefix=f"{name}-")
     return RunOutputs(status.id, name, results_path, archive_path, plot_paths)
 
 

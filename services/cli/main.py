@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from services.cli.design import calibrate_document, summary_lines
 from services.cli.documents import load_results, read_study_documents, validate_study
 from services.cli.errors import (
     EXIT_FAILED,
@@ -81,6 +82,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     (source, doc), *rest = read_study_documents(args.study)
     if rest:
         raise UsageError(f"{args.study}: `run` takes one study; use `submit` for batches")
+    if getattr(args, "measured", None) is not None:
+        doc = calibrate_document(doc, args.measured, source)
     request = validate_study(doc, source)
     settings = local_worker_settings(args)
     if settings.workers == 0:
@@ -96,6 +99,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if outputs.plots:
         say(f"plots:   {len(outputs.plots)} PNG in {out_dir} "
              f"({', '.join(p.name for p in outputs.plots)})")
+    for line in summary_lines(json.loads(outputs.results.read_text(encoding="utf-8"))):
+        say(line)
     return EXIT_OK
 
 
@@ -250,6 +255,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="compute a study locally (embedded router and workers)")
     p.add_argument("study", type=Path, help="study document (JSON)")
+    p.add_argument("--out", default="out", help="output directory (default ./out)")
+    p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
+    p.add_argument("--no-plots", action="store_true", help="skip the plots")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_bus_flags(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("calibrate", help="fit a study's calibrate parameters to measured decay "
+                       "rates (CSV: band centre Hz, decay rate dB/m), computed locally")
+    p.add_argument("study", type=Path, help="study document (JSON) with a calibrate block")
+    p.add_argument("--measured", type=Path, required=True, metavar="FILE.csv",
+                   help="measured EN 15461 decay rates: band centre (Hz), decay rate (dB/m)")
     p.add_argument("--out", default="out", help="output directory (default ./out)")
     p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
     p.add_argument("--no-plots", action="store_true", help="skip the plots")

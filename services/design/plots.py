@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import math
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -205,6 +206,21 @@ def design_plot(results: Mapping[str, Any], name: str) -> bytes:
         _BLOCK_PLOTS[name](block, axes)
     fig.suptitle(f"{(results.get('study') or {}).get('name', 'study')}: {name}")
     return _png(fig)
+
+
+def write_design_plots(results: Mapping[str, Any], out_dir: Path, prefix: str = "") -> list[Path]:
+    """Every available design plot as `<out_dir>/<prefix><name>.png`; the paths written."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name in DESIGN_PLOTS:
+        try:
+            png = design_plot(results, name)
+        except PlotUnavailable:
+            continue
+        path = out_dir / f"{prefix}{name}.png"
+        path.write_bytes(png)
+        paths.append(path)
+    return paths
 
 
 def available_design_plots(results: Mapping[str, Any]) -> list[str]:

@@ -1,0 +1,75 @@
+"""What `railsweep run` prints after a design study, and the `calibrate` command's document."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+from services.cli.errors import UsageError
+
+
+def _num(value: Any) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h)
+              for i, h in enumerate(header)]
+    line = "  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))
+    out = [line, "  ".join("-" * w for w in widths)]
+    out += ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    return out
+
+
+def summary_lines(doc: dict[str, Any]) -> list[str]:
+    """A summary table of a design study's results document (empty for other studies)."""
+    block = doc.get("optimization")
+    if not isinstance(block, dict):
+        return []
+    done = block["trials_done"]
+    lines = [f"{block['kind']}: {done} of {block['trials']} trials"]
+    if block["kind"] == "calibrate":
+        if not block.get("fitted"):
+            return [*lines, "no fit (every trial failed)"]
+        lines.append(f"least squares: {block.get('message') or ''} "
+                     f"(rms residual {_num(block.get('rms_db_per_m'))} dB/m, "
+                     f"{block.get('degrees_of_freedom')} degrees of freedom)")
+        rows = [[p, _num(e["value"]), _num(e["standard_error"]),
+                 "-" if e["ci95"] is None else f"[{_num(e['ci95'][0])}, {_num(e['ci95'][1])}]",
+                 "yes" if e["at_bound"] else ""] for p, e in block["fitted"].items()]
+        lines += _table(["parameter", "fitted", "std error", "95 % interval", "at bound"], rows)
+        rows = [[_num(r["band_hz"]), _num(r["measured_db_per_m"]), _num(r["fitted_db_per_m"]),
+                 _num(r["residual_db_per_m"])] for r in block["residuals"]]
+        return [*lines, "", *_table(["band Hz", "measured dB/m", "fitted dB/m", "residual"],
+                                    rows)]
+    objectives = [f"{o['direction']} {o['quantity']}" for o in block["objectives"]]
+    lines.append("objectives: " + "; ".join(objectives))
+    records = {r["number"]: r for r in block["trial_records"]}
+    best = [records[n] for n in block["best_numbers"] if n in records]
+    if not best:
+        return [*lines, "no feasible trial"]
+    lines.append("best trial" if len(best) == 1 else f"Pareto front: {len(best)} trials")
+    params = list(best[0]["params"])
+    rows = [[str(r["number"]), *(_num(v) for v in r["values"]),
+             *(_num(r["params"][p]) for p in params)] for r in best]
+    header = ["trial", *(o["quantity"] for o in block["objectives"]), *params]
+    return [*lines, *_table(header, rows)]
+
+
+def calibrate_document(doc: dict[str, Any], measured_csv: Path, source: str) -> dict[str, Any]:
+    """`doc` with its calibrate block's `measured` read from a CSV (band Hz, decay dB/m)."""
+    from services.design.measured import MeasuredFileError, read_measured_csv
+
+    block = doc.get("calibrate")
+    if not isinstance(block, dict) or "parameters" not in block:
+        raise UsageError(f"{source}: `calibrate` needs a study with a calibrate block giving "
+                         "its parameters, e.g. {\"calibrate\": {\"parameters\": "
+                         "{\"pad.stiffness\": {\"low\": 5e7, \"high\": 2e9, \"log\": true}}}}")
+    try:
+        measured = read_measured_csv(measured_csv)
+    except MeasuredFileError as exc:
+        raise UsageError(str(exc)) from exc
+    return {**doc, "calibrate": {**block, "measured": measured}}
