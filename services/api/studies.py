@@ -23,6 +23,7 @@ from services.api.deps import CoordinatorDep, StudyId
 from services.api.models import Page
 from services.api.problems import NOT_FOUND_RESPONSE, problem
 from services.coordinator.engine import Coordinator, IdempotencyConflict, StudyLimitExceeded
+from services.design.plots import DESIGN_PLOTS, PlotUnavailable, design_plot
 from services.results.plots import QUANTITIES, plot_quantity
 from services.results.series import QuantityUnavailable
 from services.results.tables import results_csv
@@ -252,15 +253,17 @@ def download_archive(study_id: StudyId, coord: CoordinatorDep) -> Response:
 )
 def get_plot(study_id: StudyId, quantity: str, coord: CoordinatorDep) -> Response:
     """One standard plot (receptance, transfer_receptance, decay_rate, decay_rate_bands, energy,
-    rigid_bending, noise_reduction) of every variant, as PNG; 404 if the study lacks its data."""
-    if quantity not in QUANTITIES:
+    rigid_bending, noise_reduction) of every variant, or of a design study (history, pareto,
+    params, best_bands, calibration), as PNG; 404 if the study lacks its data."""
+    if quantity not in QUANTITIES and quantity not in DESIGN_PLOTS:
         raise HTTPException(404, f"unknown plot {quantity!r}; choose one of "
-                                 f"{', '.join(QUANTITIES)}")
+                                 f"{', '.join([*QUANTITIES, *DESIGN_PLOTS])}")
     if coord.get(study_id).chunks_done == 0:
         raise HTTPException(404, f"study {study_id} has no results to plot yet")
     document = coord.results(study_id)
     try:
-        png = plot_quantity(document, quantity)
-    except QuantityUnavailable as exc:
+        png = (design_plot(document, quantity) if quantity in DESIGN_PLOTS
+               else plot_quantity(document, quantity))
+    except (QuantityUnavailable, PlotUnavailable) as exc:
         raise HTTPException(404, str(exc)) from exc
     return Response(png, media_type="image/png")

@@ -128,6 +128,12 @@ def test_a_service_killed_mid_optimisation_resumes_with_the_same_trials_none_rec
         with api.http() as http:
             served = http.get(f"/v1/studies/{study_id}/results").json()
         assert served["optimization"]["trial_records"] == expected
+        with api.http() as http:
+            for name in ("history", "params", "best_bands", "decay_rate_bands"):
+                plot = http.get(f"/v1/studies/{study_id}/plots/{name}.png")
+                assert plot.status_code == 200, (name, plot.text)
+                assert plot.content.startswith(b"\x89PNG")
+            assert http.get(f"/v1/studies/{study_id}/plots/pareto.png").status_code == 404
         archived = read_archive(archive_path(cluster.archive, study_id))
         assert sorted(t["number"] for _, t in archived.trials) == list(range(24))
         # none recomputed: every planned chunk is in the archive exactly once, and the two
