@@ -146,3 +146,15 @@ def test_a_service_killed_mid_optimisation_resumes_with_the_same_trials_none_rec
         assert re.search(rf"study {study_id} resumed", api.proc.log_text())
     finally:
         cluster.close()
+
+
+def test_a_design_study_can_be_cancelled(svc: LiveService) -> None:
+    with httpx.Client(base_url=svc.url, timeout=10) as http:
+        accepted = http.post("/v1/studies", json=design_doc("to cancel")).json()
+        assert accepted["status"] == "queued"  # no workers: nothing runs
+        cancelled = http.delete(f"/v1/studies/{accepted['id']}")
+        assert cancelled.status_code == 200, cancelled.text
+        assert cancelled.json()["status"] == "cancelled"
+        results = http.get(f"/v1/studies/{accepted['id']}/results").json()
+    assert results["optimization"]["trials_done"] == 0
+    assert results["study"]["status"] == "cancelled"
