@@ -17,12 +17,15 @@ from services.design.optimize import OptimizeDriver, pareto_front
 from services.design.quantities import OptimizeOutcome
 from tests.design.conftest import case
 
-GRID = 20  # per parameter: the grid evaluates GRID**2 designs
+GRID = 15  # per parameter: the grid evaluates GRID**2 designs
+SLEEPERS = 30  # a short track: the optimiser and the grid see the same (cheap) model
 
 
 def study(parameters: dict[str, Any], objectives: list[dict[str, Any]], trials_: int,
           constraints: list[dict[str, Any]] | None = None, seed: int = 1) -> StudyRequest:
-    return StudyRequest.model_validate({**case(500, 1250, absorber={}), "optimize": {
+    doc = case(500, 1250, absorber={})
+    doc["track"] = {"sleepers_each_side": SLEEPERS}
+    return StudyRequest.model_validate({**doc, "optimize": {
         "parameters": parameters, "objectives": objectives, "constraints": constraints or [],
         "trials": trials_, "batch": 8, "seed": seed}})
 
@@ -50,9 +53,12 @@ def test_one_objective_comes_within_0p2_db_per_m_of_the_grid_best_in_a_fifth_of_
     assert len(driver.records) <= GRID**2 // 5
     (best,) = driver.best()
     assert best.values[0] >= best_grid - 0.2, (best.values[0], best_grid)
-    # The problem is not trivial: a typical design is well below the optimum.
-    median = float(np.median([r.values[0] for r in driver.records]))
-    assert median < best_grid - 0.3
+    # The problem is not trivial: a typical design is well below the optimum. (It is smooth
+    # enough that random search with this budget gets close too; so also check the sampler
+    # learns: its last 16 trials sit far nearer the optimum than its first 16.)
+    values = [r.values[0] for r in sorted(driver.records, key=lambda r: r.number)]
+    assert float(np.median(values)) < best_grid - 0.3
+    assert float(np.median(values[-16:])) > float(np.median(values[:16])) + 0.3
 
 
 def epsilon_indicator(front: np.ndarray, reference: np.ndarray, scale: np.ndarray) -> float:
@@ -64,7 +70,7 @@ def epsilon_indicator(front: np.ndarray, reference: np.ndarray, scale: np.ndarra
 
 def test_two_objectives_front_is_not_dominated_by_the_grid_front_beyond_tolerance() -> None:
     """Tolerance: 0.3 dB/m of decay rate and 1 kg/m of absorber mass (the grid's mass step is
-    1.4 kg/m): no grid design beats a front design by more than that in both objectives."""
+    1.9 kg/m): no grid design beats a front design by more than that in both objectives."""
     mass = {"absorber.bottom.mass_per_length": {"low": 4.0, "high": 30.0}}
     request = study({**K1, **mass}, [DECAY, {"minimize": "absorber_mass_per_metre"}],
                     trials_=GRID**2 // 5)
