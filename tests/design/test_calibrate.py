@@ -97,3 +97,35 @@ def test_a_rebuilt_calibration_asks_the_same_trials_and_ends_at_the_same_fit() -
         rebuilt = trials.run(driver, local_evaluator(request)).summary()
         assert rebuilt["trial_records"] == full["trial_records"], cut
         assert rebuilt["fitted"] == full["fitted"]
+
+
+def test_a_budget_too_small_for_least_squares_reports_the_best_point_so_far() -> None:
+    summary, count = calibrate(synthetic(0.0), trials=22, global_trials=16)
+    assert count == summary["trials_done"] <= 22
+    assert not summary["converged"]
+    assert "budget of 22 trials ran out" in summary["message"]
+    best = min(r["extra"]["rss"] for r in summary["trial_records"] if r["state"] == "complete")
+    assert summary["rss"] == pytest.approx(best)
+
+
+def test_failed_trials_are_recorded_and_the_fit_goes_on() -> None:
+    doc = {**BASE, "calibrate": {
+        "parameters": {"pad.stiffness": {"low": 5e7, "high": 2e9, "log": True},
+                       "pad.loss_factor": {"low": 0.05, "high": 0.5}},
+        "measured": {"decay_rate_en15461": {"third_octave_hz": BANDS,
+                                            "db_per_m": synthetic(0.0)}},
+        "trials": 60, "batch": 4, "seed": 1, "global_trials": 16}}
+    request = StudyRequest.model_validate(doc)
+    evaluate = local_evaluator(request)
+
+    def flaky(batch: list[dict[str, float]]) -> list[Any]:
+        out = evaluate(batch)
+        return [None if i == 1 and len(batch) == 4 else o for i, o in enumerate(out)]
+
+    assert request.calibrate is not None
+    summary = trials.run(CalibrateDriver(request.calibrate), flaky).summary()
+    failed = [r for r in summary["trial_records"] if r["state"] == "failed"]
+    assert len(failed) == 4  # one per global batch
+    assert all(r["values"] == [None] * len(BANDS) for r in failed)
+    assert summary["converged"]
+    assert summary["fitted"]["pad.stiffness"]["value"] == pytest.approx(3e8, rel=0.01)
