@@ -63,11 +63,13 @@ def load_results(path: Path) -> dict[str, Any]:
     """A results document from a results JSON file or a study's MCAP archive."""
     path = Path(path)
     if path.suffix == ".mcap":
-        from services.archive.reader import ArchiveError
+        from services.archive.reader import ArchiveError, read_archive
         from services.archive.results import results_document
+        from services.coordinator.study import archived_design_results
 
         try:
-            return results_document(path)
+            archived = read_archive(path)
+            return archived_design_results(archived) or results_document(archived)
         except FileNotFoundError as exc:
             raise UsageError(f"no such archive: {path}") from exc
         except ArchiveError as exc:

@@ -190,15 +190,28 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     """Write the standard plots of a results document or archive."""
+    from services.design.plots import DESIGN_PLOTS, PlotUnavailable, design_plot
     from services.results.plots import UnknownQuantity, write_standard_plots
     from services.results.series import QuantityUnavailable
 
     doc = load_results(args.source)
     name = safe_name((doc.get("study") or {}).get("name"), Path(args.source).stem)
+    wanted = args.quantity or []
+    design = [q for q in wanted if q in DESIGN_PLOTS]
+    standard = [q for q in wanted if q not in DESIGN_PLOTS]
+    out = Path(args.out)
     try:
-        paths = write_standard_plots(doc, Path(args.out), prefix=f"{name}-",
-                                     quantities=args.quantity or None)
-    except (UnknownQuantity, QuantityUnavailable) as exc:
+        paths = [] if design and not standard else write_standard_plots(
+            doc, out, prefix=f"{name}-", quantities=standard or None)
+        if "optimization" in doc and not wanted:
+            from services.design.plots import write_design_plots
+
+            paths += write_design_plots(doc, out, prefix=f"{name}-")
+        for q in design:
+            path = out / f"{name}-{q}.png"
+            path.write_bytes(design_plot(doc, q))
+            paths.append(path)
+    except (UnknownQuantity, QuantityUnavailable, PlotUnavailable) as exc:
         raise UsageError(str(exc.args[0] if exc.args else exc)) from exc
     for p in paths:
         say(f"plot: {p}")

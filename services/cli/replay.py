@@ -55,7 +55,9 @@ def main(args: argparse.Namespace) -> int:
     # with --json, stdout holds only the document
     _out(describe(study), sys.stderr if want_json else sys.stdout)
     if want_json or getattr(args, "plot", None):
-        doc = results_document(study)
+        from services.coordinator.study import archived_design_results
+
+        doc = archived_design_results(study) or results_document(study)
         if want_json:
             _out(json.dumps(doc, separators=(",", ":"), allow_nan=False))
         if getattr(args, "plot", None):
@@ -65,6 +67,10 @@ def main(args: argparse.Namespace) -> int:
             # the archive's study_id is unchecked input: never let it name a path outside DIR
             prefix = safe_name(study.study_id, path.stem)
             paths = write_standard_plots(doc, Path(args.plot), prefix=f"{prefix}-")
+            if "optimization" in doc:
+                from services.design.plots import write_design_plots
+
+                paths += write_design_plots(doc, Path(args.plot), prefix=f"{prefix}-")
             _out(f"plots: {', '.join(str(p) for p in paths)}",
                  sys.stderr if want_json else sys.stdout)
     if getattr(args, "publish", False):

@@ -331,3 +331,16 @@ def _restore_trial_event(study: Study, trial: dict[str, Any]) -> None:
     from services.design.trials import TrialRecord
 
     study.add_event("trial", coordination.trial_event(study, TrialRecord.from_json(trial)))
+
+
+def archived_design_results(archived: Any) -> dict[str, Any] | None:
+    """The results document of an archived design study (as the coordinator serves it), or None
+    for any other study. Rebuilt by replaying its /trial records; nothing is computed."""
+    from services.coordinator import design as coordination
+
+    request = archived.request
+    if request.get("optimize") is None and request.get("calibrate") is None:
+        return None
+    size = (archived.study.meta or {}).get("chunk_size")
+    study = study_from_archive(archived, size if isinstance(size, int) and size > 0 else 1)
+    return coordination.results(study, {cid: c.arrays for cid, c in archived.chunks.items()})

@@ -4,6 +4,7 @@ of them twice (each chunk archived once)."""
 
 from __future__ import annotations
 
+import json
 import re
 import signal
 from collections.abc import Iterator
@@ -14,6 +15,7 @@ import pytest
 
 from schemas.study import StudyRequest
 from services.archive.reader import archive_path, read_archive
+from services.cli.documents import load_results
 from services.design.local import solve_variant
 from services.design.loop import DesignLoop
 from tests.design.conftest import band_frequencies
@@ -134,6 +136,9 @@ def test_a_service_killed_mid_optimisation_resumes_with_the_same_trials_none_rec
                 assert plot.status_code == 200, (name, plot.text)
                 assert plot.content.startswith(b"\x89PNG")
             assert http.get(f"/v1/studies/{study_id}/plots/pareto.png").status_code == 404
+        # the archive alone rebuilds the same document (replay --json, plot FILE.mcap)
+        rebuilt = load_results(archive_path(cluster.archive, study_id))
+        assert json.dumps(rebuilt, sort_keys=True) == json.dumps(served, sort_keys=True)
         archived = read_archive(archive_path(cluster.archive, study_id))
         assert sorted(t["number"] for _, t in archived.trials) == list(range(24))
         # none recomputed: every planned chunk is in the archive exactly once, and the two
