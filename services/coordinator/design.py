@@ -38,6 +38,7 @@ class DesignState:
     loop: DesignLoop
     chunk_size: int
     positions: dict[str, int] = field(default_factory=dict)  # content hash -> study.variants pos
+    streamed: list[TrialRecord] = field(default_factory=list)  # trials with an event, in order
 
 
 def is_design(request: Any) -> bool:
@@ -174,7 +175,10 @@ def results(study: Study, chunk_arrays: ChunkArrays | None = None) -> dict[str, 
 
 
 def trial_event(study: Study, record: TrialRecord) -> dict[str, Any]:
-    """Data of the SSE "trial" event: the trial and the best so far."""
+    """Data of the SSE "trial" event: the trial and the best as of that trial (so an event
+    rebuilt from the archive after a restart carries what was first sent)."""
     state: DesignState = study.design
     spec = study.request.optimize or study.request.calibrate
-    return {"trial": record.to_json(), **state.loop.best_so_far(), "trials": spec.trials}
+    state.streamed.append(record)  # in the order the events go out (= the archive's order)
+    return {"trial": record.to_json(), **state.loop.best_so_far(state.streamed),
+            "trials": spec.trials}

@@ -26,6 +26,7 @@ from schemas.paths import PathError
 from schemas.study import StudyRequest
 from schemas.variant import Variant
 from services.design.drivers import driver_for
+from services.design.optimize import OptimizeDriver
 from services.design.quantities import (
     QuantityUnavailable,
     calibrate_outcome,
@@ -168,13 +169,17 @@ class DesignLoop:
             return list(summary["best_numbers"])
         return [] if summary.get("trial") is None else [int(summary["trial"])]
 
-    def best_so_far(self) -> dict[str, Any]:
-        """A short view of the best so far, for the SSE trial event."""
-        summary = self.driver.summary()
-        if summary["kind"] == "optimize":
-            return {"best_numbers": summary["best_numbers"][:20],
-                    "best": summary["best"], "trials_done": summary["trials_done"]}
-        done = [r for r in self.driver.records if r.state == "complete"]
-        best = min(done, key=lambda r: (r.extra.get("rss", math.inf), r.number), default=None)
-        return {"best": None if best is None else best.to_json(),
-                "trials_done": len(self.driver.records)}
+    def best_so_far(self, told: Sequence[TrialRecord] | None = None) -> dict[str, Any]:
+        """A short view of the best so far, for the SSE trial event: over `told` (default:
+        every trial told so far)."""
+        told = list(self.driver.records if told is None else told)
+        if self.request.optimize is not None:
+            assert isinstance(self.driver, OptimizeDriver)
+            best = self.driver.best(told)
+            single = len(self.request.optimize.objectives) == 1
+            return {"best_numbers": [r.number for r in best][:20],
+                    "best": best[0].to_json() if single and best else None,
+                    "trials_done": len(told)}
+        done = [r for r in told if r.state == "complete"]
+        found = min(done, key=lambda r: (r.extra.get("rss", math.inf), r.number), default=None)
+        return {"best": None if found is None else found.to_json(), "trials_done": len(told)}

@@ -115,15 +115,17 @@ class OptimizeDriver:
                           violations(self.spec, record.constraints) if ok else ())
         self.records.append(record)
 
-    def feasible(self) -> list[TrialRecord]:
-        """Completed trials meeting every constraint, in trial order."""
-        return sorted((r for r in self.records if r.state == "complete"
+    def feasible(self, records: Sequence[TrialRecord] | None = None) -> list[TrialRecord]:
+        """Completed trials (of `records`, default all) meeting every constraint, in order."""
+        return sorted((r for r in (self.records if records is None else records)
+                       if r.state == "complete"
                        and all(v <= 0 for v in violations(self.spec, r.constraints))),
                       key=lambda r: r.number)
 
-    def best(self) -> list[TrialRecord]:
-        """The best feasible trial (one objective) or the Pareto front (several)."""
-        ok = self.feasible()
+    def best(self, records: Sequence[TrialRecord] | None = None) -> list[TrialRecord]:
+        """The best feasible trial (one objective) or the Pareto front (several), of `records`
+        (default: every trial told so far)."""
+        ok = self.feasible(records)
         if not ok:
             return []
         if len(self.signs) == 1:

@@ -1,0 +1,72 @@
+"""A design study through the coordinator in this process (real zenoh, worker threads, MCAP):
+the trials match the in-process loop, and a restarted coordinator serves the same events."""
+
+from __future__ import annotations
+
+import threading
+import uuid
+from pathlib import Path
+
+from schemas.study import StudyRequest
+from services.coordinator.engine import Coordinator
+from services.design.local import solve_variant
+from services.design.loop import DesignLoop
+from services.settings import Settings
+from services.worker import Worker
+from tests.design.conftest import case
+from tests.support.api import free_port
+
+DOC = {**case(500, 1250, absorber={}), "optimize": {
+    "parameters": {"absorber.k1": {"low": 1.5e7, "high": 1.6e8, "log": True},
+                   "absorber.bottom.mass_per_length": {"low": 4.0, "high": 30.0}},
+    "objectives": [{"maximize": "rail_energy_reduction_db", "bands_hz": [500, 1250]},
+                   {"minimize": "absorber_mass_per_metre"}],
+    "trials": 16, "batch": 4, "seed": 2}}
+
+
+def test_trials_match_the_in_process_loop_and_restart_serves_the_same_events(
+        tmp_path: Path) -> None:
+    settings = Settings(listen=[f"tcp/127.0.0.1:{free_port()}"], connect=[],
+                        namespace=f"t{uuid.uuid4().hex[:12]}", workers=0, chunk_size=8,
+                        archive=tmp_path / "archive", lease_seconds=60.0, max_retries=2)
+    request = StudyRequest.model_validate(DOC)
+    loop = DesignLoop(request)
+    while not loop.done:
+        for v in loop.pending():
+            loop.solved(v, solve_variant(v))
+    workers = [Worker(settings) for _ in range(2)]
+    threads = [threading.Thread(target=w.run, daemon=True) for w in workers]
+    with Coordinator(settings) as coord:
+        for t in threads:
+            t.start()
+        try:
+            status = coord.submit(request)
+            status = coord.wait(status.id, timeout=120)
+            assert status.status == "done", status
+            served = coord.results(status.id)
+            events = coord.events(status.id, after=0, timeout=1)
+        finally:
+            coord.drain()
+            for w in workers:
+                w.stop()
+            for t in threads:
+                t.join(timeout=30)
+    assert served["optimization"]["trial_records"] == [r.to_json() for r in loop.records]
+    trial_events = [e for e in events if e.kind == "trial"]
+    assert [e.data["trial"]["number"] for e in trial_events] != []
+    assert sorted(e.data["trial"]["number"] for e in trial_events) == list(range(16))
+    # the last event's best so far is the final Pareto front
+    assert trial_events[-1].data["best_numbers"] == served["optimization"]["best_numbers"][:20]
+    with Coordinator(settings) as again:
+        assert again.get(status.id).status == "done"
+        assert again.results(status.id) == served
+        replayed = again.events(status.id, after=0, timeout=1)
+    # Same ids and kinds; trial events exactly as first sent. (A design study's plan grows as
+    # batches are asked, and rebuilt status/chunk events give the final chunks_total.)
+    assert [(e.id, e.kind) for e in replayed] == [(e.id, e.kind) for e in events]
+
+    def without_total(data: dict) -> dict:
+        return {k: v for k, v in data.items() if k != "chunks_total"}
+
+    for old, new in zip(events, replayed, strict=True):
+        assert without_total(new.data) == without_total(old.data), (old.id, old.kind)
