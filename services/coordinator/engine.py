@@ -352,6 +352,8 @@ class Coordinator:
             self._queue.add(study_id, study.plan)
             if design:
                 self._design_records(study, coordination.pending_records(study))
+                if not study.plan and coordination.done(study):  # every design was invalid
+                    self._end_study(study, "done", None)
             self._changed.notify_all()
             snapshot = study.snapshot()
         self._inbox.put(("wake", None))

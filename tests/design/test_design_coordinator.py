@@ -70,3 +70,23 @@ def test_trials_match_the_in_process_loop_and_restart_serves_the_same_events(
 
     for old, new in zip(events, replayed, strict=True):
         assert without_total(new.data) == without_total(old.data), (old.id, old.kind)
+
+
+def test_a_study_whose_every_design_is_invalid_ends_at_once(tmp_path: Path) -> None:
+    # Each bound alone fits the study (the schema probes them one at a time), but together a
+    # force at z >= 33.5 m lies beyond every 60-sleeper track with spacing <= 0.55 m.
+    doc = {**case(500, 630), "optimize": {
+        "parameters": {"excitation.z": {"low": 33.5, "high": 34.0},
+                       "track.sleeper_spacing": {"low": 0.5, "high": 0.55}},
+        "objectives": [{"maximize": "decay_rate_en15461_band_mean"}], "trials": 6, "batch": 3}}
+    request = StudyRequest.model_validate(doc)
+    settings = Settings(listen=[f"tcp/127.0.0.1:{free_port()}"], connect=[],
+                        namespace=f"t{uuid.uuid4().hex[:12]}", workers=0,
+                        archive=tmp_path / "archive")
+    with Coordinator(settings) as coord:  # no workers: nothing could be computed anyway
+        status = coord.submit(request)
+        assert coord.wait(status.id, timeout=10).status == "done"
+        assert status.chunks_total == 0
+        records = coord.results(status.id)["optimization"]["trial_records"]
+    assert [r["state"] for r in records] == ["failed"] * 6
+    assert all(r["error"].startswith("invalid design") for r in records)
