@@ -16,12 +16,18 @@ The document (SI units; every group optional except `frequencies`, defaults from
                   | {third_octave: [lowest, highest]},
      "outputs": {transfer_z, decay_rate_5span, decay_rate_en15461, energy, rigid_bending,
                  absorber_modes, forces},
-     "sweep": {"absorber.length": [0.6, 1.2, 2.4], ...}  |  "variants": [{partial document}, ...]}
+     "sweep": {"absorber.length": [0.6, 1.2, 2.4], ...}  |  "variants": [{partial document}, ...]
+              |  "optimize": {...}  |  "calibrate": {...}}   (schemas.design)
 
 `StudyRequest.model_validate(doc)` validates the document and resolves it into variants at once, so
 every error (a sweep path that names no parameter, a swept value out of bounds, geometry that does
 not fit, too much work) is a pydantic ValidationError whose `loc` names the field. The work cap is
 `context={"max_work": n}` at validation (default DEFAULT_MAX_WORK) or `check_work(request, n)`.
+
+Over 400 lines on purpose: the document, its one validator that picks the study kind (single,
+sweep, variants, optimize, calibrate) and the expansions it calls are one contract, read together;
+a design study's trial and bare variants are methods here so that schemas.design_study need not
+import back.
 """
 
 from __future__ import annotations
@@ -57,6 +63,7 @@ from schemas.base import (
     relocated,
     validation_error,
 )
+from schemas.design import CalibrateSpec, OptimizeSpec
 from schemas.frequencies import (
     FrequencyGrid,
     FrequencyList,
@@ -99,6 +106,7 @@ __all__ = [
 CASE_GROUPS = ("rail", "pad", "sleeper", "ballast", "track", "absorber", "excitation",
                "frequencies", "outputs")
 _MAX_REPORTED_ERRORS = 20
+_STUDY_KINDS = ("sweep", "variants", "optimize", "calibrate")
 
 JsonValue = Annotated[Any, AfterValidator(check_json)]
 SweepPath = Annotated[str, Strict(), Field(min_length=1, max_length=200,
@@ -145,6 +153,15 @@ class StudyRequest(StudyCase):
         None, min_length=1, max_length=MAX_VARIANTS,
         description="explicit variants, each a partial document merged onto this one")
 
+    # Left out of dumps when null, so the documents (and fingerprints) of every other study are
+    # what they were before design studies existed.
+    optimize: OptimizeSpec | None = Field(
+        None, exclude_if=lambda v: v is None,
+        description="optimise parameters for objectives (a design study, schemas.design)")
+    calibrate: CalibrateSpec | None = Field(
+        None, exclude_if=lambda v: v is None,
+        description="fit parameters to measured decay rates (a design study)")
+
     _variants: list[Variant] = PrivateAttr(default_factory=list)
 
     @model_validator(mode="after")
@@ -153,11 +170,17 @@ class StudyRequest(StudyCase):
             return self
         context = info.context if isinstance(info.context, Mapping) else {}
         max_work = int(context.get("max_work", DEFAULT_MAX_WORK))
-        if self.sweep is not None and self.variants is not None:
-            raise validation_error("StudyRequest", [(("variants",), "exclusive",
-                                                     "give either sweep or variants, not both",
-                                                     None)])
-        if self.sweep is not None:
+        given = [k for k in _STUDY_KINDS if getattr(self, k) is not None]
+        if len(given) > 1:
+            raise validation_error("StudyRequest", [((k,), "exclusive", (
+                f"a study carries at most one of {', '.join(_STUDY_KINDS)}; this one gives "
+                f"{' and '.join(given)}"), None) for k in given[1:]])
+        if self.optimize is not None or self.calibrate is not None:
+            from schemas.design_study import check_design
+
+            self._variants = [_variant(self, 0, None, {})]
+            check_design(self, max_work)
+        elif self.sweep is not None:
             self._variants = _expand_sweep(self, self.sweep, max_work)
         elif self.variants is not None:
             self._variants = _expand_variants(self, self.variants, max_work)
@@ -189,8 +212,29 @@ class StudyRequest(StudyCase):
         return tags
 
     def resolve(self) -> list[Variant]:
-        """Every variant of the study, fully resolved, in order (index 0..n-1)."""
+        """Every variant of the study, fully resolved, in order (index 0..n-1).
+
+        A design study (optimize, calibrate) resolves to its base case; its trials' variants
+        come from schemas.design_study.trial_variant as the optimiser asks for them.
+        """
         return list(self._variants)
+
+    def trial_variant(self, params: Mapping[str, Any], index: int,
+                      label: str | None = None) -> Variant:
+        """This study's case with `params` (dotted path -> value) set: a design trial's variant.
+
+        PathError or ValidationError (field paths of the case) if the values do not fit."""
+        doc = _copy_groups(_base_document(self))
+        for path, value in params.items():
+            set_path(doc, StudyCase, path, value)
+        return _variant(StudyCase.model_validate(doc), index, label or _label(params),
+                        dict(params))
+
+    def bare_variant(self, index: int) -> Variant:
+        """This study's case without absorber (the reference of the energy reductions)."""
+        doc = _base_document(self)
+        doc["absorber"] = None
+        return _variant(StudyCase.model_validate(doc), index, "bare track", {"absorber": None})
 
     @property
     def work(self) -> int:

@@ -5,6 +5,9 @@ cannot fill the disk with the same message.
 the next window starts, logs one line saying how many were suppressed. A record's kind is its
 `repeat_key` extra when given (``log.warning(text, extra={"repeat_key": "unleased"})``), else its
 logger, level and message template (for uvicorn's access log also method, path and status).
+A record logged with ``extra=UNLIMITED`` always passes: lines bounded by the work itself (one per
+lease, accepted chunk, trial or finished study) are the record of what was computed, which a flood
+cannot multiply (a result counts only with its lease token).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from collections.abc import Callable, Hashable
 WINDOW_S = 10.0
 BURST = 10
 MAX_KINDS = 1024  # kinds tracked per window (more are counted together)
+UNLIMITED = {"unlimited": True}  # `extra` of a record the filter always passes
 
 
 class RepeatFilter(logging.Filter):
@@ -41,6 +45,8 @@ class RepeatFilter(logging.Filter):
         return (record.name, record.levelno, str(record.msg), detail)
 
     def filter(self, record: logging.LogRecord) -> bool:
+        if record.__dict__.get("unlimited"):
+            return True
         now = self._clock()
         with self._lock:
             if now - self._start >= self.window_s:

@@ -113,6 +113,10 @@ def run_on(coord: Any, request: Any, out_dir: Path, *, plots: bool = True,
         from services.results.plots import write_standard_plots  # matplotlib only when plotting
 
         plot_paths = write_standard_plots(doc, out_dir, prefix=f"{name}-")
+    if plots and "optimization" in doc:
+        from services.design.plots import write_design_plots
+
+        plot_paths += write_design_plots(doc, out_dir, prefix=f"{name}-")
     return RunOutputs(status.id, name, results_path, archive_path, plot_paths)
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, get_args
 
 from schemas.status import StudyState
+from services.cli.design import calibrate_document, summary_lines
 from services.cli.documents import load_results, read_study_documents, validate_study
 from services.cli.errors import (
     EXIT_FAILED,
@@ -77,6 +78,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     (source, doc), *rest = read_study_documents(args.study)
     if rest:
         raise UsageError(f"{args.study}: `run` takes one study; use `submit` for batches")
+    if getattr(args, "measured", None) is not None:
+        doc = calibrate_document(doc, args.measured, source)
     settings = local_worker_settings(args)
     request = validate_study(doc, source, settings.max_work)
     if settings.workers == 0:
@@ -96,6 +99,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if outputs.plots:
         say(f"plots:   {len(outputs.plots)} PNG in {out_dir} "
              f"({', '.join(p.name for p in outputs.plots)})")
+    for line in summary_lines(json.loads(outputs.results.read_text(encoding="utf-8"))):
+        say(line)
     return EXIT_OK
 
 
@@ -227,15 +232,28 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     """Write the standard plots of a results document or archive."""
+    from services.design.plots import DESIGN_PLOTS, PlotUnavailable, design_plot
     from services.results.plots import UnknownQuantity, write_standard_plots
     from services.results.series import QuantityUnavailable
 
     doc = load_results(args.source)
     name = safe_name((doc.get("study") or {}).get("name"), Path(args.source).stem)
+    wanted = args.quantity or []
+    design = [q for q in wanted if q in DESIGN_PLOTS]
+    standard = [q for q in wanted if q not in DESIGN_PLOTS]
+    out = Path(args.out)
     try:
-        paths = write_standard_plots(doc, Path(args.out), prefix=f"{name}-",
-                                     quantities=args.quantity or None)
-    except (UnknownQuantity, QuantityUnavailable) as exc:
+        paths = [] if design and not standard else write_standard_plots(
+            doc, out, prefix=f"{name}-", quantities=standard or None)
+        if "optimization" in doc and not wanted:
+            from services.design.plots import write_design_plots
+
+            paths += write_design_plots(doc, out, prefix=f"{name}-")
+        for q in design:
+            path = out / f"{name}-{q}.png"
+            path.write_bytes(design_plot(doc, q))
+            paths.append(path)
+    except (UnknownQuantity, QuantityUnavailable, PlotUnavailable) as exc:
         raise UsageError(str(exc.args[0] if exc.args else exc)) from exc
     for p in paths:
         say(f"plot: {p}")
@@ -297,6 +315,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
     p.add_argument("--no-plots", action="store_true", help="skip the plots")
     _add_bus_flags(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("calibrate", help="fit a study's calibrate parameters to measured decay "
+                       "rates (CSV: band centre Hz, decay rate dB/m), computed locally")
+    p.add_argument("study", type=Path, help="study document (JSON) with a calibrate block")
+    p.add_argument("--measured", type=Path, required=True, metavar="FILE.csv",
+                   help="measured EN 15461 decay rates: band centre (Hz), decay rate (dB/m)")
+    p.add_argument("--out", default="out", help="output directory (default ./out)")
+    p.add_argument("--archive", type=Path, help="archive directory (env RAILSWEEP_ARCHIVE)")
+    p.add_argument("--no-plots", action="store_true", help="skip the plots")
+    _add_bus_flags(p)  # -v/-q: added to every command below
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("serve", help="run the HTTP API with coordinator and local workers")

@@ -25,6 +25,7 @@ restore) are one state machine over the registry's state under one lock, read be
 
 from __future__ import annotations
 
+import builtins
 import logging
 import queue as queue_mod
 import secrets
@@ -51,16 +52,18 @@ from services.archive.lock import lock_archive_dir
 from services.archive.reader import (
     ArchivedStudy,
     ArchiveError,
+    read_archive,
     scan_archive_dir,
 )
 from services.archive.writer import ArchiveWriter
 from services.bus.sessions import open_session, put
+from services.coordinator import design as coordination
 from services.coordinator.archive_jobs import ArchiveJobs
 from services.coordinator.planning import ChunkPlan
 from services.coordinator.registry import Registry, _Worker
-from services.coordinator.restore import ended_before, study_from_archive
+from services.coordinator.restore import ended_before, is_design_archive, study_from_archive
 from services.coordinator.study import Study, chunk_event_data, now_utc
-from services.logs import limit_repeats
+from services.logs import UNLIMITED, limit_repeats
 from services.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -326,7 +329,7 @@ class Coordinator(Registry):
             self._changed.notify_all()
         study.workers.add(lease.worker_id)
         log.info("chunk %s/%s (attempt %d, %d freqs) leased to %s", study.id, chunk.chunk_id,
-                 lease.attempt, chunk.stop - chunk.start, lease.worker_id)
+                 lease.attempt, chunk.stop - chunk.start, lease.worker_id, extra=UNLIMITED)
 
     def _reply_idle(self, held: _HeldQuery, reason: str) -> None:
         try:
@@ -411,10 +414,29 @@ class Coordinator(Registry):
         else:
             study.archived_id = event.id
         log.info("chunk %s/%s accepted from %s (%d/%d, %.3f s)", study.id, chunk.chunk_id,
-                 result.worker_id, study.chunks_done, study.chunks_total, result.elapsed_s)
-        if study.chunks_done == study.chunks_total:
+                 result.worker_id, study.chunks_done, study.chunks_total, result.elapsed_s,
+                 extra=UNLIMITED)
+        if study.design is not None:
+            planned, records = coordination.on_chunk(study, chunk)
+            self._design_records(study, records)
+            if planned:
+                self._queue.add(study.id, [c.chunk_id for c in planned])
+        if study.chunks_done == study.chunks_total and (
+                study.design is None or coordination.done(study)):
             self._end_study(study, "done", None)
         self._changed.notify_all()
+
+    def _design_records(self, study: Study, records: builtins.list[Any]) -> None:
+        """Archive and stream a design study's finished trials (event with the best so far)."""
+        for record in records:
+            event = study.add_event("trial", coordination.trial_event(study, record))
+            if study.archive is not None:
+                self._archive_write(study.id, study.archive.write_trial, record.to_json())
+                self._archive_write(study.id, self._archived, study, event.id)
+            else:
+                study.archived_id = event.id
+            log.info("study %s: trial %d %s %s", study.id, record.number, record.state,
+                     list(record.values), extra=UNLIMITED)
 
     def _on_failure(self, study: Study, chunk: ChunkPlan, result: ChunkResult) -> None:
         lease = self._queue.lease_of(study.id, chunk.chunk_id)
@@ -456,7 +478,7 @@ class Coordinator(Registry):
         self._changed.notify_all()
         log.info("study %s %s (%d/%d chunks, %d outstanding dropped)%s", study.id, status,
                  study.chunks_done, study.chunks_total, len(dropped),
-                 f": {error}" if error else "")
+                 f": {error}" if error else "", extra=UNLIMITED)
 
     # ------------------------------------------------------------------ workers and leases
 
@@ -529,6 +551,13 @@ class Coordinator(Registry):
         study is registered under it, so this can run while the coordinator serves."""
         # finished studies without their arrays: read back from the archive when asked for
         for archived in scan_archive_dir(self.settings.archive, finished_arrays=False):
+            if archived.complete and is_design_archive(archived):
+                # its trials' loop is rebuilt from the chunks' arrays: read them too
+                try:
+                    archived = read_archive(archived.path)
+                except (ArchiveError, OSError) as exc:
+                    log.warning("archive %s not restored: %s", archived.path, exc)
+                    continue
             try:
                 study = study_from_archive(archived, self.settings.chunk_size)
             except ValueError as exc:
@@ -547,6 +576,8 @@ class Coordinator(Registry):
         if not study.final:
             # no new "queued" event: the rebuilt events keep the ids clients already saw
             study.set_status("queued", event=False)
+            if study.design is not None:  # trials recovered from archived chunks
+                self._design_records(study, coordination.pending_records(study))
             ended = ended_before(archived, self.settings.archive)
             if ended is not None:  # the archive was cut after its study ended
                 self._end_study(study, ended[0], ended[1])

@@ -42,6 +42,7 @@ from services.archive.reader import (
 )
 from services.archive.results import document_from_chunks
 from services.archive.writer import ArchiveWriter
+from services.coordinator import design as coordination
 from services.coordinator.planning import aligned_chunk_size, plan_chunks
 from services.coordinator.study import (
     Study,
@@ -147,8 +148,9 @@ class Registry:
                         "this Idempotency-Key was used for a different study document; use a "
                         "new key for a new study")
                 return existing.snapshot()
-        variants = list(request.resolve())
-        work = request.work
+        design = coordination.is_design(request)
+        variants = [] if design else list(request.resolve())
+        work = coordination.work(request) if design else request.work
         # callers validate with context={"max_work": settings.max_work} (the API does); this
         # guards those that did not, with the same one cap
         if work > self.settings.max_work:
@@ -164,6 +166,9 @@ class Registry:
                       plan={c.chunk_id: c for c in plan}, name=getattr(request, "name", None),
                       tags=list(getattr(request, "tags", None) or []),
                       idempotency_key=idempotency_key, fingerprint=fingerprint)
+        if design:  # the loop's first variants; the rest are planned as trials come back
+            plan = coordination.start(study, chunk_size)
+            variants = study.variants
         meta = {"name": study.name, "tags": study.tags, "created": study.created.isoformat(),
                 "idempotency_key": idempotency_key, "fingerprint": fingerprint,
                 "chunk_size": chunk_size}
@@ -190,6 +195,10 @@ class Registry:
                 self._idempotency[idempotency_key] = study_id
             study.set_status("queued")
             self._queue.add(study_id, study.plan)
+            if design:
+                self._design_records(study, coordination.pending_records(study))
+                if not study.plan and coordination.done(study):  # every design was invalid
+                    self._end_study(study, "done", None)
             self._changed.notify_all()
             snapshot = study.snapshot()
         self._inbox.put(("wake", None))
@@ -235,8 +244,12 @@ class Registry:
         """The results document (partial while the study runs)."""
         with self._lock:
             study = self._study(study_id)
+            if study.design is not None and not study.released:
+                return coordination.results(study)
             if not study.released:
                 inputs = results_inputs(study)
+        if study.design is not None:
+            return coordination.results(study, self._archived_arrays(study_id))
         if not study.released:
             return results_document(inputs)
         # final: its arrays are read back from the finished archive
@@ -450,3 +463,6 @@ class Registry:
 
     def _end_study(self, study: Study, status: str, error: str | None) -> None:
         raise NotImplementedError  # the engine ends studies (cancel notice, archive summary)
+
+    def _design_records(self, study: Study, records: builtins.list[Any]) -> None:
+        raise NotImplementedError  # the engine archives and streams a design study's trials

@@ -51,7 +51,7 @@ def study_from_archive(archived: ArchivedStudy, chunk_size: int) -> Study:
     # a study accepted once is restored whatever today's max_work
     request = StudyRequest.model_validate(archived.request, context={"max_work": ACCEPTED_MAX_WORK})
     variants = [Variant.model_validate(v) for v in archived.variants]
-    _, plan = _restore_chunk_size(archived, variants, chunk_size)
+    size, plan = _restore_chunk_size(archived, variants, chunk_size)
     meta = archived.study.meta or {}
     created = (datetime.fromisoformat(meta["created"]) if meta.get("created")
                else datetime.fromtimestamp(archived.start_ns / 1e9, UTC))
@@ -61,9 +61,16 @@ def study_from_archive(archived: ArchivedStudy, chunk_size: int) -> Study:
                   tags=list(meta.get("tags") or getattr(request, "tags", None) or []),
                   created=created, idempotency_key=meta.get("idempotency_key"),
                   fingerprint=meta.get("fingerprint"))
+    if request.optimize is not None or request.calibrate is not None:
+        from services.coordinator import design as coordination
+
+        coordination.restore(study, [t for _, t in archived.trials],
+                             {cid: c.arrays for cid, c in archived.chunks.items()}, size)
     study.set_status("queued")
     chunks = [c for c in iter_chunks_in_time_order(archived)
               if c.chunk_id in study.plan]
+    # a design study's trial events sit among its chunk events in archive order
+    trials = sorted(archived.trials, key=lambda t: t[0])
     summary = archived.summary if archived.complete else None
     if chunks or (summary is not None and summary.workers):
         study.set_status("running")
@@ -73,6 +80,8 @@ def study_from_archive(archived: ArchivedStudy, chunk_size: int) -> Study:
             progress.setdefault(record.chunks_done, record.model_dump(
                 mode="json", exclude={"schema_version"}))
     for chunk in chunks:
+        while trials and trials[0][0] < chunk.log_time_ns:
+            _restore_trial_event(study, trials.pop(0)[1])
         planned = study.plan[chunk.chunk_id]
         result = chunk.to_result(study.id)
         study.results[chunk.chunk_id] = dict(result.arrays)
@@ -82,6 +91,8 @@ def study_from_archive(archived: ArchivedStudy, chunk_size: int) -> Study:
         study.add_event("progress", progress.get(study.chunks_done) or {
             "study_id": study.id, "chunks_done": study.chunks_done,
             "chunks_total": study.chunks_total, "elapsed_s": 0.0, "eta_seconds": None})
+    for _, trial in trials:
+        _restore_trial_event(study, trial)
     if summary is not None:
         study.workers.update(summary.workers)
         study.set_status(summary.status, summary.error)
@@ -93,6 +104,32 @@ def study_from_archive(archived: ArchivedStudy, chunk_size: int) -> Study:
     study.updated = now_utc()
     study.archived_id = len(study.events)
     return study
+
+
+def _restore_trial_event(study: Study, trial: dict[str, Any]) -> None:
+    from services.coordinator import design as coordination
+    from services.design.trials import TrialRecord
+
+    study.add_event("trial", coordination.trial_event(study, TrialRecord.from_json(trial)))
+
+
+def is_design_archive(archived: ArchivedStudy) -> bool:
+    """Whether the archive holds a design study (optimize or calibrate)."""
+    return (archived.request.get("optimize") is not None
+            or archived.request.get("calibrate") is not None)
+
+
+def archived_design_results(archived: ArchivedStudy) -> dict[str, Any] | None:
+    """The results document of an archived design study (as the coordinator serves it), or None
+    for any other study. Rebuilt by replaying its /trial records; nothing is computed. The
+    archive must have been read with its arrays."""
+    from services.coordinator import design as coordination
+
+    if not is_design_archive(archived):
+        return None
+    size = (archived.study.meta or {}).get("chunk_size")
+    study = study_from_archive(archived, size if isinstance(size, int) and size > 0 else 1)
+    return coordination.results(study, {cid: c.arrays for cid, c in archived.chunks.items()})
 
 
 def ended_before(archived: ArchivedStudy, archive_dir: Path) -> tuple[str, str | None] | None:
