@@ -96,16 +96,18 @@ class LocalWorkers:
 class EmbeddedService(Coordinator):
     """Coordinator (router in-process unless `connect` is set) plus `settings.workers` workers."""
 
-    def __init__(self, settings: Settings) -> None:
-        super().__init__(settings)
+    def __init__(self, settings: Settings, *, background_restore: bool = False) -> None:
+        super().__init__(settings, background_restore=background_restore)
         self.local = LocalWorkers(settings)
 
     def start(self) -> None:
-        super().start()
+        # Workers first: their interpreter start, imports and solver warm-up (seconds) overlap
+        # the router's and coordinator's start; they connect once warm, and retry until then.
+        self.local.start()
         try:
-            self.local.start()
-        except (OSError, ValueError):
-            super().stop()
+            super().start()
+        except BaseException:
+            self.local.stop()
             raise
 
     def stop(self) -> None:

@@ -1,11 +1,15 @@
-"""ASGI middleware: bearer-token auth and a request-body size cap, both answering problem+json."""
+"""ASGI middleware: bearer-token auth and a request-body size cap, both answering problem+json;
+the trailing-slash redirect with a relative Location."""
 
 from __future__ import annotations
 
 import hmac
+import re
 
 from starlette.datastructures import Headers
 from starlette.exceptions import HTTPException
+from starlette.responses import Response
+from starlette.routing import Match, Router
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from services.api.problems import problem_response
@@ -112,3 +116,71 @@ class BearerAuthMiddleware:
             headers={"WWW-Authenticate": 'Bearer realm="railsweep"'},
         )
         await response(scope, receive, send)
+
+
+class SlashRedirectMiddleware:
+    """307 from ``/path/`` to ``/path`` when only the latter is a route, with a relative
+    Location (path and query only).
+
+    Starlette's own redirect (``redirect_slashes``, turned off by create_app) builds an absolute
+    URL from the Host header, so a client-chosen host ended up in Location.
+    """
+
+    def __init__(self, app: ASGIApp, router: Router) -> None:
+        self.app = app
+        self.router = router
+
+    def _target(self, scope: Scope) -> str | None:
+        if scope["type"] != "http":
+            return None
+        path: str = scope["path"]
+        if path == "/" or not path.endswith("/"):
+            return None
+        stripped = {**scope, "path": path.rstrip("/")}
+        if not any(route.matches(stripped)[0] is Match.FULL for route in self.router.routes):
+            return None
+        raw = scope.get("raw_path") or path.encode()
+        location = "/" + raw.decode("latin-1").rstrip("/").lstrip("/")  # never //host
+        query = scope.get("query_string", b"")
+        return location + (f"?{query.decode('latin-1')}" if query else "")
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        target = self._target(scope)
+        if target is None:
+            await self.app(scope, receive, send)
+            return
+        await Response(status_code=307, headers={"Location": target})(scope, receive, send)
+
+
+EVENTS_PATH = re.compile(r"^/v1/studies/[^/]+/events$")
+
+
+class StreamLimitMiddleware:
+    """At most `max_streams` open event streams; beyond, 503 with Retry-After (problem+json).
+
+    Counted for the whole life of the ASGI call, so a stream that ends in any way (the client
+    goes, the study ends, shutdown) frees its place.
+    """
+
+    def __init__(self, app: ASGIApp, max_streams: int, retry_after_s: int = 5) -> None:
+        self.app = app
+        self.max_streams = max_streams
+        self.retry_after_s = retry_after_s
+        self.open = 0
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or not EVENTS_PATH.match(scope["path"]):
+            await self.app(scope, receive, send)
+            return
+        if self.open >= self.max_streams:
+            response = problem_response(
+                503, f"{self.open} event streams are open, the most this server allows; retry "
+                "later (the stream resumes with Last-Event-ID)", instance=scope.get("path"),
+                headers={"Retry-After": str(self.retry_after_s)})
+            await response(scope, receive, send)
+            return
+        self.open += 1  # one event loop: no lock needed
+        try:
+            await self.app(scope, receive, send)
+        finally:
+            self.open -= 1

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import time
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import AsyncIterator, Callable, Coroutine, Iterator
 from functools import partial
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -14,18 +15,19 @@ import anyio.to_thread
 from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, StreamingResponse
+from fastapi.routing import APIRoute
 from fastapi.sse import EventSourceResponse, ServerSentEvent
-from pydantic import GetJsonSchemaHandler, RootModel, ValidationError
-from pydantic.json_schema import JsonSchemaValue
-from pydantic_core import CoreSchema
+from pydantic import ValidationError
 
 from schemas.status import FINAL_STATES, StudyState, StudyStatus
 from schemas.study import StudyRequest
-from services.api.deps import CoordinatorDep, SettingsDep, StudyId
+from services.api.deps import CoordinatorDep, StudyId, get_coordinator, get_settings
 from services.api.models import Page
-from services.api.problems import NOT_FOUND_RESPONSE, problem
+from services.api.problems import NOT_FOUND_RESPONSE, is_json, problem
 from services.coordinator.engine import Coordinator
 from services.coordinator.registry import IdempotencyConflict, StudyLimitExceeded
+from services.coordinator.study import now_utc
+from services.design.plots import DESIGN_PLOTS, PlotUnavailable, design_plot
 from services.results.plots import QUANTITIES, plot_quantity
 from services.results.series import QuantityUnavailable
 from services.results.tables import results_csv
@@ -35,6 +37,7 @@ log = logging.getLogger(__name__)
 router = APIRouter(prefix="/studies", tags=["studies"])
 
 MCAP_MEDIA_TYPE = "application/x-mcap"
+REPLAYED_HEADER = "Idempotent-Replayed"  # "true" when a submission returned an existing study
 # How long one blocking coord.events call may wait (s); bounds a worker thread per open stream.
 EVENTS_WAIT_S = 5.0
 # Threads the open event streams may hold at once, apart from anyio's default pool (40), so
@@ -70,27 +73,71 @@ def _idempotency_key(raw: str | None) -> str | None:
     return key or None
 
 
-class StudyDocument(RootModel[dict[str, Any]]):
-    """A study document as received: a JSON object, documented (OpenAPI) as a StudyRequest."""
-
-    @classmethod
-    def __get_pydantic_json_schema__(cls, core_schema: CoreSchema,
-                                     handler: GetJsonSchemaHandler) -> JsonSchemaValue:
-        return handler(StudyRequest.__pydantic_core_schema__)
+IDEMPOTENCY_KEY_MAX = 255
 
 
-@router.post(
-    "",
-    status_code=202,
-    response_model=StudyStatus,
-    responses={409: problem("Idempotency-Key reused with a different body"),
-               503: problem("The coordinator is not running")},
-)
+def _validated(body: bytes, content_type: str | None, max_work: int) -> StudyRequest:
+    """The study document in `body`, validated (and resolved) as FastAPI would, under this
+    server's work cap `max_work` (settings.max_work: a sweep over it fails before its variants
+    are built); on a worker thread, since a large sweep takes seconds. RequestValidationError
+    with ("body", ...) paths, 400 for a body that cannot be decoded."""
+    if not body:
+        raise RequestValidationError([{"type": "missing", "loc": ("body",),
+                                       "msg": "Field required", "input": None}])
+    doc: Any = body
+    if is_json(content_type):  # else 415 (problems._validation), as for FastAPI's own bodies
+        try:
+            doc = json.loads(body)
+        except json.JSONDecodeError as exc:
+            raise RequestValidationError([{"type": "json_invalid", "loc": ("body", exc.pos),
+                                           "msg": "JSON decode error", "input": {},
+                                           "ctx": {"error": exc.msg}}],
+                                         body=exc.doc) from None  # for its line and column
+        except (ValueError, RecursionError) as exc:  # not UTF-8/16/32, or nested too deep
+            raise HTTPException(400, "There was an error parsing the body") from exc
+    try:
+        return StudyRequest.model_validate(doc, context={"max_work": max_work})
+    except ValidationError as exc:
+        raise RequestValidationError(
+            [{**err, "loc": ("body", *err.get("loc", ()))} for err in exc.errors()]) from None
+
+
+class OffLoopSubmitRoute(APIRoute):
+    """POST /studies with parsing, validation, planning and the archive's creation on a worker
+    thread: FastAPI validates bodies on the event loop, where a 100 x 100 sweep stalled every
+    other request (/healthz included) for seconds. The endpoint's signature still documents the
+    body, header and responses in OpenAPI."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        async def handler(http_request: Request) -> Response:
+            coord = get_coordinator(http_request)
+            max_work = get_settings(http_request).max_work
+            key = http_request.headers.get("idempotency-key")
+            if key is not None and len(key) > IDEMPOTENCY_KEY_MAX:
+                raise RequestValidationError([{
+                    "type": "string_too_long", "loc": ("header", "idempotency-key"),
+                    "msg": f"String should have at most {IDEMPOTENCY_KEY_MAX} characters",
+                    "input": key[:80], "ctx": {"max_length": IDEMPOTENCY_KEY_MAX}}])
+            body = await http_request.body()
+            response = Response()
+
+            def work() -> StudyStatus:
+                request = _validated(body, http_request.headers.get("content-type"), max_work)
+                return submit_study(request, response, coord, key)
+
+            status = await anyio.to_thread.run_sync(work)
+            # Location, and Idempotent-Replayed for a study this key already created
+            return JSONResponse(status.model_dump(mode="json", by_alias=True), status_code=202,
+                                headers={k: v for k, v in response.headers.items()
+                                         if k in ("location", REPLAYED_HEADER.lower())})
+
+        return handler
+
+
 def submit_study(
-    document: StudyDocument,
+    request: StudyRequest,
     response: Response,
     coord: CoordinatorDep,
-    settings: SettingsDep,
     idempotency_key: Annotated[
         str | None,
         Header(
@@ -100,12 +147,13 @@ def submit_study(
         ),
     ] = None,
 ) -> StudyStatus:
-    """Queue a study; answers 202 with its status and a Location to poll."""
+    """Queue a study; answers 202 with its status and a Location to poll.
+
+    A retry with the same Idempotency-Key and document returns the study already created, marked
+    by the header ``Idempotent-Replayed: true``.
+    """
+    asked = now_utc()
     try:
-        # validated here, not by FastAPI, so that the work cap is this server's settings.max_work
-        # (a sweep over it fails before its variants are built)
-        request = StudyRequest.model_validate(document.root,
-                                              context={"max_work": settings.max_work})
         status = coord.submit(request, idempotency_key=_idempotency_key(idempotency_key))
     except (IdempotencyConflict, StudyLimitExceeded):
         raise  # their own problem types (409, 422)
@@ -120,8 +168,20 @@ def submit_study(
             [{"type": "value_error", "loc": ("body",), "msg": str(exc)}]
         ) from exc
     response.headers["Location"] = f"/v1/studies/{status.id}"
+    if status.created < asked:  # a new study is created after the request came: this one was not
+        response.headers[REPLAYED_HEADER] = "true"
+        log.info("study %s exists for this Idempotency-Key: returned as it is", status.id)
+        return status
     log.info("study %s submitted (%d chunks)", status.id, status.chunks_total)
     return status
+
+
+router.add_api_route(
+    "", submit_study, methods=["POST"], status_code=202, response_model=StudyStatus,
+    responses={409: problem("Idempotency-Key reused with a different body"),
+               503: problem("The coordinator is not running")},
+    route_class_override=OffLoopSubmitRoute,
+)
 
 
 @router.get("", response_model=Page[StudyStatus])
@@ -161,12 +221,34 @@ def get_results(
     study_id: StudyId,
     coord: CoordinatorDep,
     format: Literal["json", "csv"] = "json",
+    variants: Annotated[
+        Literal["all", "computed"] | None,
+        Query(description="all: every variant, null where not computed; computed: only the "
+                          "variants with at least one computed frequency (each keeps its "
+                          "`index`). Default: computed for a cancelled or failed study, else "
+                          "all"),
+    ] = None,
 ) -> Response:
-    """The results document as JSON, or ``?format=csv`` for one row per variant and frequency."""
+    """The results document as JSON, or ``?format=csv`` for one row per variant and frequency.
+
+    A cancelled or failed study leaves out, by default, the variants it never computed (instead
+    of their full-length lists of nulls); ``?variants=all`` returns them.
+    """
     document = coord.results(study_id)
+    status = (document.get("study") or {}).get("status")
+    if (variants or ("computed" if status in ("cancelled", "failed") else "all")) == "computed":
+        document = {**document, "variants": [v for v in document.get("variants", [])
+                                             if _computed_any(v)]}
     if format == "csv":
         return PlainTextResponse(results_csv(document), media_type="text/csv")
     return JSONResponse(document)
+
+
+def _computed_any(variant: dict[str, Any]) -> bool:
+    """True when some frequency of the variant was computed (its `missing` does not cover all)."""
+    total = len(variant.get("frequency_hz") or [])
+    gaps = sum(stop - start for start, stop in variant.get("missing") or [])
+    return total > gaps
 
 
 async def _event_stream(
@@ -181,12 +263,12 @@ async def _event_stream(
         wait = 0.0 if draining else EVENTS_WAIT_S
         started = time.monotonic()
         batch = await anyio.to_thread.run_sync(
-            partial(coord.events, study_id, after=after, timeout=wait), abandon_on_cancel=True,
-            limiter=limiter,
+            partial(coord.encoded_events, study_id, after=after, timeout=wait),
+            abandon_on_cancel=True, limiter=limiter,
         )
-        for event in batch:
-            yield ServerSentEvent(id=str(event.id), event=event.kind, data=event.data)
-            after = event.id
+        for event_id, kind, text in batch:  # texts encoded once, shared by every stream
+            yield ServerSentEvent(id=str(event_id), event=kind, raw_data=text)
+            after = event_id
         if batch:
             continue
         if draining:
@@ -204,7 +286,8 @@ async def _event_stream(
 @router.get(
     "/{study_id}/events",
     response_class=EventSourceResponse,
-    responses=NOT_FOUND_RESPONSE,
+    responses={**NOT_FOUND_RESPONSE,
+               503: problem("Too many open event streams (Retry-After says when to retry)")},
 )
 async def stream_events(
     study_id: ExistingStudy,
@@ -269,15 +352,17 @@ def download_archive(study_id: StudyId, coord: CoordinatorDep) -> Response:
 )
 def get_plot(study_id: StudyId, quantity: str, coord: CoordinatorDep) -> Response:
     """One standard plot (receptance, transfer_receptance, decay_rate, decay_rate_bands, energy,
-    rigid_bending, noise_reduction) of every variant, as PNG; 404 if the study lacks its data."""
-    if quantity not in QUANTITIES:
+    rigid_bending, noise_reduction) of every variant, or of a design study (history, pareto,
+    params, best_bands, calibration), as PNG; 404 if the study lacks its data."""
+    if quantity not in QUANTITIES and quantity not in DESIGN_PLOTS:
         raise HTTPException(404, f"unknown plot {quantity!r}; choose one of "
-                                 f"{', '.join(QUANTITIES)}")
+                                 f"{', '.join([*QUANTITIES, *DESIGN_PLOTS])}")
     if coord.get(study_id).chunks_done == 0:
         raise HTTPException(404, f"study {study_id} has no results to plot yet")
     document = coord.results(study_id)
     try:
-        png = plot_quantity(document, quantity)
-    except QuantityUnavailable as exc:
+        png = (design_plot(document, quantity) if quantity in DESIGN_PLOTS
+               else plot_quantity(document, quantity))
+    except (QuantityUnavailable, PlotUnavailable) as exc:
         raise HTTPException(404, str(exc)) from exc
     return Response(png, media_type="image/png")

@@ -45,15 +45,14 @@ def validate_study(doc: dict[str, Any], source: str, max_work: int) -> Any:
     UsageError naming each bad field otherwise."""
     from pydantic import ValidationError
 
+    from schemas.errors import explain
     from schemas.study import StudyRequest
 
     try:
         return StudyRequest.model_validate(doc, context={"max_work": max_work})
     except ValidationError as exc:
-        lines = []
-        for err in exc.errors(include_url=False):
-            loc = ".".join(str(p) for p in err.get("loc", ())) or "(document)"
-            lines.append(f"  {loc}: {err.get('msg', 'invalid')}")
+        lines = [f"  {e.field or '(document)'}: {e.message}"
+                 for e in explain(exc.errors(include_url=False))]
         raise UsageError(f"{source}: invalid study ({len(lines)} error"
                          f"{'s' if len(lines) != 1 else ''}):\n" + "\n".join(lines)) from exc
     except ValueError as exc:  # a model validator may raise a plain ValueError naming the field
@@ -64,11 +63,13 @@ def load_results(path: Path) -> dict[str, Any]:
     """A results document from a results JSON file or a study's MCAP archive."""
     path = Path(path)
     if path.suffix == ".mcap":
-        from services.archive.reader import ArchiveError
+        from services.archive.reader import ArchiveError, read_archive
         from services.archive.results import results_document
+        from services.coordinator.restore import archived_design_results
 
         try:
-            return results_document(path)
+            archived = read_archive(path)
+            return archived_design_results(archived) or results_document(archived)
         except FileNotFoundError as exc:
             raise UsageError(f"no such archive: {path}") from exc
         except ArchiveError as exc:

@@ -25,16 +25,18 @@ restore) are one state machine over the registry's state under one lock, read be
 
 from __future__ import annotations
 
+import builtins
 import logging
 import queue as queue_mod
+import secrets
 import threading
 import time
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 import zenoh
 
+from schemas.chunk_check import result_problem
 from schemas.keys import InvalidKeyChunk
 from schemas.messages import (
     CancelNotice,
@@ -46,20 +48,26 @@ from schemas.messages import (
     StudySummary,
     WorkRequest,
 )
+from services.archive.lock import lock_archive_dir
 from services.archive.reader import (
+    ArchivedStudy,
     ArchiveError,
+    read_archive,
     scan_archive_dir,
 )
 from services.archive.writer import ArchiveWriter
 from services.bus.sessions import open_session, put
+from services.coordinator import design as coordination
 from services.coordinator.archive_jobs import ArchiveJobs
 from services.coordinator.planning import ChunkPlan
 from services.coordinator.registry import Registry, _Worker
-from services.coordinator.restore import study_from_archive
+from services.coordinator.restore import ended_before, is_design_archive, study_from_archive
 from services.coordinator.study import Study, chunk_event_data, now_utc
+from services.logs import UNLIMITED, limit_repeats
 from services.settings import Settings
 
 log = logging.getLogger(__name__)
+limit_repeats(log)
 
 HOLD_S = 2.0  # longest a work query is held while there is nothing to hand out
 MAX_CAPACITY = 16  # most chunks one worker may hold, whatever it asks
@@ -80,8 +88,8 @@ class Coordinator(Registry):
     """The registry (see registry.Registry) plus the bus threads, leases and archive writes that
     change its state (see docs/contracts.md)."""
 
-    def __init__(self, settings: Settings) -> None:
-        super().__init__(settings)
+    def __init__(self, settings: Settings, *, background_restore: bool = False) -> None:
+        super().__init__(settings, background_restore=background_restore)
         self._lost: dict[str, None] = {}  # ids whose liveliness token went away (in order)
         self._held: list[_HeldQuery] = []
         self._threads: list[threading.Thread] = []
@@ -105,17 +113,19 @@ class Coordinator(Registry):
             return
         self._draining = False
         self._inbox = queue_mod.Queue()
-        self.settings.archive.mkdir(parents=True, exist_ok=True)
-        with self._lock:
-            self._restore()
+        # one owner per archive directory (ArchiveLocked names the other one's pid)
+        self._dir_lock = lock_archive_dir(self.settings.archive)
         s = self.settings
         try:
+            if not self.background_restore:
+                self._restore()
             if s.embedded:
                 self._session = open_session("router", listen=s.listen, base=s.zenoh_config)
             else:
                 self._session = open_session("client", connect=s.connect, base=s.zenoh_config)
-        except zenoh.ZError:
+        except BaseException:
             self._close_archives()
+            self._release_dir()
             raise
         session = self._session
         queryable = session.declare_queryable(self.keys.work, complete=True)
@@ -133,6 +143,10 @@ class Coordinator(Registry):
         engine = threading.Thread(target=self._engine, name="coordinator-engine", daemon=True)
         engine.start()
         self._threads.append(engine)
+        if self.background_restore:
+            self._restoring = True
+            threading.Thread(target=self._restore_in_background, name="coordinator-restore",
+                             daemon=True).start()
         where = ("router on " + ",".join(s.listen) if s.embedded
                  else "client of " + ",".join(s.connect))
         log.info("coordinator on %s (%s), %d studies known", self.keys.prefix, where,
@@ -176,7 +190,13 @@ class Coordinator(Registry):
         if self._session is not None:
             self._session.close()
             self._session = None
+        self._release_dir()
         log.info("coordinator stopped")
+
+    def _release_dir(self) -> None:
+        if self._dir_lock is not None:
+            self._dir_lock.release()
+            self._dir_lock = None
 
     def _close_archives(self) -> None:
         """Close every open archive without finishing it (each stays resumable)."""
@@ -298,7 +318,7 @@ class Coordinator(Registry):
         task = ChunkTask(study_id=study.id, chunk_id=chunk.chunk_id, attempt=lease.attempt,
                          lease_seconds=self.settings.lease_seconds,
                          variant=study.variants[chunk.variants[0]].model_dump(mode="json"),
-                         frequency_hz=study.frequencies(chunk))
+                         frequency_hz=study.frequencies(chunk), lease_token=lease.token)
         with held.query as query:
             query.reply(self.keys.work, task.to_bytes())
         self._count("tasks_sent")
@@ -309,7 +329,7 @@ class Coordinator(Registry):
             self._changed.notify_all()
         study.workers.add(lease.worker_id)
         log.info("chunk %s/%s (attempt %d, %d freqs) leased to %s", study.id, chunk.chunk_id,
-                 lease.attempt, chunk.stop - chunk.start, lease.worker_id)
+                 lease.attempt, chunk.stop - chunk.start, lease.worker_id, extra=UNLIMITED)
 
     def _reply_idle(self, held: _HeldQuery, reason: str) -> None:
         try:
@@ -346,15 +366,26 @@ class Coordinator(Registry):
                      study.id, chunk.chunk_id, result.worker_id)
             self._count("results_late" if late else "results_duplicate")
             return
+        attempt = self._queue.token_attempt(study.id, chunk.chunk_id, result.lease_token)
+        if attempt is None:
+            # not a task's token: a forgery, or a result of a lease that went before a restart
+            self._log_dropped("unleased", f"dropped result {study.id}/{chunk.chunk_id} claiming "
+                              f"worker {result.worker_id}: no lease token of this chunk")
+            self._count("results_unleased")
+            return
         if result.error is not None:
             self._on_failure(study, chunk, result)
             return
-        problem = _check_arrays(result, study.frequencies(chunk))
+        problem = result_problem(result.arrays, study.variants[chunk.variants[0]],
+                                 study.frequencies(chunk))
         if problem:
-            log.warning("dropped result %s/%s from %s: %s", study.id, chunk.chunk_id,
-                        result.worker_id, problem)
             self._count("results_mismatched")
-            self._queue.retry(study.id, chunk.chunk_id)
+            lease = self._queue.lease_of(study.id, chunk.chunk_id)
+            holder = self._workers.get(lease.worker_id if lease is not None else "")
+            if holder is not None:
+                holder.results_rejected += 1
+            self._on_failure(study, chunk, result.model_copy(
+                update={"error": f"result rejected: {problem}", "arrays": {}}))
             return
         self._accept(study, chunk, result)
 
@@ -366,11 +397,12 @@ class Coordinator(Registry):
         worker = self._workers.get(result.worker_id)
         if worker is not None:
             worker.chunks_done += 1
-        if study.archive is not None:
+        data = chunk_event_data(study, chunk, result.arrays)
+        if study.archive is not None:  # the event's encoded arrays serve the record too
             self._archive_write(study.id, study.archive.write_chunk, result, chunk.variant_id,
-                                study.frequencies(chunk))
+                                study.frequencies(chunk), data["arrays"])
         study.updated = now_utc()
-        study.add_event("chunk", chunk_event_data(study, chunk, result.arrays))
+        study.add_event("chunk", data)
         progress = ProgressEvent(study_id=study.id, chunks_done=study.chunks_done,
                                  chunks_total=study.chunks_total, elapsed_s=study.elapsed(),
                                  eta_seconds=study.eta_seconds())
@@ -382,14 +414,33 @@ class Coordinator(Registry):
         else:
             study.archived_id = event.id
         log.info("chunk %s/%s accepted from %s (%d/%d, %.3f s)", study.id, chunk.chunk_id,
-                 result.worker_id, study.chunks_done, study.chunks_total, result.elapsed_s)
-        if study.chunks_done == study.chunks_total:
+                 result.worker_id, study.chunks_done, study.chunks_total, result.elapsed_s,
+                 extra=UNLIMITED)
+        if study.design is not None:
+            planned, records = coordination.on_chunk(study, chunk)
+            self._design_records(study, records)
+            if planned:
+                self._queue.add(study.id, [c.chunk_id for c in planned])
+        if study.chunks_done == study.chunks_total and (
+                study.design is None or coordination.done(study)):
             self._end_study(study, "done", None)
         self._changed.notify_all()
 
+    def _design_records(self, study: Study, records: builtins.list[Any]) -> None:
+        """Archive and stream a design study's finished trials (event with the best so far)."""
+        for record in records:
+            event = study.add_event("trial", coordination.trial_event(study, record))
+            if study.archive is not None:
+                self._archive_write(study.id, study.archive.write_trial, record.to_json())
+                self._archive_write(study.id, self._archived, study, event.id)
+            else:
+                study.archived_id = event.id
+            log.info("study %s: trial %d %s %s", study.id, record.number, record.state,
+                     list(record.values), extra=UNLIMITED)
+
     def _on_failure(self, study: Study, chunk: ChunkPlan, result: ChunkResult) -> None:
         lease = self._queue.lease_of(study.id, chunk.chunk_id)
-        if lease is not None and lease.attempt != result.attempt:
+        if lease is None or not secrets.compare_digest(lease.token, result.lease_token):
             log.info("ignored stale failure of %s/%s attempt %d", study.id, chunk.chunk_id,
                      result.attempt)
             return
@@ -427,7 +478,7 @@ class Coordinator(Registry):
         self._changed.notify_all()
         log.info("study %s %s (%d/%d chunks, %d outstanding dropped)%s", study.id, status,
                  study.chunks_done, study.chunks_total, len(dropped),
-                 f": {error}" if error else "")
+                 f": {error}" if error else "", extra=UNLIMITED)
 
     # ------------------------------------------------------------------ workers and leases
 
@@ -458,8 +509,11 @@ class Coordinator(Registry):
                 held.query.drop()
             lost = self._queue.requeue_worker(worker_id)
             self._count("requeued_lost", len(lost))
-            log.warning("worker %s lost; %d chunks requeued: %s", worker_id, len(lost),
-                        [f"{lease.study_id}/{lease.chunk_id}" for lease in lost])
+            if lost:  # it went mid-chunk: worth a warning
+                log.warning("worker %s lost; %d chunks requeued: %s", worker_id, len(lost),
+                            [f"{lease.study_id}/{lease.chunk_id}" for lease in lost])
+            else:  # a worker leaving with nothing leased (e.g. every normal shutdown)
+                log.info("worker %s left (no chunks leased)", worker_id)
             self._forget_dead_workers()
         self._changed.notify_all()
 
@@ -469,15 +523,41 @@ class Coordinator(Registry):
             del self._workers[w.id]
 
     def _expire_leases(self) -> None:
+        """Requeue expired leases; a chunk whose lease expired more than `max_lease_expiries`
+        times fails its study (a worker that drops it, or lease_seconds too short for it)."""
+        limit = self.settings.max_lease_expiries
         for lease in self._queue.expire():
             self._count("requeued_expired")
-            log.warning("lease of %s/%s held by %s expired; requeued", lease.study_id,
-                        lease.chunk_id, lease.worker_id)
+            study = self._studies.get(lease.study_id)
+            if study is None or study.final:
+                continue
+            expiries = study.expiries.get(lease.chunk_id, 0) + 1
+            study.expiries[lease.chunk_id] = expiries
+            log.warning("lease of %s/%s held by %s expired; requeued (%d of %d expiries "
+                        "allowed)", lease.study_id, lease.chunk_id, lease.worker_id, expiries,
+                        limit)
+            if expiries > limit:
+                self._end_study(study, "failed", (
+                    f"the lease of chunk {lease.chunk_id} expired {expiries} times (last held by "
+                    f"{lease.worker_id}): its workers do not return it within lease_seconds = "
+                    f"{self.settings.lease_seconds:g} s; raise RAILSWEEP_LEASE_SECONDS or check "
+                    "the workers"))
 
     # ------------------------------------------------------------------ archive restore
 
     def _restore(self) -> None:
-        for archived in scan_archive_dir(self.settings.archive):
+        """Rebuild every archived study; unfinished ones are resumed (their missing chunks go
+        out as background work). Reading and rewriting files happens outside the lock; each
+        study is registered under it, so this can run while the coordinator serves."""
+        # finished studies without their arrays: read back from the archive when asked for
+        for archived in scan_archive_dir(self.settings.archive, finished_arrays=False):
+            if archived.complete and is_design_archive(archived):
+                # its trials' loop is rebuilt from the chunks' arrays: read them too
+                try:
+                    archived = read_archive(archived.path)
+                except (ArchiveError, OSError) as exc:
+                    log.warning("archive %s not restored: %s", archived.path, exc)
+                    continue
             try:
                 study = study_from_archive(archived, self.settings.chunk_size)
             except ValueError as exc:
@@ -485,23 +565,47 @@ class Coordinator(Registry):
                 continue
             if not study.final:
                 try:
-                    study.archive = ArchiveWriter.resume(self.settings.archive,
-                                                                     study.id)
+                    study.archive = ArchiveWriter.resume(self.settings.archive, study.id)
                 except (ArchiveError, OSError) as exc:
                     log.warning("archive %s not resumable: %s", archived.path, exc)
                     continue
-                # no new "queued" event: the rebuilt events keep the ids clients already saw
-                study.set_status("queued", event=False)
-                if not study.missing():  # stopped after its last chunk, before finishing
-                    self._end_study(study, "done", None)
-                    log.info("study %s: every chunk was archived; finished as done", study.id)
-                else:
-                    self._queue.add(study.id, study.missing(), background=True)
-                    log.info("study %s resumed: %d of %d chunks missing", study.id,
-                             len(study.missing()), study.chunks_total)
-            self._studies[study.id] = study
-            if study.idempotency_key:
-                self._idempotency[study.idempotency_key] = study.id
+            with self._lock:
+                self._register_restored(study, archived)
+
+    def _register_restored(self, study: Study, archived: ArchivedStudy) -> None:
+        if not study.final:
+            # no new "queued" event: the rebuilt events keep the ids clients already saw
+            study.set_status("queued", event=False)
+            if study.design is not None:  # trials recovered from archived chunks
+                self._design_records(study, coordination.pending_records(study))
+            ended = ended_before(archived, self.settings.archive)
+            if ended is not None:  # the archive was cut after its study ended
+                self._end_study(study, ended[0], ended[1])
+                log.warning("study %s: archive cut after it ended %s; finished again as %s",
+                            study.id, ended[0], ended[0])
+            elif not study.missing():  # stopped after its last chunk, before finishing
+                self._end_study(study, "done", None)
+                log.info("study %s: every chunk was archived; finished as done", study.id)
+            else:
+                self._queue.add(study.id, study.missing(), background=True)
+                log.info("study %s resumed: %d of %d chunks missing", study.id,
+                         len(study.missing()), study.chunks_total)
+        self._studies[study.id] = study
+        if study.idempotency_key:
+            self._idempotency[study.idempotency_key] = study.id
+        self._changed.notify_all()
+
+    def _restore_in_background(self) -> None:
+        try:
+            self._restore()
+        except Exception as exc:  # noqa: BLE001 - logged; the studies read so far are served
+            log.exception("restoring the archive directory failed: %s", exc)
+        finally:
+            with self._lock:
+                self._restoring = False
+                self._changed.notify_all()
+            self._inbox.put(("wake", None))
+            log.info("archive directory read: %d studies known", len(self._studies))
 
     # ------------------------------------------------------------------ small helpers
 
@@ -534,18 +638,11 @@ class Coordinator(Registry):
         self._inbox.put(("wake", None))
 
     def _on_archive_error(self, study_id: str, message: str) -> None:
+        self._archive_problem, self._archive_problem_at = message, time.monotonic()
         study = self._studies.get(study_id)
         if study is not None and not study.final:
             self._end_study(study, "failed", message)
 
+    def _log_dropped(self, kind: str, text: str) -> None:
+        log.warning("%s", text, extra={"repeat_key": kind})
 
-def _check_arrays(result: ChunkResult, frequency_hz: np.ndarray) -> str | None:
-    """Why a result's arrays do not fit its chunk, or None."""
-    freq = result.arrays.get("frequency_hz")
-    if freq is None or freq.shape != frequency_hz.shape or freq.tobytes() != frequency_hz.tobytes():
-        return "its frequency_hz does not match the chunk's"
-    n = frequency_hz.size
-    for name, arr in result.arrays.items():
-        if name not in ("z_force", "transfer_z") and (arr.ndim == 0 or arr.shape[0] != n):
-            return f"array {name} has shape {arr.shape}, expected {n} frequencies first"
-    return None

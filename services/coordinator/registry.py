@@ -2,13 +2,17 @@
 
 `Registry` holds the state every study lives in and answers the API's calls under the shared lock;
 `engine.Coordinator` extends it with the bus threads that change that state. Domain errors here
-are mapped to HTTP problems in services.api.problems.
+are mapped to HTTP problems in services.api.problems. Over 400 lines on purpose: every call the
+API makes (with the waits for a background restore and the shared encoded events they need) reads
+one state under one lock, and is read best in one place.
 """
 
 from __future__ import annotations
 
 import builtins
+import json
 import logging
+import os
 import queue as queue_mod
 import threading
 import time
@@ -27,6 +31,8 @@ from schemas.messages import (
 )
 from schemas.status import StudyEvent, StudyStatus, WorkerInfo
 from schemas.variant import json_sha256
+from services.archive.lock import DirectoryLock
+from services.archive.marks import write_cancel_mark
 from services.archive.reader import (
     ArchivedStudy,
     ArchiveError,
@@ -36,6 +42,7 @@ from services.archive.reader import (
 )
 from services.archive.results import document_from_chunks
 from services.archive.writer import ArchiveWriter
+from services.coordinator import design as coordination
 from services.coordinator.planning import aligned_chunk_size, plan_chunks
 from services.coordinator.study import (
     Study,
@@ -50,11 +57,14 @@ from services.settings import Settings
 log = logging.getLogger(__name__)
 
 STAT_NAMES = ("tasks_sent", "results_accepted", "results_duplicate", "results_late",
-              "results_foreign", "results_malformed", "results_mismatched", "queries_malformed",
-              "chunk_failures", "requeued_lost", "requeued_expired")
+              "results_foreign", "results_malformed", "results_mismatched", "results_unleased",
+              "queries_malformed", "chunk_failures", "requeued_lost", "requeued_expired")
 
 
 ARCHIVE_CACHE = 4  # finished studies whose arrays are kept after reading them from the archive
+ENCODED_CACHE_BYTES = 64 * 1024 * 1024  # JSON texts of served events kept for every stream
+RESTORE_WAIT_S = 20.0  # a call for a study not read yet waits this long for the archive dir (s)
+ARCHIVE_PROBLEM_S = 30.0  # an archive failure keeps /readyz "not ready" this long (s)
 
 
 class StudyNotFound(KeyError):
@@ -87,13 +97,18 @@ class _Worker:
     chunks_done: int
     first_seen: datetime
     last_seen: datetime
+    results_rejected: int = 0
 
 
 class Registry:
     """Studies, idempotency keys, known workers and the work queue, changed under one lock."""
 
-    def __init__(self, settings: Settings) -> None:
+    def __init__(self, settings: Settings, *, background_restore: bool = False) -> None:
+        """`background_restore`: the engine reads the archive directory after start() returns
+        (a server answers at once; unknown studies wait, then 503, until it is read)."""
         self.settings = settings
+        self.background_restore = background_restore
+        self._restoring = False
         self.keys = Keys(settings.namespace)
         self._lock = threading.RLock()
         self._changed = threading.Condition(self._lock)
@@ -103,6 +118,12 @@ class Registry:
         self._workers: dict[str, _Worker] = {}
         self._archive_cache: OrderedDict[str, ArchivedStudy] = OrderedDict()
         self._cache_lock = threading.Lock()
+        self._encoded: OrderedDict[tuple[str, int], str] = OrderedDict()
+        self._encoded_bytes = 0
+        self._encode_lock = threading.Lock()
+        self._dir_lock: DirectoryLock | None = None
+        self._archive_problem: str | None = None  # the last archive failure, until a success
+        self._archive_problem_at = 0.0  # monotonic s of that failure
         self._held: list[Any] = []  # the engine's held work queries (counted in stats)
         self._inbox: queue_mod.Queue[tuple[str, Any] | None] = queue_mod.Queue()
         self._running = False
@@ -111,6 +132,13 @@ class Registry:
     def submit(self, request: Any, idempotency_key: str | None = None) -> StudyStatus:
         """Plan and queue a study; the same idempotency key and document return the same study."""
         self._require_running()
+        if self._restoring:
+            with self._lock:
+                self._await_restore()
+            if self._restoring:
+                raise ArchiveUnavailable(
+                    "the archive directory is still being read (its studies and idempotency "
+                    "keys are not all known yet); retry shortly")
         fingerprint = json_sha256(request.model_dump(mode="json"))
         with self._lock:
             if idempotency_key is not None and idempotency_key in self._idempotency:
@@ -120,8 +148,9 @@ class Registry:
                         "this Idempotency-Key was used for a different study document; use a "
                         "new key for a new study")
                 return existing.snapshot()
-        variants = list(request.resolve())
-        work = request.work
+        design = coordination.is_design(request)
+        variants = [] if design else list(request.resolve())
+        work = coordination.work(request) if design else request.work
         # callers validate with context={"max_work": settings.max_work} (the API does); this
         # guards those that did not, with the same one cap
         if work > self.settings.max_work:
@@ -137,6 +166,9 @@ class Registry:
                       plan={c.chunk_id: c for c in plan}, name=getattr(request, "name", None),
                       tags=list(getattr(request, "tags", None) or []),
                       idempotency_key=idempotency_key, fingerprint=fingerprint)
+        if design:  # the loop's first variants; the rest are planned as trials come back
+            plan = coordination.start(study, chunk_size)
+            variants = study.variants
         meta = {"name": study.name, "tags": study.tags, "created": study.created.isoformat(),
                 "idempotency_key": idempotency_key, "fingerprint": fingerprint,
                 "chunk_size": chunk_size}
@@ -145,10 +177,13 @@ class Registry:
                 self.settings.archive, study_id, request, variants, [c.chunk_id for c in plan],
                 meta=meta)
         except OSError as exc:
+            self._archive_problem = (f"cannot create the study's archive in "
+                                     f"{self.settings.archive}: {exc.strerror or exc}")
+            self._archive_problem_at = time.monotonic()
             raise ArchiveUnavailable(
-                f"cannot create the study's archive in {self.settings.archive}: "
-                f"{exc.strerror or exc}; make the directory writable (RAILSWEEP_ARCHIVE)"
-            ) from exc
+                f"{self._archive_problem}; make the directory writable with free space "
+                "(RAILSWEEP_ARCHIVE)") from exc
+        self._archive_problem = None
         with self._lock:
             if idempotency_key is not None and idempotency_key in self._idempotency:
                 writer.close()
@@ -160,6 +195,10 @@ class Registry:
                 self._idempotency[idempotency_key] = study_id
             study.set_status("queued")
             self._queue.add(study_id, study.plan)
+            if design:
+                self._design_records(study, coordination.pending_records(study))
+                if not study.plan and coordination.done(study):  # every design was invalid
+                    self._end_study(study, "done", None)
             self._changed.notify_all()
             snapshot = study.snapshot()
         self._inbox.put(("wake", None))
@@ -182,10 +221,22 @@ class Registry:
             return [s.snapshot() for s in page], len(matching)
 
     def cancel(self, study_id: str) -> StudyStatus:
-        """Cancel a queued or running study (a final one is returned unchanged)."""
+        """Cancel a queued or running study (a final one is returned unchanged).
+
+        The cancel is on disk before this returns: a sidecar ``<id>.cancelled`` (written and
+        fsynced) that a restart reads even if the archive was cut after it; then the archive is
+        finished as cancelled. ArchiveUnavailable (nothing changed) if the sidecar cannot be
+        written.
+        """
         with self._lock:
             study = self._study(study_id)
             if not study.final:
+                try:
+                    write_cancel_mark(self.settings.archive, study_id)
+                except OSError as exc:
+                    raise ArchiveUnavailable(
+                        f"cannot record the cancel of study {study_id} in "
+                        f"{self.settings.archive}: {exc.strerror or exc}") from exc
                 self._end_study(study, "cancelled", None)
             return study.snapshot()
 
@@ -193,8 +244,12 @@ class Registry:
         """The results document (partial while the study runs)."""
         with self._lock:
             study = self._study(study_id)
+            if study.design is not None and not study.released:
+                return coordination.results(study)
             if not study.released:
                 inputs = results_inputs(study)
+        if study.design is not None:
+            return coordination.results(study, self._archived_arrays(study_id))
         if not study.released:
             return results_document(inputs)
         # final: its arrays are read back from the finished archive
@@ -221,17 +276,86 @@ class Registry:
             events = hydrate_events(study, events, self._archived_arrays(study_id))
         return events
 
+    def encoded_events(self, study_id: str, after: int = 0,
+                       timeout: float = 15.0) -> builtins.list[tuple[int, str, str]]:
+        """`events` as (id, kind, data as JSON text): each event is encoded once and the text
+        shared by every caller (an LRU of ENCODED_CACHE_BYTES), so N streams of one study cost
+        one encoding and one read of its archive, not N."""
+        events = self.events_light(study_id, after, timeout)
+        texts: dict[int, str] = {}
+        with self._encode_lock:  # one caller encodes what is missing; the others then share it
+            missing = []
+            for event in events:
+                text = self._encoded.get((study_id, event.id))
+                if text is None:
+                    missing.append(event)
+                else:
+                    self._encoded.move_to_end((study_id, event.id))
+                    texts[event.id] = text
+            if missing:
+                study = self._studies[study_id]
+                if any(e.kind == "chunk" and e.data.get("released") for e in missing):
+                    missing = hydrate_events(study, missing, self._archived_arrays(study_id))
+                for event in missing:
+                    text = json.dumps(event.data, separators=(",", ":"))
+                    texts[event.id] = text
+                    self._encoded[(study_id, event.id)] = text
+                    self._encoded_bytes += len(text)
+                while self._encoded_bytes > ENCODED_CACHE_BYTES and len(self._encoded) > 1:
+                    _, dropped = self._encoded.popitem(last=False)
+                    self._encoded_bytes -= len(dropped)
+        return [(e.id, e.kind, texts[e.id]) for e in events]
+
+    def events_light(self, study_id: str, after: int = 0,
+                     timeout: float = 15.0) -> builtins.list[StudyEvent]:
+        """`events` without filling released chunk events back in (their data is a stub)."""
+        deadline = time.monotonic() + max(timeout, 0.0)
+        with self._lock:
+            study = self._study(study_id)
+            while study.served_events() <= after and not study.final and self._running:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                self._changed.wait(remaining)
+            return list(study.events[max(after, 0):study.served_events()])
+
     def workers(self) -> builtins.list[WorkerInfo]:
         """Known workers: alive ones first, with the chunks they hold."""
         with self._lock:
             holders = self._queue.holders()
             out = [WorkerInfo(id=w.id, alive=w.alive,
                               chunks_held=[f"{s}/{c}" for s, c in holders.get(w.id, [])],
-                              chunks_done=w.chunks_done, first_seen=w.first_seen,
+                              chunks_done=w.chunks_done,
+                              results_rejected=w.results_rejected, first_seen=w.first_seen,
                               last_seen=w.last_seen)
                    for w in self._workers.values()]
         out.sort(key=lambda w: (not w.alive, w.id))
         return out
+
+    def archive_problem(self) -> str | None:
+        """Why the archive directory cannot take a new study now, or None (blocking: call it from
+        a thread). The last archive failure counts for ARCHIVE_PROBLEM_S (or until a study's
+        archive is created again); otherwise a probe file is created, written, synced, removed."""
+        if self._restoring:
+            return "the archive directory is still being read"
+        problem = self._archive_problem
+        if problem is not None and time.monotonic() - self._archive_problem_at < ARCHIVE_PROBLEM_S:
+            return problem
+        if self._dir_lock is None or not self._dir_lock.held:
+            return "the coordinator does not hold its archive directory"
+        probe = self.settings.archive / f".probe-{uuid.uuid4().hex}"
+        try:
+            fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o600)
+            try:
+                os.write(fd, b"\0" * 4096)
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+                probe.unlink(missing_ok=True)
+        except OSError as exc:
+            return f"the archive directory {self.settings.archive} refuses files: " \
+                   f"{exc.strerror or exc}"
+        return None
 
     def archive_path(self, study_id: str) -> Path:
         with self._lock:
@@ -309,8 +433,25 @@ class Registry:
         self._stats[name] += n
         self._changed.notify_all()
 
+    def _await_restore(self, found: Any = lambda: False) -> None:
+        """While the archive directory is read in the background, wait (lock held, released
+        while waiting) up to RESTORE_WAIT_S until `found()` or the end of the reading."""
+        deadline = time.monotonic() + RESTORE_WAIT_S
+        while self._restoring and not found():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            self._changed.wait(remaining)
+
     def _study(self, study_id: str) -> Study:
         study = self._studies.get(study_id)
+        if study is None and self._restoring:
+            self._await_restore(lambda: study_id in self._studies)
+            study = self._studies.get(study_id)
+            if study is None and self._restoring:
+                raise ArchiveUnavailable(
+                    f"study {study_id} is not known yet: the archive directory is still being "
+                    "read; retry shortly")
         if study is None:
             raise StudyNotFound(study_id)
         return study
@@ -322,3 +463,6 @@ class Registry:
 
     def _end_study(self, study: Study, status: str, error: str | None) -> None:
         raise NotImplementedError  # the engine ends studies (cancel notice, archive summary)
+
+    def _design_records(self, study: Study, records: builtins.list[Any]) -> None:
+        raise NotImplementedError  # the engine archives and streams a design study's trials

@@ -48,6 +48,7 @@ class Study:
     accepted: list[ChunkResult] = field(default_factory=list)  # in arrival order
     released: bool = False
     failures: dict[str, int] = field(default_factory=dict)
+    expiries: dict[str, int] = field(default_factory=dict)  # chunk id -> lease expiries
     events: list[StudyEvent] = field(default_factory=list)
     workers: set[str] = field(default_factory=set)
     idempotency_key: str | None = None
@@ -60,6 +61,7 @@ class Study:
     archived_id: int = 0
     # absorber modes of its variants, by content hash: computed by the first results document
     modes: dict[str, dict[str, Any] | None] = field(default_factory=dict)
+    design: Any = None  # services.coordinator.design.DesignState of an optimize/calibrate study
 
     @property
     def final(self) -> bool:
@@ -114,7 +116,7 @@ class Study:
         if self.final:
             return len(self.events)
         for event in self.events[self.archived_id:]:
-            if event.kind in ("chunk", "progress"):
+            if event.kind in ("chunk", "progress", "trial"):
                 return event.id - 1
         return len(self.events)
 

@@ -48,9 +48,9 @@ def small_run(tmp_path_factory: pytest.TempPathFactory
     """`railsweep run examples/small.json` with one local worker, once for this module."""
     base = tmp_path_factory.mktemp("run")
     out = base / "out"
+    assert "RAILSWEEP_ARCHIVE" not in os.environ
     proc = railsweep("run", str(EXAMPLES / "small.json"), "--out", str(out), "--workers", "1",
-                     "--listen", f"tcp/127.0.0.1:{free_port()}",
-                     env={"RAILSWEEP_ARCHIVE": str(base / "archive")})
+                     "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=base)
     return out, proc
 
 
@@ -60,6 +60,30 @@ def test_run_succeeds_and_says_where_outputs_went(small_run: tuple[Path, Any]) -
     assert f"results: {out / 'small.json'}" in proc.stdout
     assert f"archive: {out / 'small.mcap'}" in proc.stdout
     assert "plots:" in proc.stdout
+    assert "summary (reductions against the bare track)" in proc.stdout
+    assert "without absorber" in proc.stdout and "ISO 3095" in proc.stdout
+
+
+def test_a_normal_run_logs_no_warning(small_run: tuple[Path, Any]) -> None:
+    _, proc = small_run  # workers leaving at the end hold nothing: no "worker lost" warning
+    assert "WARNING" not in proc.stderr and "lost" not in proc.stderr, proc.stderr
+
+
+def test_run_writes_one_archive_where_it_says(small_run: tuple[Path, Any]) -> None:
+    out, _ = small_run
+    assert sorted(p.relative_to(out.parent) for p in out.parent.rglob("*.mcap")) == [
+        Path("out/small.mcap")]
+
+
+def test_run_with_an_archive_dir_keeps_the_archive_there_and_says_so(tmp_path: Path) -> None:
+    out, archive = tmp_path / "out", tmp_path / "archive"
+    proc = railsweep("run", str(EXAMPLES / "small.json"), "--out", str(out), "--workers", "1",
+                     "--no-plots", "--archive", str(archive),
+                     "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    (only,) = list(tmp_path.rglob("*.mcap"))
+    assert only.parent == archive
+    assert f"archive: {only}" in proc.stdout
 
 
 def test_run_shows_a_progress_bar_with_eta_on_stderr(small_run: tuple[Path, Any]) -> None:
@@ -229,6 +253,32 @@ def test_run_on_a_busy_endpoint_exits_1_with_a_hint(tmp_path: Path) -> None:
     assert proc.returncode == 1
     assert "already in use" in proc.stderr and "--listen" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_serve_on_a_busy_http_port_exits_1_naming_the_port_before_starting_anything(
+        tmp_path: Path) -> None:
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        proc = railsweep("serve", "--port", str(port), "--workers", "1",
+                         "--listen", f"tcp/127.0.0.1:{free_port()}",
+                         "--archive", str(tmp_path / "archive"), timeout=60)
+    assert proc.returncode == 1, proc.stderr
+    assert f"HTTP port {port} on 127.0.0.1 is already in use" in proc.stderr
+    assert "--port" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "archive").exists()  # refused before router, workers or archive
+
+
+def test_serve_connecting_to_a_dead_router_says_which_and_how_to_change_it(
+        tmp_path: Path) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc = railsweep("serve", "--connect", endpoint, "--workers", "0", "--port",
+                     str(free_port()), "--archive", str(tmp_path / "archive"), timeout=60)
+    assert proc.returncode == 1
+    (line,) = proc.stderr.strip().splitlines()
+    assert f"cannot reach the zenoh router at {endpoint}" in line and "--connect" in line
+    assert "Single(" not in line  # none of zenoh's Rust debug text
 
 
 def test_study_over_the_work_cap_exits_2(tmp_path: Path) -> None:

@@ -98,6 +98,22 @@ def test_noise_reduction_is_the_rail_energy_ratio_in_db(small_results: dict[str,
     assert finite.sum() >= 5
     np.testing.assert_allclose(r.per_band_db[finite], 10.0, rtol=1e-12)
     assert r.overall_db == pytest.approx(10.0, rel=1e-12)
+    assert r.overall_a_db == pytest.approx(10.0, rel=1e-12)  # any weighting of a flat 10 dB
+
+
+def test_a_weighted_overall_reduction_weights_each_band_by_its_a_weighting() -> None:
+    from core.metrics import a_weighting_db, exact_third_octave
+    from services.results.analysis import overall_reduction_db
+
+    centres = np.array([100.0, 1000.0])
+    bare = np.array([1.0, 1.0])
+    treated = np.array([1.0, 0.1])  # 10 dB less in the 1 kHz band only
+    assert overall_reduction_db(bare, treated) == pytest.approx(10 * np.log10(2 / 1.1))
+    w = 10 ** (a_weighting_db(exact_third_octave(centres)) / 10)  # 100 Hz: -19.1 dB
+    expected = 10 * np.log10((w[0] + w[1]) / (w[0] + 0.1 * w[1]))
+    got = overall_reduction_db(bare, treated, a_weighting_db(exact_third_octave(centres)))
+    assert got == pytest.approx(expected, rel=1e-12)
+    assert got > 9.0  # A-weighting discounts the unchanged 100 Hz band
 
 
 def test_absorber_lowers_rail_noise_in_the_pinned_pinned_bands(small_results: dict[str, Any]
@@ -159,3 +175,57 @@ def test_a_partial_study_plots_what_it_has(small_results: dict[str, Any]) -> Non
         t["re"] = t["im"] = [None] * len(bare["frequency_hz"])
     for quantity in ("receptance", "transfer_receptance"):
         assert png_shape(plot_quantity(partial, quantity)) == PNG_SIZE
+
+
+def _drawn(results: dict[str, Any], quantity: str) -> Any:
+    from services.results.plots import _new_figure
+
+    nrows, draw = QUANTITIES[quantity]
+    fig, axes = _new_figure(nrows)
+    draw(fig, axes, read_variants(results), f"small: {quantity}")
+    fig.canvas.draw()
+    return fig, axes
+
+
+@pytest.mark.parametrize("quantity", [q for q in QUANTITIES if q != "noise_reduction"])
+def test_frequency_axes_are_labelled_at_octave_centres_in_hz(small_results: dict[str, Any],
+                                                            quantity: str) -> None:
+    fig, axes = _drawn(small_results, quantity)
+    ax = axes[-1]
+    lo, hi = ax.get_xlim()
+    labels = [t.get_text() for t, x in zip(ax.get_xticklabels(), ax.get_xticks(), strict=True)
+              if lo <= x <= hi]
+    octaves = ["63", "125", "250", "500", "1k", "2k", "4k"]
+    assert len(labels) >= 4 and labels == octaves[octaves.index(labels[0]):][:len(labels)], labels
+    assert not any("10^" in s or "$" in s for s in labels)
+
+
+@pytest.mark.parametrize("quantity", list(QUANTITIES))
+def test_one_legend_per_figure_outside_the_axes(small_results: dict[str, Any],
+                                               quantity: str) -> None:
+    fig, axes = _drawn(small_results, quantity)
+    assert all(ax.get_legend() is None for ax in axes)
+    (legend,) = fig.legends
+    box = legend.get_window_extent()
+    for ax in axes:
+        assert not box.overlaps(ax.get_window_extent()), quantity  # never over the data
+
+
+@pytest.mark.parametrize("quantity", ["energy", "energy_bands", "rigid_bending"])
+def test_stacked_energy_panels_share_one_db_label(small_results: dict[str, Any],
+                                                 quantity: str) -> None:
+    fig, axes = _drawn(small_results, quantity)
+    assert all(ax.get_ylabel() == "" for ax in axes)
+    assert fig.get_supylabel().startswith("energy level, dB re 1e-18")
+
+
+def test_titles_say_what_the_plot_is(small_results: dict[str, Any]) -> None:
+    from services.results.plots import TITLES
+
+    assert set(TITLES) == set(QUANTITIES)
+    assert "rigid-body motion" in TITLES["rigid_bending"] and "ISO 3095" in TITLES[
+        "decay_rate_bands"]
+    fig, _ = _drawn(small_results, "noise_reduction")
+    (legend,) = fig.legends
+    assert all("dB(A)" in t.get_text() and "weighted equally" in t.get_text()
+               for t in legend.get_texts())
