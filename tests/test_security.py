@@ -230,7 +230,8 @@ def test_ids_are_generated_by_the_server_and_only_they_name_files(svc: Svc) -> N
     assert re.fullmatch(r"[0-9a-f]{32}", study_id)
     names = sorted(p.name for p in svc.archive.iterdir())
     assert f"{study_id}.mcap" in names
-    assert all(re.fullmatch(r"[0-9a-f]{32}\.mcap", n) for n in names), names
+    # besides archives only the directory owner's pid file, whose name is fixed
+    assert all(re.fullmatch(r"[0-9a-f]{32}\.mcap|\.railsweep\.lock", n) for n in names), names
     assert not list(svc.archive.parent.rglob("*evil*"))
 
 
