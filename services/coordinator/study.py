@@ -19,6 +19,8 @@ import numpy as np
 from schemas.status import FINAL_STATES, StudyEvent, StudyState, StudyStatus
 from services.coordinator.planning import ChunkPlan, aligned_chunk_size, plan_chunks
 
+FREQ_CACHE = 32  # variants whose frequency grids a study keeps
+
 
 def now_utc() -> datetime:
     return datetime.now(UTC)
@@ -54,6 +56,7 @@ class Study:
     # id of the last chunk/progress event whose archive records are on disk; later chunk events
     # are not served yet, so an id a client saw is never given to another event after a crash
     archived_id: int = 0
+    _grids: dict[int, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def final(self) -> bool:
@@ -83,8 +86,17 @@ class Study:
         self.released = True
 
     def frequencies(self, chunk: ChunkPlan) -> np.ndarray:
-        """The chunk's frequencies (Hz)."""
-        return self.variants[chunk.variants[0]].frequency_hz[chunk.start:chunk.stop]
+        """The chunk's frequencies (Hz; a read-only view). A variant's grid is computed from its
+        document on every access, so the last few variants' grids are kept (FREQ_CACHE)."""
+        index = chunk.variants[0]
+        grid = self._grids.get(index)
+        if grid is None:
+            grid = self.variants[index].frequency_hz
+            grid.flags.writeable = False
+            self._grids[index] = grid
+            while len(self._grids) > FREQ_CACHE:
+                del self._grids[next(iter(self._grids))]
+        return grid[chunk.start:chunk.stop]
 
     def missing(self) -> list[str]:
         """Planned chunk ids without an accepted result, in plan order."""
