@@ -239,7 +239,8 @@ def main() -> None:
     print(f"encode one chunk's arrays: JSON lists {costs['json lists'] * 1e3:.2f} ms "
           f"({costs['json lists bytes'] / 1e3:.0f} kB), base64 raw "
           f"{costs['base64 raw'] * 1e3:.2f} ms ({costs['base64 raw bytes'] / 1e3:.0f} kB); "
-          "each accepted chunk is encoded twice (chunk event, archive record)")
+          "per accepted chunk: arrays encoded once (event and record share them), JSON text "
+          "dumped for the record (and once more for streams, if any)")
     print(f"compute time of one chunk today: {per_block:.3f} s -> one coordinator feeds about "
           f"{json_rate * per_block:.0f} workers (JSON lists), {raw_rate * per_block:.0f} (raw)")
     print("goal: >= 1000 results/s on 2 cores;", "met" if json_rate >= 1000 else
