@@ -336,14 +336,19 @@ def test_event_streams_are_capped_and_the_api_stays_responsive_at_the_cap(
     assert wait_final(api.url, study["id"])["status"] == "done"
     with Client(api.url, timeout=30) as client:
         reference = list(client.events(study["id"]))
-    streams = [_open_stream(api.url, study["id"]) for _ in range(cap)]
+    with api.http() as http:  # a long study: its streams stay open while the test runs
+        running = http.post("/v1/studies", json=study_doc("long", chunks_per_variant=200)).json()
+    streams = [_open_stream(api.url, running["id"]) for _ in range(cap)]
     try:
         with api.http() as http:
-            poll_until(lambda: http.get(f"/v1/studies/{study['id']}/events").status_code == 503,
-                       30, "the stream cap reached")
-            refused = http.get(f"/v1/studies/{study['id']}/events")
-            assert refused.status_code == 503 and int(refused.headers["retry-after"]) >= 1
-            for path in (f"/v1/studies/{study['id']}", "/healthz"):
+            def refused_now() -> Any:
+                response = http.get(f"/v1/studies/{running['id']}/events")
+                return response if response.status_code == 503 else None
+
+            refused = poll_until(refused_now, 30, "the stream cap reached")
+            assert int(refused.headers["retry-after"]) >= 1
+            for path in (f"/v1/studies/{study['id']}", f"/v1/studies/{running['id']}",
+                         "/healthz"):
                 started = time.monotonic()
                 assert http.get(path).status_code == 200
                 assert time.monotonic() - started < 1.5, path  # generous: benchmarks measure
