@@ -24,6 +24,8 @@ from schemas.variant import Variant
 from services.archive.writer import ArchiveWriter
 from services.coordinator.planning import ChunkPlan
 
+FREQ_CACHE = 32  # variants whose frequency grids a study keeps
+
 
 def now_utc() -> datetime:
     return datetime.now(UTC)
@@ -62,6 +64,7 @@ class Study:
     # absorber modes of its variants, by content hash: computed by the first results document
     modes: dict[str, dict[str, Any] | None] = field(default_factory=dict)
     design: Any = None  # services.coordinator.design.DesignState of an optimize/calibrate study
+    _grids: dict[int, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def final(self) -> bool:
@@ -91,8 +94,17 @@ class Study:
         self.released = True
 
     def frequencies(self, chunk: ChunkPlan) -> np.ndarray:
-        """The chunk's frequencies (Hz)."""
-        return self.variants[chunk.variants[0]].frequency_hz[chunk.start:chunk.stop]
+        """The chunk's frequencies (Hz; a read-only view). A variant's grid is computed from its
+        document on every access, so the last few variants' grids are kept (FREQ_CACHE)."""
+        index = chunk.variants[0]
+        grid = self._grids.get(index)
+        if grid is None:
+            grid = self.variants[index].frequency_hz
+            grid.flags.writeable = False
+            self._grids[index] = grid
+            while len(self._grids) > FREQ_CACHE:
+                del self._grids[next(iter(self._grids))]
+        return grid[chunk.start:chunk.stop]
 
     def missing(self) -> list[str]:
         """Planned chunk ids without an accepted result, in plan order."""
