@@ -58,7 +58,8 @@ def lease(session, keys: Keys) -> ChunkTask:
 
 def result_of(task: ChunkTask, arrays: dict[str, np.ndarray]) -> ChunkResult:
     return ChunkResult(study_id=task.study_id, chunk_id=task.chunk_id, worker_id="ghost",
-                       attempt=task.attempt, arrays=arrays)
+                       attempt=task.attempt, arrays=arrays,
+                       lease_token=task.lease_token)
 
 
 def recomputed(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

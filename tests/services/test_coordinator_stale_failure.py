@@ -38,11 +38,13 @@ def test_a_failure_from_an_expired_attempt_is_ignored(bus_settings, start_coordi
         new = next(t for t in again if t.chunk_id == old.chunk_id)
         assert new.attempt > old.attempt
         stale = ChunkResult(study_id=status.id, chunk_id=old.chunk_id, worker_id="slow",
-                            attempt=old.attempt, error="RuntimeError: out of memory")
+                            attempt=old.attempt, error="RuntimeError: out of memory",
+                            lease_token=old.lease_token)
         # one session, in order: once the valid result is in, the stale failure was handled
         put(bus, keys.result(status.id, old.chunk_id), stale.to_bytes())
         done = ChunkResult(study_id=status.id, chunk_id=new.chunk_id, worker_id="fast",
-                           attempt=new.attempt, arrays=compute(new))
+                           attempt=new.attempt, arrays=compute(new),
+                           lease_token=new.lease_token)
         put(bus, keys.result(status.id, new.chunk_id), done.to_bytes())
         assert coord.wait_for(lambda c: c.get(status.id).chunks_done >= 1, timeout=15)
     assert coord.stats()["chunk_failures"] == 0
