@@ -261,19 +261,10 @@ class Registry:
     def events(self, study_id: str, after: int = 0,
                timeout: float = 15.0) -> builtins.list[StudyEvent]:
         """Events with id > `after`; blocks until one exists, the study is final, or `timeout`."""
-        deadline = time.monotonic() + max(timeout, 0.0)
-        with self._lock:
-            study = self._study(study_id)
-            # chunk events are served once archived, so their ids survive a crash and restart
-            while study.served_events() <= after and not study.final and self._running:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    break
-                self._changed.wait(remaining)
-            events = list(study.events[max(after, 0):study.served_events()])
-            released = study.released
-        if released and any(e.kind == "chunk" for e in events):
-            events = hydrate_events(study, events, self._archived_arrays(study_id))
+        events = self.events_light(study_id, after, timeout)
+        if any(e.kind == "chunk" and e.data.get("released") for e in events):
+            events = hydrate_events(self._studies[study_id], events,
+                                    self._archived_arrays(study_id))
         return events
 
     def encoded_events(self, study_id: str, after: int = 0,
@@ -309,6 +300,7 @@ class Registry:
     def events_light(self, study_id: str, after: int = 0,
                      timeout: float = 15.0) -> builtins.list[StudyEvent]:
         """`events` without filling released chunk events back in (their data is a stub)."""
+        # chunk events are served once archived, so their ids survive a crash and restart
         deadline = time.monotonic() + max(timeout, 0.0)
         with self._lock:
             study = self._study(study_id)
