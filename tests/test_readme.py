@@ -44,6 +44,11 @@ def test_readme_first_command_runs_the_main_job(tmp_path):
         port = s.getsockname()[1]
     run = readme_commands()[0].split("&&", 1)[1].strip()
     argv = shlex.split(run)
+    import sys
+
+    beside = Path(sys.executable).with_name(argv[0])  # this venv's entry point, PATH or not
+    if beside.exists():
+        argv[0] = str(beside)
     argv[argv.index("--out") + 1] = str(tmp_path / "out")
     argv[2] = str(ROOT / argv[2])
     env = dict(os.environ, RAILSWEEP_LISTEN=f"tcp/127.0.0.1:{port}", RAILSWEEP_WORKERS="2")
