@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial.legendre import leggauss
 
-from core import absorber_kernels, bar_kernels, bars
+from core import absorber_kernels, bar_kernels, bars, fine_absorber
 from core.params import Absorber
 
 
@@ -78,7 +78,12 @@ def _bar_quadrature(length: float, stations: np.ndarray, per_interval: int = 6):
 
 
 def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
-    """Condense one absorber onto its rail stations at angular frequencies `omega` (rad/s)."""
+    """Condense one absorber onto its rail stations at angular frequencies `omega` (rad/s).
+
+    Above `fine_absorber.MIN_FINE_STATIONS` stations: the banded representation instead.
+    """
+    if absorber.n_stations > fine_absorber.MIN_FINE_STATIONS:
+        return fine_absorber.condense(absorber, omega)  # type: ignore[return-value]
     w = np.atleast_1d(np.asarray(omega, dtype=float))
     xs = np.asarray(absorber.station_positions())
     mp = xs.size
@@ -143,6 +148,8 @@ def station_response(ca: CondensedAbsorber, u_rail: np.ndarray):
     u_rail (nf, Ma, Mp) -> u1, u2 (bottom, upper bar), f1, f2, f3 (springs K1, K2, K3) and the net
     loads (on bottom, on upper bar), each (nf, Ma, Mp).
     """
+    if fine_absorber.is_fine(ca):
+        return fine_absorber.station_response(ca, u_rail)  # type: ignore[arg-type]
     # (nf, Ma, Mp) @ (nf, Mp, Mp)^T: batched matmul is far faster than einsum here
     u1 = u_rail @ np.swapaxes(ca.transfer[:, 0], 1, 2)
     u2 = u_rail @ np.swapaxes(ca.transfer[:, 1], 1, 2)
@@ -168,8 +175,17 @@ def energy_forms(ca: CondensedAbsorber, bar: int, p: np.ndarray) -> np.ndarray:
     return out * w2[None, :, None, None]
 
 
+def rail_energy_forms(ca: CondensedAbsorber, bar: int, r: np.ndarray) -> np.ndarray:
+    """`energy_forms` for rail displacements r (nf, Mp, k) at the stations (3, nf, k, k)."""
+    if fine_absorber.is_fine(ca):
+        return fine_absorber.energy_forms(ca, bar, r)  # type: ignore[arg-type]
+    return energy_forms(ca, bar, ca.loads[:, bar] @ r)
+
+
 def bar_response(ca: CondensedAbsorber, u_rail: np.ndarray) -> BarResponse:
     """Bars' response for rail displacements `u_rail` (nf, Ma, Mp) at every absorber's stations."""
+    if fine_absorber.is_fine(ca):
+        return fine_absorber.bar_response(ca, u_rail)  # type: ignore[arg-type]
     u1, u2, f1, f2, f3, loads = station_response(ca, u_rail)
     w2 = ca.omega**2
     energy, e_rig, e_bend = [], [], []

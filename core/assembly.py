@@ -10,7 +10,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from core import kernels, timoshenko
+from core import fine_absorber, kernels, timoshenko
 from core.absorber import CondensedAbsorber
 from core.layout import KEY, Layout
 
@@ -61,6 +61,8 @@ def condense_cell(sig: tuple, nf: int, seg: SegmentStiffness, kd: np.ndarray, ca
     with internal DOFs = y - X d_b (None for a cell without internal nodes), the equivalent end
     load feq (nf, 4), and a mask (nf,) of frequencies where the internal block is singular.
     """
+    if fine_absorber.is_fine(ca) and fine_absorber.has_stations(sig):
+        return fine_absorber.condense_cell(sig, nf, seg, kd, ca)
     nn = len(sig)
     if 0 < 2 * nn - 4 <= MAX_COMPILED_INTERNAL:
         return _compiled_condense(sig, seg, kd, ca)

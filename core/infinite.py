@@ -186,7 +186,7 @@ def _cell_forms(lay: InfiniteLayout, nf: int, seg, wv, ca, x_ib) -> tuple[np.nda
     if ca is not None and lay.cell.stations.size:
         r = g[:, 2 * lay.cell.station_idx[0]]  # (nf, Mp, 4): rail u at the stations
         for b in range(2):
-            e = absorber_mod.energy_forms(ca, b, ca.loads[:, b] @ r)  # (3, nf, 4, 4)
+            e = absorber_mod.rail_energy_forms(ca, b, r)  # (3, nf, 4, 4)
             forms[:, 1 + b], forms[:, 3 + b], forms[:, 5 + b] = e[0], e[1], e[2]
     return g, forms
 

@@ -200,5 +200,6 @@ def a_weighting_db(frequency_hz: np.ndarray) -> np.ndarray:
     """A-weighting (dB) of IEC 61672-1 at `frequency_hz` (analytic form, 0 dB at 1 kHz)."""
     f2 = np.asarray(frequency_hz, dtype=float) ** 2
     ra = (12194.0**2 * f2**2) / (
-        (f2 + 20.6**2) * np.sqrt((f2 + 107.7**2) * (f2 + 737.9**2)) * (f2 + 12194.0**2))
+        (f2 + 20.6**2) * np.sqrt((f2 + 107.7**2) * (f2 + 737.9**2)) * (f2 + 12194.0**2)
+    )
     return 20 * np.log10(ra) + 2.0
