@@ -78,7 +78,7 @@ class FineAbsorber:
     c_val: np.ndarray
     rail_diag: complex
     bars: tuple[BarPieces, BarPieces]
-    at_station: np.ndarray  # (2, Mp, n_dof) real: bar displacement at station j from the DOFs
+    at_station: np.ndarray  # rigid (2, Mp, 4): bar displacement at station j from the DOFs
     mass_per_length: tuple[float, float]
 
     @property
@@ -189,8 +189,7 @@ def condense(absorber: Absorber, omega: np.ndarray) -> FineAbsorber:
         )
     else:
         n_dof = 4 * mp
-        at = np.zeros((2, mp, n_dof))
-        at[0, j, 4 * j], at[1, j, 4 * j + 2] = 1.0, 1.0
+        at = np.zeros((2, 0, n_dof))  # unused: the stations' u are DOFs
         bar_pieces = tuple(_beam_bar(bar, length, xs, w, b) for b, bar in enumerate(pair))
         u1, u2 = 4 * j, 4 * j + 2
         springs_r = np.concatenate([u1, u2, u1, u2])
@@ -269,8 +268,12 @@ def station_response(fa: FineAbsorber, u_rail: np.ndarray):
 
 
 def _from_dofs(fa: FineAbsorber, u_rail: np.ndarray, d: np.ndarray):
-    u1 = np.swapaxes(fa.at_station[0] @ d, 1, 2)  # (nf, Ma, Mp)
-    u2 = np.swapaxes(fa.at_station[1] @ d, 1, 2)
+    if fa.rigid_model:  # bar displacement at the stations from the modal coordinates
+        u1 = np.swapaxes(fa.at_station[0] @ d, 1, 2)  # (nf, Ma, Mp)
+        u2 = np.swapaxes(fa.at_station[1] @ d, 1, 2)
+    else:  # the stations' u DOFs themselves
+        j = 4 * np.arange(fa.stations.size)
+        u1, u2 = np.swapaxes(d[:, j], 1, 2), np.swapaxes(d[:, j + 2], 1, 2)
     f1 = fa.k1 * (u_rail - u1)
     f2 = fa.k2 * (u2 - u1)
     f3 = fa.k3 * (u_rail - u2)
