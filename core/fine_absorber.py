@@ -34,33 +34,32 @@ _CHUNK = 4_000_000  # complex values per temporary when evaluating bar fields
 
 @dataclass(frozen=True)
 class BarPieces:
-    """One bar of a fine absorber at a block of frequencies.
+    """Where one bending bar's field is integrated, at a block of frequencies.
 
-    COO entries (rows, cols, vals (nf, ne)) of its dynamic stiffness on its DOFs (beam: u, u' at
-    each station, 2 Mp; rigid: the two modal coordinates); at_station (nf or 1, Mp, ndof): its
-    displacement at each station; quadrature points z_q (nq,), weights w_q, and the field at them
-    as shape (nf, nq, 4) times DOFs dofs (nq, 4) (beam only).
+    quad_z (nq,), quad_w: Gauss points along the bar (m) and weights; the displacement there is
+    shape (nf, nq, 4) times the bars' absolute DOFs `dofs` (nq, 4) (u, u' of bar b at station j
+    at 4j + 2b, 4j + 2b + 1); rigid (2, nq): the mass-normalised rigid modes at quad_z.
     """
 
-    rows: np.ndarray
-    cols: np.ndarray
-    vals: np.ndarray
     quad_z: np.ndarray
     quad_w: np.ndarray
     shape: np.ndarray
     dofs: np.ndarray
-    rigid: np.ndarray  # (2, nq) mass-normalised rigid modes at quad_z
+    rigid: np.ndarray
 
 
 @dataclass(frozen=True)
 class FineAbsorber:
     """Per-frequency data of a fine absorber (in place of `core.absorber.CondensedAbsorber`).
 
-    Absorber DOFs: beam: station j holds [u1, u1', u2, u2'] at 4j..4j+3 (bottom, upper bar);
-    rigid: [q1_1, q1_2, q2_1, q2_2], the bars' rigid modal coordinates (kg^1/2 m).
-    rows, cols, vals: COO of the bars and the K2 springs on those DOFs (the absorber alone, the
-    rail held fixed); coupling to the rail u at station j: K[dof, u_j] = c_val for entries
-    (c_dof, c_station); rail_diag = K1 + K3 on each station's rail u.
+    The absorber's own DOFs: first 4 border DOFs, each bar's rigid motion (beam: u and u' of
+    the bar's rigid motion through its first station, the gauge; rigid model: the two modal
+    coordinates, kg^1/2 m); then (beam only) per station j >= 1 the bars' deflections from that
+    rigid motion, [w1, w1', w2, w2'] (bottom, upper), `band[j]` of them. Keeping the rigid part
+    apart keeps the pieces' huge static stiffness off it: the inertia that sets how the bars
+    follow the rail is never a difference of static terms.
+    rows, cols, vals (nf, ne): COO of the bars and the springs on those DOFs (rail held fixed);
+    the rail u at station j couples as K[c_dof, u_j] = c_val (c_station = j); rail_diag = K1 + K3.
     """
 
     omega: np.ndarray
@@ -70,6 +69,7 @@ class FineAbsorber:
     k2: complex
     k3: complex
     n_dof: int
+    band: np.ndarray
     rows: np.ndarray
     cols: np.ndarray
     vals: np.ndarray
@@ -77,8 +77,8 @@ class FineAbsorber:
     c_station: np.ndarray
     c_val: np.ndarray
     rail_diag: complex
-    bars: tuple[BarPieces, BarPieces]
-    at_station: np.ndarray  # rigid (2, Mp, 4): bar displacement at station j from the DOFs
+    bars: tuple[BarPieces, ...]
+    at_station: np.ndarray  # rigid model (2, Mp, 4): bar displacement at station j from DOFs
     mass_per_length: tuple[float, float]
 
     @property
@@ -86,44 +86,77 @@ class FineAbsorber:
         return self.absorber.model == "rigid"
 
 
+N_BORDER = 4  # border DOFs an absorber: two per bar
+
+
 def is_fine(ca: object) -> bool:
     """True for the banded representation of an absorber."""
     return isinstance(ca, FineAbsorber)
 
 
-def _beam_bar(bar, length: float, xs: np.ndarray, w: np.ndarray, b: int) -> BarPieces:
-    """Pieces of one bending bar; its DOFs u, u' at station j are 4j + 2b, 4j + 2b + 1."""
+def _pairs(g: np.ndarray, m: np.ndarray):
+    """COO of blocks m (nf, n, a, a) on generalised DOFs g (n, a), dropping DOFs < 0."""
+    rows = np.broadcast_to(g[:, :, None], m.shape[1:]).reshape(-1)
+    cols = np.broadcast_to(g[:, None, :], m.shape[1:]).reshape(-1)
+    keep = (rows >= 0) & (cols >= 0)
+    return rows[keep], cols[keep], m.reshape(m.shape[0], -1)[:, keep]
+
+
+def _w_dofs(j: np.ndarray, b: int) -> np.ndarray:
+    """Local DOFs (n, 2) of bar b's deflection [w, w'] at stations j (-1 at station 0)."""
+    first = 4 + 4 * (j - 1) + 2 * b
+    return np.where(j[:, None] > 0, first[:, None] + np.arange(2), -1)
+
+
+def _beam_bar(bar, length: float, xs: np.ndarray, w: np.ndarray, b: int):
+    """One bending bar: COO on the absorber's local DOFs and its quadrature (BarPieces)."""
     mp = xs.size
-    k_max = float(np.abs(fine_bars.wavenumber(bar, np.array([w.max()])))[0])
-    rows, cols, vals, zq, wq, shapes, dofs = [], [], [], [], [], [], []
     nf = w.size
-    gaps = np.diff(xs)
-    lengths = np.round(gaps, 12)
+    z0 = xs[0]
+    k_max = float(np.abs(fine_bars.wavenumber(bar, np.array([w.max()])))[0])
+    coo, zq, wq, shapes, dofs = [], [], [], [], []
+    r_dofs = np.array([2 * b, 2 * b + 1])
+    lengths = np.round(np.diff(xs), 12)
     for lk in np.unique(lengths):
-        idx = np.nonzero(lengths == lk)[0]
+        j = np.nonzero(lengths == lk)[0]
         xq, wl = fine_bars.gauss(fine_bars.gauss_points(k_max, lk), lk)
-        kseg, nseg = fine_bars.segment(bar, w, float(lk), xq)
-        d4 = np.stack(
-            [4 * idx + 2 * b, 4 * idx + 2 * b + 1, 4 * idx + 4 + 2 * b, 4 * idx + 5 + 2 * b], 1
+        ks, d, nseg = fine_bars.segment(bar, w, float(lk), xq)
+        # rigid motion (u, u' through station 0) at the piece's four end DOFs: (n, 4, 2)
+        rig = np.zeros((j.size, 4, 2))
+        rig[:, 0, 0] = rig[:, 2, 0] = rig[:, 1, 1] = rig[:, 3, 1] = 1.0
+        rig[:, 0, 1], rig[:, 2, 1] = xs[j] - z0, xs[j + 1] - z0
+        dr = d[:, None] @ rig[None]  # (nf, n, 4, 2)
+        g6 = np.zeros((nf, j.size, 6, 6), dtype=complex)
+        g6[:, :, :2, :2] = np.swapaxes(rig, 1, 2)[None] @ dr
+        g6[:, :, :2, 2:] = np.swapaxes(dr, 2, 3)  # R^T D (D symmetric)
+        g6[:, :, 2:, :2] = dr
+        g6[:, :, 2:, 2:] = (ks[None] + d)[:, None]
+        gd = np.concatenate(
+            [np.broadcast_to(r_dofs, (j.size, 2)), _w_dofs(j, b), _w_dofs(j + 1, b)], axis=1
         )
-        rows.append(np.repeat(d4, 4, axis=1).ravel())
-        cols.append(np.tile(d4, (1, 4)).ravel())
-        vals.append(np.broadcast_to(kseg.reshape(nf, 1, 16), (nf, idx.size, 16)).reshape(nf, -1))
-        zq.append((xs[idx, None] + xq[None]).ravel())
-        wq.append(np.tile(wl, idx.size))
+        coo.append(_pairs(gd, g6))
+        d4 = np.stack([4 * j + 2 * b, 4 * j + 2 * b + 1, 4 * j + 4 + 2 * b, 4 * j + 5 + 2 * b], 1)
+        zq.append((xs[j, None] + xq[None]).ravel())
+        wq.append(np.tile(wl, j.size))
         shapes.append(
-            np.broadcast_to(nseg[:, None], (nf, idx.size) + nseg.shape[1:]).reshape(nf, -1, 4)
+            np.broadcast_to(nseg[:, None], (nf, j.size) + nseg.shape[1:]).reshape(nf, -1, 4)
         )
         dofs.append(np.repeat(d4, xq.size, axis=0))
-    for station_left, j, a in ((False, 0, xs[0]), (True, mp - 1, length - xs[-1])):
+    for station_left, j0, a in ((False, 0, xs[0]), (True, mp - 1, length - xs[-1])):
         if a <= 1e-12 * length:
             continue
         xq, wl = fine_bars.gauss(fine_bars.gauss_points(k_max, a), a)
-        koh, noh = fine_bars.overhang(bar, w, float(a), station_left, xq)
-        d2 = np.array([4 * j + 2 * b, 4 * j + 2 * b + 1])
-        rows.append(np.repeat(d2, 2))
-        cols.append(np.tile(d2, 2))
-        vals.append(koh.reshape(nf, 4))
+        koh, noh = fine_bars.overhang(bar, w, float(a), station_left, xq)  # purely dynamic
+        rig = np.array([[1.0, xs[j0] - z0], [0.0, 1.0]])
+        kr = koh @ rig
+        g4 = np.zeros((nf, 1, 4, 4), dtype=complex)
+        g4[:, 0, :2, :2] = rig.T @ kr
+        g4[:, 0, :2, 2:] = np.swapaxes(kr, 1, 2)
+        g4[:, 0, 2:, :2] = kr
+        g4[:, 0, 2:, 2:] = koh
+        gd = np.concatenate([r_dofs, _w_dofs(np.array([j0]), b)[0]])[None]
+        coo.append(_pairs(gd, g4))
+        d2 = np.array([4 * j0 + 2 * b, 4 * j0 + 2 * b + 1])
         zq.append(xq if not station_left else xs[-1] + xq)
         wq.append(wl)
         sh = np.zeros((nf, xq.size, 4), dtype=complex)
@@ -131,16 +164,14 @@ def _beam_bar(bar, length: float, xs: np.ndarray, w: np.ndarray, b: int) -> BarP
         shapes.append(sh)
         dofs.append(np.broadcast_to(np.concatenate([d2, d2]), (xq.size, 4)))
     z_all = np.concatenate(zq)
-    return BarPieces(
-        rows=np.concatenate(rows),
-        cols=np.concatenate(cols),
-        vals=np.concatenate(vals, axis=1),
+    pieces = BarPieces(
         quad_z=z_all,
         quad_w=np.concatenate(wq),
         shape=np.concatenate(shapes, axis=1),
         dofs=np.concatenate(dofs, axis=0),
         rigid=bars.mode_shapes(bar, length, 2, z_all),
     )
+    return coo, pieces
 
 
 def condense(absorber: Absorber, omega: np.ndarray) -> FineAbsorber:
@@ -154,62 +185,48 @@ def condense(absorber: Absorber, omega: np.ndarray) -> FineAbsorber:
     k1, k2, k3 = absorber.k1 * c, absorber.k2 * c, absorber.k3_value * c
     pair = (absorber.bottom, absorber.upper)
     j = np.arange(mp)
+    coo = []
     if absorber.model == "rigid":
-        n_dof = 4
+        n_dof = N_BORDER
+        band = np.zeros(mp, dtype=int)
         shapes = np.stack([bars.mode_shapes(b, length, 2, xs) for b in pair])  # (2, 2, Mp)
         at = np.zeros((2, mp, 4))
         at[0, :, :2], at[1, :, 2:] = shapes[0].T, shapes[1].T
-        # absorber alone: -w^2 I on the modal coordinates, springs K1 + K2, K2 + K3, -K2 across
-        g = np.einsum("bmj,cnj->bcmn", shapes, shapes)  # sum_j W_m(z_j) W_n(z_j), bars b, c
-        blocks = np.zeros((nf, 4, 4), dtype=complex)
-        blocks[:, :2, :2] = (k1 + k2) * g[0, 0]
-        blocks[:, 2:, 2:] = (k2 + k3) * g[1, 1]
-        blocks[:, :2, 2:] = -k2 * g[0, 1]
-        blocks[:, 2:, :2] = -k2 * g[1, 0]
-        blocks -= w[:, None, None] ** 2 * np.eye(4)
-        rows, cols = np.repeat(np.arange(4), 4), np.tile(np.arange(4), 4)
-        vals = blocks.reshape(nf, 16)
-        c_dof = np.repeat(np.arange(4), mp)
-        c_station = np.tile(j, 4)
-        c_val = np.concatenate(
-            [-k1 * shapes[0, m] for m in range(2)] + [-k3 * shapes[1, m] for m in range(2)]
-        )
-        bar_pieces = tuple(
-            BarPieces(
-                rows=np.zeros(0, int),
-                cols=np.zeros(0, int),
-                vals=np.zeros((nf, 0), complex),
-                quad_z=np.zeros(0),
-                quad_w=np.zeros(0),
-                shape=np.zeros((nf, 0, 4), complex),
-                dofs=np.zeros((0, 4), int),
-                rigid=np.zeros((2, 0)),
-            )
-            for _ in pair
-        )
+        t_dofs = np.broadcast_to(np.arange(4), (mp, 4))
+        # the bars alone: -w^2 I on the mass-normalised modal coordinates
+        coo.append((np.arange(4), np.arange(4), np.broadcast_to(-(w**2)[:, None], (nf, 4))))
+        bar_pieces: tuple[BarPieces, ...] = ()
+        # each bar's displacement at station j: t_coef[b] (Mp, 4) times the 4 DOFs t_dofs_b[b]
+        t_coef = [at[0], at[1]]
+        t_dofs_b = [t_dofs, t_dofs]
     else:
-        n_dof = 4 * mp
-        at = np.zeros((2, 0, n_dof))  # unused: the stations' u are DOFs
-        bar_pieces = tuple(_beam_bar(bar, length, xs, w, b) for b, bar in enumerate(pair))
-        u1, u2 = 4 * j, 4 * j + 2
-        springs_r = np.concatenate([u1, u2, u1, u2])
-        springs_c = np.concatenate([u1, u2, u2, u1])
-        springs_v = np.concatenate(
-            [np.full(mp, k1 + k2), np.full(mp, k2 + k3), np.full(2 * mp, -k2)]
-        )
-        rows = np.concatenate([bar_pieces[0].rows, bar_pieces[1].rows, springs_r])
-        cols = np.concatenate([bar_pieces[0].cols, bar_pieces[1].cols, springs_c])
-        vals = np.concatenate(
-            [
-                bar_pieces[0].vals,
-                bar_pieces[1].vals,
-                np.broadcast_to(springs_v, (nf, springs_v.size)),
-            ],
-            axis=1,
-        )
-        c_dof = np.concatenate([u1, u2])
-        c_station = np.concatenate([j, j])
-        c_val = np.concatenate([np.full(mp, -k1), np.full(mp, -k3)])
+        n_dof = N_BORDER + 4 * (mp - 1)
+        band = np.where(j > 0, 4, 0)
+        at = np.zeros((2, 0, 4))
+        pieces = []
+        for b, bar in enumerate(pair):
+            bar_coo, bp = _beam_bar(bar, length, xs, w, b)
+            coo += bar_coo
+            pieces.append(bp)
+        bar_pieces = tuple(pieces)
+        # bar b's displacement at station j: u_r + (z_j - z_0) u_r' + w_j
+        t_coef = []
+        t_dofs_b = []
+        for b in range(2):
+            wd = _w_dofs(j, b)[:, 0]
+            t_dofs_b.append(
+                np.stack([np.full(mp, 2 * b), np.full(mp, 2 * b + 1), np.maximum(wd, 0)], 1)
+            )
+            t_coef.append(np.stack([np.ones(mp), xs - xs[0], (wd >= 0).astype(float)], 1))
+    # springs with the rail held: (K1 + K2) t1 t1^T + (K2 + K3) t2 t2^T - K2 (t1 t2^T + t2 t1^T)
+    for (p, q), kk in (((0, 0), k1 + k2), ((1, 1), k2 + k3), ((0, 1), -k2), ((1, 0), -k2)):
+        blk = kk * t_coef[p][:, :, None] * t_coef[q][:, None, :]  # (Mp, a, a)
+        rows = np.broadcast_to(t_dofs_b[p][:, :, None], blk.shape).ravel()
+        cols = np.broadcast_to(t_dofs_b[q][:, None, :], blk.shape).ravel()
+        coo.append((rows, cols, np.broadcast_to(blk.ravel(), (nf, blk.size))))
+    c_dof = np.concatenate([t_dofs_b[0].ravel(), t_dofs_b[1].ravel()])
+    c_station = np.concatenate([np.repeat(j, t_dofs_b[0].shape[1])] * 2)
+    c_val = np.concatenate([-k1 * t_coef[0].ravel(), -k3 * t_coef[1].ravel()])
     return FineAbsorber(
         omega=w,
         absorber=absorber,
@@ -218,14 +235,15 @@ def condense(absorber: Absorber, omega: np.ndarray) -> FineAbsorber:
         k2=k2,
         k3=k3,
         n_dof=n_dof,
-        rows=rows,
-        cols=cols,
-        vals=vals,
+        band=band,
+        rows=np.concatenate([x[0] for x in coo]),
+        cols=np.concatenate([x[1] for x in coo]),
+        vals=np.concatenate([np.broadcast_to(x[2], (nf, x[0].size)) for x in coo], axis=1),
         c_dof=c_dof,
         c_station=c_station,
         c_val=np.asarray(c_val, dtype=complex),
         rail_diag=k1 + k3,
-        bars=bar_pieces,  # type: ignore[arg-type]
+        bars=bar_pieces,
         at_station=at,
         mass_per_length=(absorber.bottom.mass_per_length, absorber.upper.mass_per_length),
     )
@@ -244,20 +262,37 @@ def bar_dofs(fa: FineAbsorber, u_rail: np.ndarray) -> tuple[np.ndarray, np.ndarr
     """Absorber DOFs (nf, n_dof, k) for rail displacements u_rail (nf, Mp, k) at the stations.
 
     Solves the absorber alone with the rail displacement imposed through K1 and K3; the mask
-    (nf,) marks frequencies where that system is singular (NaN there).
+    (nf,) marks frequencies where that system is singular (NaN there). Returned in the
+    absorber's own order (border first).
     """
-    nf, mp, k = u_rail.shape
+    k = u_rail.shape[2]
     n = fa.n_dof
-    rigid = fa.rigid_model
-    g2i = np.arange(n)
-    n_band = 0 if rigid else n
+    n_band = n - N_BORDER
+    g2i = np.concatenate([n_band + np.arange(N_BORDER), np.arange(n_band)])
     kl, ku = _bandwidths(fa.rows, fa.cols, g2i, n_band)
     ab, cb, db, eb, rhs, _, _ = fine_kernels.assemble(
-        fa.rows, fa.cols, fa.vals, g2i, n_band, n - n_band, kl, ku, k, 0
+        fa.rows, fa.cols, fa.vals, g2i, n_band, N_BORDER, kl, ku, k, 0
     )
-    # rhs = -K[dof, u] u: the coupling entries are -K1, -K3 (times the rigid shapes)
-    np.add.at(rhs, (slice(None), fa.c_dof), -fa.c_val[None, :, None] * u_rail[:, fa.c_station])
-    return fine_kernels.solve_bordered(ab, cb, db, eb, rhs, kl, ku)
+    # rhs = -K[dof, u] u
+    np.add.at(rhs, (slice(None), g2i[fa.c_dof]), -fa.c_val[None, :, None] * u_rail[:, fa.c_station])
+    x, bad = fine_kernels.solve_bordered(ab, cb, db, eb, rhs, kl, ku)
+    return x[:, g2i], bad
+
+
+def absolute(fa: FineAbsorber, d: np.ndarray) -> np.ndarray:
+    """Beam model: the bars' u, u' (nf, 4 Mp, k) at each station ([u1, u1', u2, u2'] at 4j..)
+    from the absorber DOFs d (nf, n_dof, k)."""
+    nf, _, k = d.shape
+    mp = fa.stations.size
+    out = np.empty((nf, mp, 4, k), dtype=complex)
+    dz = (fa.stations - fa.stations[0])[None, :, None]
+    defl = np.zeros((nf, mp, 4, k), dtype=complex)
+    defl[:, 1:] = d[:, N_BORDER:].reshape(nf, mp - 1, 4, k)
+    for b in range(2):
+        ru, rt = d[:, None, 2 * b], d[:, None, 2 * b + 1]  # (nf, 1, k)
+        out[:, :, 2 * b] = ru + dz * rt + defl[:, :, 2 * b]
+        out[:, :, 2 * b + 1] = rt + defl[:, :, 2 * b + 1]
+    return out.reshape(nf, 4 * mp, k)
 
 
 def station_response(fa: FineAbsorber, u_rail: np.ndarray):
@@ -271,9 +306,10 @@ def _from_dofs(fa: FineAbsorber, u_rail: np.ndarray, d: np.ndarray):
     if fa.rigid_model:  # bar displacement at the stations from the modal coordinates
         u1 = np.swapaxes(fa.at_station[0] @ d, 1, 2)  # (nf, Ma, Mp)
         u2 = np.swapaxes(fa.at_station[1] @ d, 1, 2)
-    else:  # the stations' u DOFs themselves
+    else:  # the stations' absolute u
         j = 4 * np.arange(fa.stations.size)
-        u1, u2 = np.swapaxes(d[:, j], 1, 2), np.swapaxes(d[:, j + 2], 1, 2)
+        a = absolute(fa, d)
+        u1, u2 = np.swapaxes(a[:, j], 1, 2), np.swapaxes(a[:, j + 2], 1, 2)
     f1 = fa.k1 * (u_rail - u1)
     f2 = fa.k2 * (u2 - u1)
     f3 = fa.k3 * (u_rail - u2)
@@ -289,6 +325,7 @@ def _bar_energies(fa: FineAbsorber, b: int, d: np.ndarray) -> tuple[np.ndarray, 
         e = w2[:, None] * np.sum(np.abs(q) ** 2, axis=1) / rho_a
         return e, e, np.zeros_like(e)
     bp = fa.bars[b]
+    d = absolute(fa, d)
     nf, _, k = d.shape
     total = np.zeros((nf, k))
     bend = np.zeros((nf, k))
@@ -336,7 +373,7 @@ def energy_forms(fa: FineAbsorber, b: int, r: np.ndarray) -> np.ndarray:
         f = np.conj(np.swapaxes(q, 1, 2)) @ q / rho_a * w2[:, None, None]
         return np.stack([f, f, np.zeros_like(f)])
     bp = fa.bars[b]
-    u = np.einsum("fqi,fqik->fqk", bp.shape, d[:, bp.dofs])  # (nf, nq, k)
+    u = np.einsum("fqi,fqik->fqk", bp.shape, absolute(fa, d)[:, bp.dofs])  # (nf, nq, k)
     q = rho_a * np.einsum("nq,q,fqk->fnk", bp.rigid, bp.quad_w, u)
     bent = u - np.einsum("nq,fnk->fqk", bp.rigid, q)
     uw = u * bp.quad_w[None, :, None]
@@ -369,7 +406,10 @@ class _CellPattern:
 
 
 @lru_cache(maxsize=64)
-def _pattern(sig: tuple, n_dof: int, rigid: bool) -> _CellPattern:
+def _pattern(sig: tuple, band: tuple[int, ...]) -> _CellPattern:
+    """DOFs node by node (rail u, phi, then the band DOFs of each station there), then the
+    absorbers' border DOFs; band[j]: band DOFs of station j (the absorber's local DOFs are its
+    N_BORDER border DOFs, then station by station the band ones)."""
     nn = len(sig)
     slots: dict[int, dict[int, int]] = {}
     count = np.full(nn, 2)
@@ -378,27 +418,28 @@ def _pattern(sig: tuple, n_dof: int, rigid: bool) -> _CellPattern:
         for slot, j in st:
             slots.setdefault(slot, {})[j] = a
             order[a].append((slot, j))
-            if not rigid:
-                count[a] += 4
+            count[a] += band[j]
     base = np.concatenate([[0], np.cumsum(count)[:-1]])
     n_slots = len(slots)
-    mp = len(slots[0]) if n_slots else 0
+    mp = len(band)
     station_node = np.array([[slots[h][j] for j in range(mp)] for h in range(n_slots)], dtype=int)
-    n_rail_bar = int(count.sum())
+    n_rail_band = int(count.sum())
+    first = N_BORDER + np.concatenate([[0], np.cumsum(band)[:-1]])  # local band DOFs of j
+    n_dof = N_BORDER + int(sum(band))
     bar_map = np.empty((n_slots, n_dof), dtype=int)
     for a in range(nn):
-        for i, (slot, j) in enumerate(order[a]):
-            if not rigid:
-                bar_map[slot, 4 * j : 4 * j + 4] = base[a] + 2 + 4 * i + np.arange(4)
-    if rigid:
-        bar_map[:] = n_rail_bar + np.arange(n_slots * 4).reshape(n_slots, 4)
-    n_total = n_rail_bar + (4 * n_slots if rigid else 0)
+        at = base[a] + 2
+        for slot, j in order[a]:
+            bar_map[slot, first[j] : first[j] + band[j]] = at + np.arange(band[j])
+            at += band[j]
+    bar_map[:, :N_BORDER] = n_rail_band + np.arange(n_slots * N_BORDER).reshape(n_slots, -1)
+    n_border = N_BORDER * n_slots
+    n_total = n_rail_band + n_border
     boundary = np.array([0, 1, base[-1], base[-1] + 1])
     g2i = np.empty(n_total, dtype=int)
     internal = np.setdiff1d(np.arange(n_total), boundary)
     g2i[internal] = np.arange(internal.size)
     g2i[boundary] = -1 - np.arange(4)
-    n_border = 4 * n_slots if rigid else 0
     rail = np.stack([base[1:-1], base[1:-1] + 1], axis=1).ravel()
     return _CellPattern(
         n_total=n_total,
@@ -420,7 +461,7 @@ def condense_cell(sig: tuple, nf: int, seg, kd: np.ndarray, fa: FineAbsorber):
     rail at their stations, `bar_response`).
     """
     nn = len(sig)
-    pat = _pattern(sig, fa.n_dof, fa.rigid_model)
+    pat = _pattern(sig, tuple(int(x) for x in fa.band))
     base = pat.base
     rows, cols, vals = [], [], []
     # rail pieces between consecutive nodes

@@ -32,24 +32,33 @@ def wavenumber(bar: Bar, omega: np.ndarray) -> np.ndarray:
     return (bar.mass_per_length * np.asarray(omega, dtype=float) ** 2 / ei) ** 0.25 + 0j
 
 
-def _series(k: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """D^p S_m (nf, nx, 4 derivatives p, 4 functions m) at x (m)."""
+def _series(k: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """D^p S_m (nf, nx, 4 derivatives p, 4 functions m) at x (m), and the same less its static
+    part (the n = 0 term x^(m-p) / (m-p)!), summed directly: O(s), no cancellation."""
     s = k**4
     t = s[:, None] * x[None, :] ** 4  # (nf, nx)
-    base = np.zeros((k.size, x.size, 4), dtype=complex)  # S_m / x^m summed series
+    full = np.zeros((k.size, x.size, 4), dtype=complex)  # S_m
+    tail = np.zeros((k.size, x.size, 4), dtype=complex)  # S_m - x^m / m!
     fact = [1.0, 1.0, 2.0, 6.0]
     for m in range(4):
         term = np.full_like(t, 1.0 / fact[m])
-        acc = term.copy()
+        acc = np.zeros_like(t)
         for n in range(1, _SERIES_TERMS):
             term = term * t / ((4 * n + m) * (4 * n + m - 1) * (4 * n + m - 2) * (4 * n + m - 3))
             acc = acc + term
-        base[..., m] = acc * x[None, :] ** m
+        tail[..., m] = acc * x[None, :] ** m
+        full[..., m] = tail[..., m] + x[None, :] ** m / fact[m]
     out = np.empty((k.size, x.size, 4, 4), dtype=complex)
+    dyn = np.empty((k.size, x.size, 4, 4), dtype=complex)
     for p in range(4):
         for m in range(4):
-            out[:, :, p, m] = base[..., m - p] if p <= m else s[:, None] * base[..., m - p + 4]
-    return out
+            if p <= m:
+                out[:, :, p, m] = full[..., m - p]
+                dyn[:, :, p, m] = tail[..., m - p]
+            else:
+                out[:, :, p, m] = s[:, None] * full[..., m - p + 4]
+                dyn[:, :, p, m] = out[:, :, p, m]
+    return out, dyn
 
 
 def _waves(k: np.ndarray, length: float, x: np.ndarray) -> np.ndarray:
@@ -62,16 +71,19 @@ def _waves(k: np.ndarray, length: float, x: np.ndarray) -> np.ndarray:
     return val[:, :, None, :] * alpha[:, None, None, :] ** p[None, None, :, None]
 
 
-def _basis(k: np.ndarray, length: float, x: np.ndarray) -> np.ndarray:
-    """D^p B_m (nf, nx, 4, 4) on the well-conditioned basis per frequency."""
+def _basis(k: np.ndarray, length: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """D^p B_m (nf, nx, 4, 4) on the well-conditioned basis per frequency, and (series
+    frequencies only, else NaN) its dynamic part; None when no frequency uses the series."""
     x = np.atleast_1d(np.asarray(x, dtype=float))
     series = np.abs(k) * length <= SERIES_REACH
     out = np.empty((k.size, x.size, 4, 4), dtype=complex)
+    dyn = None
     if np.any(series):
-        out[series] = _series(k[series], x)
+        dyn = np.full((k.size, x.size, 4, 4), np.nan, dtype=complex)
+        out[series], dyn[series] = _series(k[series], x)
     if np.any(~series):
         out[~series] = _waves(k[~series], length, x)
-    return out
+    return out, dyn
 
 
 def _scale(k: np.ndarray, length: float) -> np.ndarray:
@@ -84,26 +96,53 @@ def gauss_points(k_max: float, length: float) -> int:
     return 8 + int(np.ceil(2 * k_max * length))
 
 
-def segment(bar: Bar, omega: np.ndarray, length: float, xq: np.ndarray):
-    """A piece between two stations: K (nf, 4, 4) (N/m, N, N m) and shapes N (nf, nq, 4) at xq.
+def static_stiffness(bar: Bar, length: float) -> np.ndarray:
+    """The piece's static stiffness (4, 4) (cubic Hermite, EI*): rigid motions in its kernel."""
+    ei = bar.bending_stiffness * (1 + 1j * bar.loss_factor)
+    a = length
+    return (ei / a**3) * np.array(
+        [
+            [12, 6 * a, -12, 6 * a],
+            [6 * a, 4 * a * a, -6 * a, 2 * a * a],
+            [-12, -6 * a, 12, -6 * a],
+            [6 * a, 2 * a * a, -6 * a, 4 * a * a],
+        ]
+    )
 
-    u(x) = N(x) [u0, u0', u1, u1'], x from the left station.
+
+def _ends(v: np.ndarray, ei: complex) -> tuple[np.ndarray, np.ndarray]:
+    """H (nf, 4, 4) rows [u(0), u'(0), u(l), u'(l)] and P rows of the end forces, from D^p B_m
+    at the two ends v (nf, 2, 4, 4)."""
+    h = np.stack([v[:, 0, 0], v[:, 0, 1], v[:, 1, 0], v[:, 1, 1]], axis=1)
+    p = ei * np.stack([v[:, 0, 3], -v[:, 0, 2], -v[:, 1, 3], v[:, 1, 2]], axis=1)
+    return h, p
+
+
+def segment(bar: Bar, omega: np.ndarray, length: float, xq: np.ndarray):
+    """A piece between two stations: its dynamic stiffness K = K_s + D, as the static part K_s
+    (4, 4) and the dynamic part D (nf, 4, 4) (N/m, N, N m), and shapes N (nf, nq, 4) at xq.
+
+    u(x) = N(x) [u0, u0', u1, u1'], x from the left station. D is computed on its own, never as
+    K - K_s: for a short piece (k l << 1) K_s exceeds D by (k l)^-4 and the difference would
+    keep none of D's digits; D carries the piece's inertia.
     """
     k = wavenumber(bar, omega)
     ei = bar.bending_stiffness * (1 + 1j * bar.loss_factor)
-    ends = _basis(k, length, np.array([0.0, length]))  # (nf, 2, 4, 4)
+    ks = static_stiffness(bar, length)
+    v, dyn = _basis(k, length, np.array([0.0, length]))
+    h, p = _ends(v, ei)
+    x = p - ks @ h  # = (P - K_s H): D = x H^-1; P0 = K_s H0, so on the series x = dP - K_s dH
+    if dyn is not None:
+        series = ~np.isnan(dyn[:, 0, 0, 0])
+        dh, dp = _ends(dyn[series], ei)
+        x[series] = dp - ks @ dh
     kap = _scale(k, length)[:, None]
-    h = np.stack([ends[:, 0, 0], ends[:, 0, 1] / kap, ends[:, 1, 0], ends[:, 1, 1] / kap], axis=1)
-    p = ei * np.stack(
-        [ends[:, 0, 3], -ends[:, 0, 2] / kap, -ends[:, 1, 3], ends[:, 1, 2] / kap], axis=1
-    )
-    # K~ = P~ H~^-1 on scaled rotations, solved as H~^T K~^T = P~^T; then undo the scaling
-    kt = np.swapaxes(np.linalg.solve(np.swapaxes(h, 1, 2), np.swapaxes(p, 1, 2)), 1, 2)
-    d = np.stack([np.ones_like(kap[:, 0]), 1 / kap[:, 0]] * 2, axis=-1)  # (nf, 4)
-    kmat = kt * d[:, None, :] / d[:, :, None]
-    vq = _basis(k, length, xq)[:, :, 0, :]  # (nf, nq, 4)
-    nt = np.swapaxes(np.linalg.solve(np.swapaxes(h, 1, 2), np.swapaxes(vq, 1, 2)), 1, 2)
-    return kmat, nt * d[:, None, :]
+    dg = np.stack([np.ones_like(kap[:, 0]), 1 / kap[:, 0]] * 2, axis=-1)  # (nf, 4)
+    ht = np.swapaxes(h * dg[:, :, None], 1, 2)  # (Dg H)^T: rotation rows scaled
+    d = np.swapaxes(np.linalg.solve(ht, np.swapaxes(x, 1, 2)), 1, 2) * dg[:, None, :]
+    vq = _basis(k, length, xq)[0][:, :, 0, :]  # (nf, nq, 4)
+    nt = np.swapaxes(np.linalg.solve(ht, np.swapaxes(vq, 1, 2)), 1, 2) * dg[:, None, :]
+    return ks, d, nt
 
 
 def overhang(bar: Bar, omega: np.ndarray, length: float, station_left: bool, xq: np.ndarray):
@@ -115,7 +154,7 @@ def overhang(bar: Bar, omega: np.ndarray, length: float, station_left: bool, xq:
     k = wavenumber(bar, omega)
     ei = bar.bending_stiffness * (1 + 1j * bar.loss_factor)
     xs, xf = (0.0, length) if station_left else (length, 0.0)
-    ends = _basis(k, length, np.array([xs, xf]))
+    ends = _basis(k, length, np.array([xs, xf]))[0]
     kap = _scale(k, length)[:, None]
     st, fr = ends[:, 0], ends[:, 1]
     # rows: station u, u'/kappa; free end u''/kappa^2, u'''/kappa^3 (zero there)
@@ -125,7 +164,7 @@ def overhang(bar: Bar, omega: np.ndarray, length: float, station_left: bool, xq:
     inv = np.linalg.inv(a)[:, :, :2]  # coefficients per unit scaled station DOF
     d = np.stack([np.ones_like(kap[:, 0]), 1 / kap[:, 0]], axis=-1)
     kmat = (p @ inv) * d[:, None, :] / d[:, :, None]
-    vq = _basis(k, length, xq)[:, :, 0, :]
+    vq = _basis(k, length, xq)[0][:, :, 0, :]
     return kmat, (vq @ inv) * d[:, None, :]
 
 
@@ -133,3 +172,18 @@ def gauss(n: int, length: float) -> tuple[np.ndarray, np.ndarray]:
     """n Gauss-Legendre nodes and weights on [0, length] (m)."""
     x, w = leggauss(n)
     return 0.5 * length * (x + 1), 0.5 * length * w
+
+
+def transfer(bar: Bar, omega: np.ndarray, length: float, ref: float, xq: np.ndarray):
+    """Transfer across a piece on the power series (use where |k| length <= SERIES_REACH).
+
+    State y = [u, ref u', ref^2 u'', ref^3 u'''] (m; ref (m) scales it to like entries): returns
+    T (nf, 4, 4) with y(length) = T y(0), and the displacement shapes (nf, nq, 4) with
+    u(x) = shape(x) y(0) at xq. Entries are O(1) for a short piece, with no cancellation as
+    k l -> 0: unlike its stiffness, a short piece's transfer stays well conditioned.
+    """
+    k = wavenumber(bar, omega)
+    sc = ref ** np.arange(4)
+    t = _series(k, np.array([float(length)]))[0][:, 0]  # (nf, p, m)
+    tq = _series(k, np.atleast_1d(np.asarray(xq, dtype=float)))[0][:, :, 0, :]  # (nf, nq, m)
+    return t * sc[None, :, None] / sc[None, None, :], tq / sc[None, None, :]
