@@ -60,6 +60,8 @@ class FineAbsorber:
     follow the rail is never a difference of static terms.
     rows, cols, vals (nf, ne): COO of the bars and the springs on those DOFs (rail held fixed);
     the rail u at station j couples as K[c_dof, u_j] = c_val (c_station = j); rail_diag = K1 + K3.
+    static (dofs (np, 4), lengths (np,), EI* / l^3 (np,)): the pieces' static stiffness, kept
+    apart from the COO: its products are summed in compensated arithmetic (`_solve`).
     """
 
     omega: np.ndarray
@@ -77,6 +79,7 @@ class FineAbsorber:
     c_station: np.ndarray
     c_val: np.ndarray
     rail_diag: complex
+    static: tuple[np.ndarray, np.ndarray, np.ndarray]
     bars: tuple[BarPieces, ...]
     at_station: np.ndarray  # rigid model (2, Mp, 4): bar displacement at station j from DOFs
     mass_per_length: tuple[float, float]
@@ -87,6 +90,61 @@ class FineAbsorber:
 
 
 N_BORDER = 4  # border DOFs an absorber: two per bar
+REFINEMENTS = 2  # iterative refinement steps of every banded solve
+
+
+def _static(parts: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if not parts:
+        return np.zeros((0, 4), dtype=int), np.zeros(0), np.zeros(0, dtype=complex)
+    return (
+        np.concatenate([p[0] for p in parts]),
+        np.concatenate([p[1] for p in parts]),
+        np.concatenate([p[2] for p in parts]).astype(complex),
+    )
+
+
+def _static_coo(dofs: np.ndarray, length: np.ndarray, scale: np.ndarray, nf: int):
+    """COO of the pieces' static stiffness (rounded to doubles: the factorisation's copy)."""
+    a = length[:, None, None]
+    m = np.array([[12, 6, -12, 6], [6, 4, -6, 2], [-12, -6, 12, -6], [6, 2, -6, 4]], float)
+    p = np.array([[0, 1, 0, 1], [1, 2, 1, 2], [0, 1, 0, 1], [1, 2, 1, 2]])
+    blk = scale[:, None, None] * m[None] * a ** p[None]  # (np, 4, 4)
+    r, c, v = _pairs(dofs, np.broadcast_to(blk, (nf,) + blk.shape))
+    return r, c, v
+
+
+def _solve(rows, cols, vals, static, g2i, n_band, n_border, n_rhs, n_boundary, load=None):
+    """Solve the internal system of COO (rows, cols, vals) plus `static` pieces.
+
+    Returns x (nf, n_int, n_rhs) for right-hand sides [K_ib | load] (K_ib: the boundary
+    columns, `n_rhs` - n_boundary of them; `load` (nf, n_int, ...) the rest), the boundary rows
+    K_bi (nf, n_boundary, n_int), K_bb and the singular mask. The banded LU (rounded data) is
+    refined REFINEMENTS times against residuals whose static part is compensated: the static
+    stiffness of a short piece exceeds its inertia by (k l)^-4 (1e11 at 1 mm), so products
+    rounded to doubles keep none of the bending the inertia sets.
+    """
+    nf = vals.shape[0]
+    sr, sc, sv = _static_coo(*static, nf)
+    r_all, c_all = np.concatenate([rows, sr]), np.concatenate([cols, sc])
+    v_all = np.concatenate([vals, sv], axis=1)
+    kl, ku = _bandwidths(r_all, c_all, g2i, n_band)
+    ab, cb, db, eb, rhs, kbi, kbb = fine_kernels.assemble(
+        r_all, c_all, v_all, g2i, n_band, n_border, kl, ku, n_rhs, n_boundary
+    )
+    if load is not None:
+        rhs[:, :, n_boundary:] += load
+    fac = fine_kernels.Factors(ab, cb, db, eb, kl, ku)
+    x = fac.solve(rhs.copy())
+    dofs, length, scale = static
+    for _ in range(REFINEMENTS):
+        res = rhs.copy()
+        fine_kernels.subtract_product(rows, cols, vals, g2i, x, res)
+        fine_kernels.subtract_static(dofs, length, scale, g2i, x, res)
+        x += fac.solve(res)
+    bad = fac.bad
+    if np.any(bad):
+        x[bad] = np.nan
+    return x, kbi, kbb, bad
 
 
 def is_fine(ca: object) -> bool:
@@ -114,7 +172,7 @@ def _beam_bar(bar, length: float, xs: np.ndarray, w: np.ndarray, b: int):
     nf = w.size
     z0 = xs[0]
     k_max = float(np.abs(fine_bars.wavenumber(bar, np.array([w.max()])))[0])
-    coo, zq, wq, shapes, dofs = [], [], [], [], []
+    coo, zq, wq, shapes, dofs, static = [], [], [], [], [], []
     r_dofs = np.array([2 * b, 2 * b + 1])
     lengths = np.round(np.diff(xs), 12)
     for lk in np.unique(lengths):
@@ -130,11 +188,12 @@ def _beam_bar(bar, length: float, xs: np.ndarray, w: np.ndarray, b: int):
         g6[:, :, :2, :2] = np.swapaxes(rig, 1, 2)[None] @ dr
         g6[:, :, :2, 2:] = np.swapaxes(dr, 2, 3)  # R^T D (D symmetric)
         g6[:, :, 2:, :2] = dr
-        g6[:, :, 2:, 2:] = (ks[None] + d)[:, None]
+        g6[:, :, 2:, 2:] = d[:, None]  # the static part K_s: `static` below
         gd = np.concatenate(
             [np.broadcast_to(r_dofs, (j.size, 2)), _w_dofs(j, b), _w_dofs(j + 1, b)], axis=1
         )
         coo.append(_pairs(gd, g6))
+        static.append((gd[:, 2:], np.full(j.size, float(lk)), np.full(j.size, ks[0, 0] / 12)))
         d4 = np.stack([4 * j + 2 * b, 4 * j + 2 * b + 1, 4 * j + 4 + 2 * b, 4 * j + 5 + 2 * b], 1)
         zq.append((xs[j, None] + xq[None]).ravel())
         wq.append(np.tile(wl, j.size))
@@ -171,7 +230,7 @@ def _beam_bar(bar, length: float, xs: np.ndarray, w: np.ndarray, b: int):
         dofs=np.concatenate(dofs, axis=0),
         rigid=bars.mode_shapes(bar, length, 2, z_all),
     )
-    return coo, pieces
+    return coo, static, pieces
 
 
 def condense(absorber: Absorber, omega: np.ndarray) -> FineAbsorber:
@@ -186,6 +245,7 @@ def condense(absorber: Absorber, omega: np.ndarray) -> FineAbsorber:
     pair = (absorber.bottom, absorber.upper)
     j = np.arange(mp)
     coo = []
+    static: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     if absorber.model == "rigid":
         n_dof = N_BORDER
         band = np.zeros(mp, dtype=int)
@@ -205,8 +265,9 @@ def condense(absorber: Absorber, omega: np.ndarray) -> FineAbsorber:
         at = np.zeros((2, 0, 4))
         pieces = []
         for b, bar in enumerate(pair):
-            bar_coo, bp = _beam_bar(bar, length, xs, w, b)
+            bar_coo, bar_static, bp = _beam_bar(bar, length, xs, w, b)
             coo += bar_coo
+            static += bar_static
             pieces.append(bp)
         bar_pieces = tuple(pieces)
         # bar b's displacement at station j: u_r + (z_j - z_0) u_r' + w_j
@@ -243,6 +304,7 @@ def condense(absorber: Absorber, omega: np.ndarray) -> FineAbsorber:
         c_station=c_station,
         c_val=np.asarray(c_val, dtype=complex),
         rail_diag=k1 + k3,
+        static=_static(static),
         bars=bar_pieces,
         at_station=at,
         mass_per_length=(absorber.bottom.mass_per_length, absorber.upper.mass_per_length),
@@ -265,17 +327,15 @@ def bar_dofs(fa: FineAbsorber, u_rail: np.ndarray) -> tuple[np.ndarray, np.ndarr
     (nf,) marks frequencies where that system is singular (NaN there). Returned in the
     absorber's own order (border first).
     """
-    k = u_rail.shape[2]
-    n = fa.n_dof
-    n_band = n - N_BORDER
+    nf, _, k = u_rail.shape
+    n_band = fa.n_dof - N_BORDER
     g2i = np.concatenate([n_band + np.arange(N_BORDER), np.arange(n_band)])
-    kl, ku = _bandwidths(fa.rows, fa.cols, g2i, n_band)
-    ab, cb, db, eb, rhs, _, _ = fine_kernels.assemble(
-        fa.rows, fa.cols, fa.vals, g2i, n_band, N_BORDER, kl, ku, k, 0
+    load = np.zeros((nf, fa.n_dof, k), dtype=complex)
+    # -K[dof, u] u, in internal order
+    np.add.at(
+        load, (slice(None), g2i[fa.c_dof]), -fa.c_val[None, :, None] * u_rail[:, fa.c_station]
     )
-    # rhs = -K[dof, u] u
-    np.add.at(rhs, (slice(None), g2i[fa.c_dof]), -fa.c_val[None, :, None] * u_rail[:, fa.c_station])
-    x, bad = fine_kernels.solve_bordered(ab, cb, db, eb, rhs, kl, ku)
+    x, _, _, bad = _solve(fa.rows, fa.cols, fa.vals, fa.static, g2i, n_band, N_BORDER, k, 0, load)
     return x[:, g2i], bad
 
 
@@ -485,14 +545,17 @@ def condense_cell(sig: tuple, nf: int, seg, kd: np.ndarray, fa: FineAbsorber):
         vals += [np.full((nf, u_j.size), fa.rail_diag), fa.vals, cv, cv]
     r, c = np.concatenate(rows), np.concatenate(cols)
     v = np.concatenate([np.broadcast_to(x, (nf, x.shape[-1])) for x in vals], axis=1)
-    kl, ku = _bandwidths(r, c, pat.g2i, pat.n_band)
-    ab, cb, db, eb, rhs, kbi, kbb = fine_kernels.assemble(
-        r, c, v, pat.g2i, pat.n_band, pat.n_border, kl, ku, 5, 4
+    sd, sl, ss = fa.static
+    n_slots = pat.station_node.shape[0]
+    static = (
+        np.concatenate([np.where(sd >= 0, pat.bar_map[h][sd], -1) for h in range(n_slots)]),
+        np.tile(sl, n_slots),
+        np.tile(ss, n_slots),
     )
-    force = [a for a, node in enumerate(sig) if node[3]]
-    for a in force:
-        rhs[:, pat.g2i[base[a]], 4] = 1.0
-    x, bad = fine_kernels.solve_bordered(ab, cb, db, eb, rhs, kl, ku)
+    load = np.zeros((nf, pat.n_band + pat.n_border, 1), dtype=complex)
+    for a in [a for a, node in enumerate(sig) if node[3]]:
+        load[:, pat.g2i[base[a]], 0] = 1.0
+    x, kbi, kbb, bad = _solve(r, c, v, static, pat.g2i, pat.n_band, pat.n_border, 5, 4, load)
     kc = kbb - kbi @ x[..., :4]
     feq = -(kbi @ x[..., 4:5])[..., 0]
     if np.any(bad):

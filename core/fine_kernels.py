@@ -223,3 +223,219 @@ def solve_bordered(
     bad = np.zeros(ab.shape[0], dtype=np.bool_)
     _solve_bordered(ab, cb, db, eb, rhs, kl, ku, bad)
     return rhs, bad
+
+
+@numba.njit(cache=True, nogil=True)
+def _factor(ab, cb, db, eb, kl, ku, piv, yc, s, pz, bad):  # pragma: no cover - compiled
+    nf, n = ab.shape[0], ab.shape[1]
+    nbd = eb.shape[1]
+    for f in range(nf):
+        ok = _band_lu(ab[f], kl, ku, piv[f])
+        yc[f] = cb[f]
+        if n:
+            _band_lu_solve(ab[f], kl, ku, piv[f], yc[f])
+        for i in range(nbd):
+            for j in range(nbd):
+                acc = eb[f, i, j]
+                for m in range(n):
+                    acc -= db[f, i, m] * yc[f, m, j]
+                s[f, i, j] = acc
+        if nbd and not _lu(s[f], pz[f]):
+            ok = False
+        if not ok:
+            bad[f] = True
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve(ab, piv, yc, db, s, pz, rhs, kl, ku, bad):  # pragma: no cover - compiled
+    nf, n = ab.shape[0], ab.shape[1]
+    nbd = s.shape[1]
+    k = rhs.shape[2]
+    z = np.empty((nbd, k), dtype=np.complex128)
+    for f in range(nf):
+        y = rhs[f, :n]
+        if n:
+            _band_lu_solve(ab[f], kl, ku, piv[f], y)
+        if nbd:
+            for i in range(nbd):
+                for j in range(k):
+                    acc = rhs[f, n + i, j]
+                    for m in range(n):
+                        acc -= db[f, i, m] * y[m, j]
+                    z[i, j] = acc
+            _lu_solve(s[f], pz[f], z)
+            for i in range(nbd):
+                for j in range(k):
+                    rhs[f, n + i, j] = z[i, j]
+            for i in range(n):
+                for j in range(k):
+                    acc = y[i, j]
+                    for m in range(nbd):
+                        acc -= yc[f, i, m] * z[m, j]
+                    y[i, j] = acc
+        for i in range(n + nbd):
+            for j in range(k):
+                v = rhs[f, i, j]
+                if not (np.isfinite(v.real) and np.isfinite(v.imag)):
+                    bad[f] = True
+
+
+class Factors:
+    """LU factors of a bordered banded system per frequency (from `factor`), reusable."""
+
+    def __init__(self, ab, cb, db, eb, kl: int, ku: int):
+        nf, n = ab.shape[0], ab.shape[1]
+        nbd = eb.shape[1]
+        self.kl, self.ku = kl, ku
+        self.ab, self.db = ab, np.ascontiguousarray(db)
+        self.piv = np.empty((nf, max(n, 1)), dtype=np.int64)
+        self.yc = np.empty((nf, n, nbd), dtype=np.complex128)
+        self.s = np.empty((nf, nbd, nbd), dtype=np.complex128)
+        self.pz = np.empty((nf, max(nbd, 1)), dtype=np.int64)
+        self.bad = np.zeros(nf, dtype=np.bool_)
+        _factor(
+            ab,
+            np.ascontiguousarray(cb),
+            self.db,
+            eb,
+            kl,
+            ku,
+            self.piv,
+            self.yc,
+            self.s,
+            self.pz,
+            self.bad,
+        )
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """x (nf, n_band + n_border, k) for right-hand sides rhs (overwritten); marks `bad`."""
+        rhs = np.ascontiguousarray(rhs, dtype=np.complex128)
+        _solve(
+            self.ab, self.piv, self.yc, self.db, self.s, self.pz, rhs, self.kl, self.ku, self.bad
+        )
+        return rhs
+
+
+@numba.njit(cache=True, nogil=True)
+def _residual(rows, cols, vals, g2i, x, out):  # pragma: no cover - compiled
+    nf, ne = vals.shape
+    k = x.shape[2]
+    for f in range(nf):
+        for e in range(ne):
+            r = g2i[rows[e]]
+            c = g2i[cols[e]]
+            if r < 0 or c < 0:
+                continue
+            v = vals[f, e]
+            for j in range(k):
+                out[f, r, j] -= v * x[f, c, j]
+
+
+def subtract_product(rows, cols, vals, g2i, x, out) -> None:
+    """out -= A x for the COO entries of A between internal DOFs (g2i >= 0), per frequency."""
+    _residual(
+        np.ascontiguousarray(rows, dtype=np.int64),
+        np.ascontiguousarray(cols, dtype=np.int64),
+        np.ascontiguousarray(vals, dtype=np.complex128),
+        np.ascontiguousarray(g2i, dtype=np.int64),
+        np.ascontiguousarray(x, dtype=np.complex128),
+        out,
+    )
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _two_sum(a, b):  # pragma: no cover - compiled
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _split(a):  # pragma: no cover - compiled
+    t = 134217729.0 * a  # 2^27 + 1
+    hi = t - (t - a)
+    return hi, a - hi
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _two_prod(a, b):  # pragma: no cover - compiled
+    p = a * b
+    ah, al = _split(a)
+    bh, bl = _split(b)
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _dd_term(v, ln, p, n):  # pragma: no cover - compiled
+    """n l^p v as a double-double (hi, lo), n a small integer, from exact double inputs."""
+    h, e = v, 0.0
+    for _ in range(p):
+        h, e2 = _two_prod(h, ln)
+        e = e2 + e * ln
+    h, e2 = _two_prod(h, float(n))
+    return h, e2 + e * n
+
+
+@numba.njit(cache=True, nogil=True)
+def _bracket(row, v, ln):  # pragma: no cover - compiled
+    """Row `row` of K_s l^3 / EI on v = [u0, u0', u1, u1'], compensated."""
+    if row == 0 or row == 2:
+        ns, ps = (12, 6, -12, 6), (0, 1, 0, 1)
+    elif row == 1:
+        ns, ps = (6, 4, -6, 2), (1, 2, 1, 2)
+    else:
+        ns, ps = (6, 2, -6, 4), (1, 2, 1, 2)
+    s, e = 0.0, 0.0
+    for i in range(4):
+        h, lo = _dd_term(v[i], ln, ps[i], ns[i])
+        s, se = _two_sum(s, h)
+        e += se + lo
+    b = s + e
+    return -b if row == 2 else b
+
+
+@numba.njit(cache=True, nogil=True)
+def _static_residual(dofs, length, scale, g2i, x, out):  # pragma: no cover - compiled
+    nf = x.shape[0]
+    k = x.shape[2]
+    npc = dofs.shape[0]
+    v = np.empty(4)
+    idx = np.empty(4, dtype=np.int64)
+    for f in range(nf):
+        for p in range(npc):
+            ln = length[p]
+            for i in range(4):
+                d = dofs[p, i]
+                idx[i] = g2i[d] if d >= 0 else -1
+            for j in range(k):
+                for part in range(2):
+                    for i in range(4):
+                        if idx[i] < 0:
+                            v[i] = 0.0
+                        elif part == 0:
+                            v[i] = x[f, idx[i], j].real
+                        else:
+                            v[i] = x[f, idx[i], j].imag
+                    for r in range(4):
+                        if idx[r] < 0:
+                            continue
+                        b = _bracket(r, v, ln)
+                        out[f, idx[r], j] -= scale[p] * (b if part == 0 else 1j * b)
+
+
+def subtract_static(dofs, length, scale, g2i, x, out) -> None:
+    """out -= K_s x for Euler-Bernoulli pieces' static stiffness, accurate for smooth x.
+
+    dofs (np, 4): each piece's [u0, u0', u1, u1'] DOFs (-1: held at 0); length (np,) m;
+    scale (np,) EI* / l^3. A smooth field makes K_s x a small difference of large terms (by
+    (k l)^-4 for a piece of length l): each row is summed in compensated arithmetic from the
+    exact double inputs, so the residual keeps the digits the double product loses.
+    """
+    _static_residual(
+        np.ascontiguousarray(dofs, dtype=np.int64),
+        np.ascontiguousarray(length, dtype=np.float64),
+        np.ascontiguousarray(scale, dtype=np.complex128),
+        np.ascontiguousarray(g2i, dtype=np.int64),
+        np.ascontiguousarray(x, dtype=np.complex128),
+        out,
+    )
