@@ -81,7 +81,7 @@ class FineAbsorber:
     rail_diag: complex
     static: tuple[np.ndarray, np.ndarray, np.ndarray]
     bars: tuple[BarPieces, ...]
-    at_station: np.ndarray  # rigid model (2, Mp, 4): bar displacement at station j from DOFs
+    at_station: np.ndarray  # rigid model (3, Mp, 4): bottom, upper, upper - bottom at station j
     mass_per_length: tuple[float, float]
 
     @property
@@ -249,16 +249,27 @@ def condense(absorber: Absorber, omega: np.ndarray) -> FineAbsorber:
     if absorber.model == "rigid":
         n_dof = N_BORDER
         band = np.zeros(mp, dtype=int)
-        shapes = np.stack([bars.mode_shapes(b, length, 2, xs) for b in pair])  # (2, 2, Mp)
-        at = np.zeros((2, mp, 4))
-        at[0, :, :2], at[1, :, 2:] = shapes[0].T, shapes[1].T
-        t_dofs = np.broadcast_to(np.arange(4), (mp, 4))
-        # the bars alone: -w^2 I on the mass-normalised modal coordinates
-        coo.append((np.arange(4), np.arange(4), np.broadcast_to(-(w**2)[:, None], (nf, 4))))
+        # DOFs [a1, b1, da, db]: bottom u1 = a1 + b1 s(z), upper u2 = u1 + da + db s(z),
+        # s = sqrt(3) (1 - 2 z / L); the upper bar relative to the bottom one, so K2's stroke
+        # u2 - u1 is a DOF, never a difference of the bars' (nearly equal) motions
+        sz = np.sqrt(3.0) * (1 - 2 * xs / length)
+        at = np.zeros((3, mp, 4))  # bottom, upper, upper - bottom at the stations
+        at[0, :, 0], at[0, :, 1] = 1.0, sz
+        at[1, :, 0], at[1, :, 1], at[1, :, 2], at[1, :, 3] = 1.0, sz, 1.0, sz
+        at[2, :, 2], at[2, :, 3] = 1.0, sz
+        tt = np.array([[1.0, 0, 1, 0], [0, 1, 0, 1]])
+        mass = length * (
+            absorber.bottom.mass_per_length * np.diag([1.0, 1, 0, 0])
+            + absorber.upper.mass_per_length * tt.T @ tt
+        )
+        springs = sum(
+            kk * np.einsum("ja,jb->ab", t, t) for kk, t in ((k1, at[0]), (k3, at[1]), (k2, at[2]))
+        )
+        blk = springs[None] - w[:, None, None] ** 2 * mass[None]
+        coo.append((np.repeat(np.arange(4), 4), np.tile(np.arange(4), 4), blk.reshape(nf, 16)))
         bar_pieces: tuple[BarPieces, ...] = ()
-        # each bar's displacement at station j: t_coef[b] (Mp, 4) times the 4 DOFs t_dofs_b[b]
         t_coef = [at[0], at[1]]
-        t_dofs_b = [t_dofs, t_dofs]
+        t_dofs_b = [np.broadcast_to(np.arange(4), (mp, 4))] * 2
     else:
         n_dof = N_BORDER + 4 * (mp - 1)
         band = np.where(j > 0, 4, 0)
@@ -280,7 +291,8 @@ def condense(absorber: Absorber, omega: np.ndarray) -> FineAbsorber:
             )
             t_coef.append(np.stack([np.ones(mp), xs - xs[0], (wd >= 0).astype(float)], 1))
     # springs with the rail held: (K1 + K2) t1 t1^T + (K2 + K3) t2 t2^T - K2 (t1 t2^T + t2 t1^T)
-    for (p, q), kk in (((0, 0), k1 + k2), ((1, 1), k2 + k3), ((0, 1), -k2), ((1, 0), -k2)):
+    beam_springs = ((0, 0), k1 + k2), ((1, 1), k2 + k3), ((0, 1), -k2), ((1, 0), -k2)
+    for (p, q), kk in beam_springs if absorber.model != "rigid" else ():
         blk = kk * t_coef[p][:, :, None] * t_coef[q][:, None, :]  # (Mp, a, a)
         rows = np.broadcast_to(t_dofs_b[p][:, :, None], blk.shape).ravel()
         cols = np.broadcast_to(t_dofs_b[q][:, None, :], blk.shape).ravel()
@@ -363,26 +375,32 @@ def station_response(fa: FineAbsorber, u_rail: np.ndarray):
 
 
 def _from_dofs(fa: FineAbsorber, u_rail: np.ndarray, d: np.ndarray):
-    if fa.rigid_model:  # bar displacement at the stations from the modal coordinates
+    if fa.rigid_model:  # bar displacement at the stations from the rigid coordinates
         u1 = np.swapaxes(fa.at_station[0] @ d, 1, 2)  # (nf, Ma, Mp)
         u2 = np.swapaxes(fa.at_station[1] @ d, 1, 2)
+        f2 = fa.k2 * np.swapaxes(fa.at_station[2] @ d, 1, 2)
     else:  # the stations' absolute u
         j = 4 * np.arange(fa.stations.size)
         a = absolute(fa, d)
         u1, u2 = np.swapaxes(a[:, j], 1, 2), np.swapaxes(a[:, j + 2], 1, 2)
+        f2 = fa.k2 * (u2 - u1)
     f1 = fa.k1 * (u_rail - u1)
-    f2 = fa.k2 * (u2 - u1)
     f3 = fa.k3 * (u_rail - u2)
     return u1, u2, f1, f2, f3, (f1 + f2, f3 - f2)
+
+
+def _rigid_coordinates(d: np.ndarray, b: int) -> np.ndarray:
+    """Rigid model: bar b's (a, b) (nf, 2, k), u = a + b sqrt(3) (1 - 2 z / L)."""
+    return d[:, :2] if b == 0 else d[:, :2] + d[:, 2:4]
 
 
 def _bar_energies(fa: FineAbsorber, b: int, d: np.ndarray) -> tuple[np.ndarray, ...]:
     """|v|^2 integrals along bar b (whole, rigid, bending), each (nf, k), for DOFs d (nf, n, k)."""
     w2 = fa.omega**2
     rho_a = fa.mass_per_length[b]
-    if fa.rigid_model:
-        q = d[:, 2 * b : 2 * b + 2]  # mass-normalised modal coordinates
-        e = w2[:, None] * np.sum(np.abs(q) ** 2, axis=1) / rho_a
+    if fa.rigid_model:  # int |a + b s|^2 dz = L (|a|^2 + |b|^2)
+        ab = _rigid_coordinates(d, b)
+        e = w2[:, None] * fa.absorber.length * np.sum(np.abs(ab) ** 2, axis=1)
         return e, e, np.zeros_like(e)
     bp = fa.bars[b]
     d = absolute(fa, d)
@@ -429,8 +447,8 @@ def energy_forms(fa: FineAbsorber, b: int, r: np.ndarray) -> np.ndarray:
     w2 = fa.omega**2
     rho_a = fa.mass_per_length[b]
     if fa.rigid_model:
-        q = d[:, 2 * b : 2 * b + 2]
-        f = np.conj(np.swapaxes(q, 1, 2)) @ q / rho_a * w2[:, None, None]
+        ab = _rigid_coordinates(d, b)
+        f = np.conj(np.swapaxes(ab, 1, 2)) @ ab * fa.absorber.length * w2[:, None, None]
         return np.stack([f, f, np.zeros_like(f)])
     bp = fa.bars[b]
     u = np.einsum("fqi,fqik->fqk", bp.shape, absolute(fa, d)[:, bp.dofs])  # (nf, nq, k)

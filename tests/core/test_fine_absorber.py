@@ -57,8 +57,10 @@ def _assert_same(fine, dense, rigid: bool, rtol=1e-9):
         got = fine.arrays()[key]
         if key.endswith("_bending") and rigid:
             # rigid bars: no bending at all (the dense path leaves round-off there)
-            scale = (dense.energy_bottom + dense.energy_upper)[:, None]
-            assert_allclose(got[:, None] / scale, want[:, None] / scale, atol=1e-12, err_msg=key)
+            scale = dense.energy_bottom + dense.energy_upper
+            ok = np.isfinite(scale)
+            assert np.all(got[~ok] == want[~ok]), key  # the lossless tails: inf
+            assert_allclose(got[ok] / scale[ok], want[ok] / scale[ok], atol=1e-12, err_msg=key)
         elif want.ndim > 1 or key.startswith("pad") or key.startswith("spring"):
             s = _per_frequency(want)
             assert_allclose(got / s, want / s, atol=rtol, rtol=0, err_msg=key)
@@ -124,11 +126,15 @@ def test_banded_path_matches_dense_oracle(mp, model, z_force, monkeypatch):
     assert_allclose(got, dense["u"], rtol=1e-9)
     s = _per_frequency(dense["pad_forces"])
     assert_allclose(fine.pad_forces / s, dense["pad_forces"] / s, atol=1e-9)
+    # each spring's force to 1e-9 of the largest spring force (K2's on rigid bars at 1 Hz is
+    # 1e-6 of K1's: the stroke between two bars that move nearly together)
+    s = np.max([_per_frequency(dense[key]) for key in ("f1", "f2", "f3")], axis=0)
     for k, key in enumerate(("f1", "f2", "f3")):
-        s = _per_frequency(dense[key])
         assert_allclose(fine.spring_forces[..., k] / s, dense[key] / s, atol=1e-9, err_msg=key)
     for b, key in enumerate(("u_bottom", "u_upper")):
-        assert_allclose(fine_bars_at_stations(track, fine, b, monkeypatch), dense[key], rtol=1e-9, err_msg=key)
+        assert_allclose(
+            fine_bars_at_stations(track, fine, b, monkeypatch), dense[key], rtol=1e-9, err_msg=key
+        )
     want = _oracle_energies(track, F_ALL, dense)
     for key in ENERGIES:
         got_e = getattr(fine, key)
@@ -170,8 +176,8 @@ def _lossless(eta: float, mp: int = 60, model: str = "beam", sleepers=10) -> Tra
 def test_tiny_and_zero_loss_give_no_nan_and_match_dense_path(eta, model, sleepers, monkeypatch):
     track = _lossless(eta, model=model, sleepers=sleepers)
     fine = _solve(track, F_ALL, 0.3, True, monkeypatch)
-    for key, v in fine.arrays().items():
-        assert np.all(np.isfinite(v)), key
+    for key, v in fine.arrays().items():  # (the undamped infinite rail's energy is infinite)
+        assert not np.any(np.isnan(v)), key
     dense = _solve(track, F_DENSE, 0.3, False, monkeypatch)
     _assert_same(_solve(track, F_DENSE, 0.3, True, monkeypatch), dense, model == "rigid", rtol=1e-8)
 
