@@ -2,19 +2,28 @@
 
 An absorber with many stations (500 at 1 mm) couples every station to every other through its
 bars; condensing the bars first (`core.absorber.condense`) makes an Mp x Mp dense rail stiffness
-and two O(Mp^3) factorisations per frequency. Here each bar is instead a chain of exact
-Euler-Bernoulli pieces between its stations (`core.fine_bars`), with the two free overhangs
-condensed onto the first and last station, and its DOFs [u, u'] at each station stay unknowns:
-ordered along the rail, the cell's matrix is banded (6 DOFs a station node) and is eliminated
-station by station (`core.fine_kernels`), O(Mp) per frequency. The rigid bar model (two modal
-coordinates per bar, coupling every station) is a banded system with a dense border of 4 DOFs
-an absorber, still O(Mp).
+and two O(Mp^3) factorisations per frequency. Here each bar is a chain of exact Euler-Bernoulli
+pieces between its stations (`core.fine_bars`), the free overhangs solved in closed form on the
+first and last station, and the bars' DOFs stay unknowns beside the rail's: ordered along the
+rail the cell's matrix is banded (6 DOFs a station node, plus 4 border DOFs an absorber) and is
+eliminated station by station (`core.fine_kernels`), O(Mp) per frequency.
 
-Given the rail displacement at the stations, the bars follow from the bars' own banded system;
+Two things keep that exact to round-off at 1 mm, where a piece's static stiffness exceeds its
+inertia by (k l)^-4 ~ 1e11 (measured without them: 3e-6 of the receptance of a 500-station bar
+at 300 Hz):
+- each bar's rigid motion is a border DOF (u, u' through its first station) and the station
+  DOFs are deflections from it, so the static stiffness never acts on the rigid part and the
+  bars' inertia is never a difference of static terms;
+- every banded solve is refined (REFINEMENTS steps) against a residual whose static-stiffness
+  part is summed in compensated arithmetic from the exact double inputs.
+The rigid bar model has only border DOFs: the bottom bar's rigid motion and the upper bar's
+relative to it (so K2's stroke is a DOF, not a difference of nearly equal motions).
+
+Given the rail displacement at the stations, the bars follow from their own banded system;
 their |v|^2 integrals by Gauss quadrature of the exact piece shapes, the rigid-body part from
 the modal coordinates q_n = int rho A W_n u dz of the two mass-normalised rigid modes, and the
 bending part as the field less its rigid part, integrated directly. Same model, same outputs as
-`core.absorber` (`BarResponse`), exactly (tested against it and against `core.oracle`).
+`core.absorber` (`BarResponse`), to round-off (tested against it and against `core.oracle`).
 """
 
 from __future__ import annotations

@@ -5,6 +5,10 @@ over a basis of four solutions. DOFs are [u, u'] (m, rad) at the piece's ends; t
 paired with them (virtual work of int EI u'' v'' - rho A w^2 u v) are
 [EI u'''(0), -EI u''(0), -EI u'''(l), EI u''(l)] (N, N m), so K = P H^-1.
 
+The static part K_s (cubic Hermite) and the dynamic part D = K - K_s are returned apart: for a
+short piece K_s exceeds D by (k l)^-4, so D is computed on its own (`segment`), and the solver
+keeps K_s's products exact (`core.fine_kernels.subtract_static`).
+
 Two bases span the same solutions, each where it is well conditioned:
 - |k| l <= SERIES_REACH: the Krylov-Duncan functions S_m(x) = sum_n s^n x^(4n+m) / (4n+m)!,
   s = k^4, m = 0..3 (near 1, x, x^2/2, x^3/6: no cancellation as k l -> 0, where the closed
@@ -173,17 +177,3 @@ def gauss(n: int, length: float) -> tuple[np.ndarray, np.ndarray]:
     x, w = leggauss(n)
     return 0.5 * length * (x + 1), 0.5 * length * w
 
-
-def transfer(bar: Bar, omega: np.ndarray, length: float, ref: float, xq: np.ndarray):
-    """Transfer across a piece on the power series (use where |k| length <= SERIES_REACH).
-
-    State y = [u, ref u', ref^2 u'', ref^3 u'''] (m; ref (m) scales it to like entries): returns
-    T (nf, 4, 4) with y(length) = T y(0), and the displacement shapes (nf, nq, 4) with
-    u(x) = shape(x) y(0) at xq. Entries are O(1) for a short piece, with no cancellation as
-    k l -> 0: unlike its stiffness, a short piece's transfer stays well conditioned.
-    """
-    k = wavenumber(bar, omega)
-    sc = ref ** np.arange(4)
-    t = _series(k, np.array([float(length)]))[0][:, 0]  # (nf, p, m)
-    tq = _series(k, np.atleast_1d(np.asarray(xq, dtype=float)))[0][:, :, 0, :]  # (nf, nq, m)
-    return t * sc[None, :, None] / sc[None, None, :], tq / sc[None, None, :]
