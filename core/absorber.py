@@ -9,10 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.polynomial.legendre import leggauss
 
-from core import absorber_kernels, bar_kernels, bars
-from core.params import Absorber
+from core import absorber_kernels, bar_kernels, bar_waves, bars
+from core.params import Absorber, Bar
 
 
 @dataclass(frozen=True)
@@ -20,15 +19,18 @@ class CondensedAbsorber:
     """Per-frequency absorber data (nf leading axis).
 
     stiffness (nf, Mp, Mp): rail forces at the stations per unit rail displacement there, N/m.
-    transfer (nf, 2, Mp, Mp): bottom/upper bar displacement at the stations per rail displacement.
+    receptance (nf, 2, Mp, Mp): bottom/upper bar displacement at the stations per unit force at the
+    stations, m/N.
     loads (nf, 2, Mp, Mp): net spring force on the bottom/upper bar at the stations per rail
     displacement (solved for directly: forming it from spring elongations cancels at low frequency).
-    k1, k2, k3: complex spring stiffnesses (N/m). quad_z, quad_w: quadrature nodes/weights (m) along
-    the bar; field (bottom, upper), each (nf, nq, Mp): bar displacement at quad_z per unit force
-    at each station.
+    k1, k2, k3: complex spring stiffnesses (N/m). grid: the bars' edges and quadrature (quad_z,
+    quad_w: nodes/weights along the bar, m). Each bar's field along it is held either as its
+    waves (waves[b], a `core.bar_waves.BarWaves`: the bending bar's closed form, no field matrix)
+    or, for rigid bars and modal sums at low frequency, as field[b] (nf, nq, Mp): bar displacement
+    at quad_z per unit force at each station; the other entry of the pair is None.
     rigid (2, 2, nq): the two rigid-body mode shapes (mass-normalised) of each bar at quad_z;
     rigid_at_stations (2, 2, Mp). Energies are integrated for given station loads
-    (`energy_forms`): cost nq Mp per load vector, never an Mp x Mp Gram matrix (500 stations).
+    (`energy_forms`): cost nq per load vector, never an Mp x Mp Gram matrix (500 stations).
     """
 
     omega: np.ndarray
@@ -37,14 +39,29 @@ class CondensedAbsorber:
     k2: complex
     k3: complex
     stiffness: np.ndarray
-    transfer: np.ndarray
+    receptance: np.ndarray
     loads: np.ndarray
-    quad_z: np.ndarray
-    quad_w: np.ndarray
-    field: tuple[np.ndarray, np.ndarray]
+    grid: bar_waves.BarGrid
+    waves: tuple[bar_waves.BarWaves | None, bar_waves.BarWaves | None]
+    field: tuple[np.ndarray | None, np.ndarray | None]
     rigid: np.ndarray
     rigid_at_stations: np.ndarray
     mass_per_length: tuple[float, float]
+
+    @property
+    def quad_z(self) -> np.ndarray:
+        return self.grid.quad_z
+
+    @property
+    def quad_w(self) -> np.ndarray:
+        return self.grid.quad_w
+
+    @property
+    def transfer(self) -> np.ndarray:
+        """(nf, 2, Mp, Mp): bottom/upper bar displacement at the stations per rail displacement
+        there. Formed on request: the solvers need it only for the rail displacements they have
+        (`station_response`)."""
+        return self.receptance @ self.loads
 
 
 def _points_per_interval(absorber: Absorber, stations: np.ndarray, omega_max: float) -> int:
@@ -63,18 +80,12 @@ def _points_per_interval(absorber: Absorber, stations: np.ndarray, omega_max: fl
     return base + int(np.ceil(k * widest))
 
 
-def _bar_quadrature(length: float, stations: np.ndarray, per_interval: int = 6):
-    """Composite Gauss-Legendre nodes/weights on [0, L], split at the stations (field kinks)."""
-    edges = np.unique(np.concatenate([[0.0], stations, [length]]))
-    edges = edges[(edges >= 0) & (edges <= length)]
-    x, w = leggauss(per_interval)
-    zs, ws = [], []
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
-        if b - a <= 0:
-            continue
-        zs.append(0.5 * (b - a) * x + 0.5 * (a + b))
-        ws.append(0.5 * (b - a) * w)
-    return np.concatenate(zs), np.concatenate(ws)
+def _closed_form(absorber: Absorber, bar: Bar, omega: np.ndarray) -> bool:
+    """True when the bar's waves (closed form) hold at every frequency: the bending bar above a
+    tenth of its first bending mode (below it `bars.beam_receptance` takes the modal sum)."""
+    if absorber.model != "beam":
+        return False
+    return not np.any(omega < 0.1 * bars.natural_frequencies(bar, absorber.length, 3)[2])
 
 
 def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
@@ -85,19 +96,26 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
     length = absorber.length
     c = 1 + 1j * absorber.loss_factor
     k1, k2, k3 = absorber.k1 * c, absorber.k2 * c, absorber.k3_value * c
-    qz, qw = _bar_quadrature(length, xs, _points_per_interval(absorber, xs, float(w.max())))
-    # one evaluation per bar at the stations and the quadrature nodes together
-    z_all = np.concatenate([xs, qz])
-    b12, fields = zip(
-        *(
-            bars.receptance_split(b, length, w, z_all, xs, mp, absorber.model)
-            for b in (absorber.bottom, absorber.upper)
-        ),
-        strict=True,
-    )
+    grid = bar_waves.grid(length, xs, _points_per_interval(absorber, xs, float(w.max())))
+    qz = grid.quad_z
+    rec: list[np.ndarray] = []
+    waves: list[bar_waves.BarWaves | None] = []
+    fields: list[np.ndarray | None] = []
+    for b in (absorber.bottom, absorber.upper):
+        if _closed_form(absorber, b, w):
+            bw = bar_waves.waves(b, grid, w)
+            rec.append(bw.receptance)
+            waves.append(bw)
+            fields.append(None)
+        else:  # one evaluation at the stations and the quadrature nodes together
+            z_all = np.concatenate([xs, qz])
+            at_stations, field = bars.receptance_split(b, length, w, z_all, xs, mp, absorber.model)
+            rec.append(at_stations)
+            waves.append(None)
+            fields.append(field)
     # Net bar loads P (on bottom, upper bar) for rail displacement u at the stations; U = beta P:
     #   P1 = K1 (u - U1) + K2 (U2 - U1),   P2 = K3 (u - U2) + K2 (U1 - U2)
-    stiff, transfer, loads = absorber_kernels.condense_stations(b12[0], b12[1], k1, k2, k3)
+    stiff, loads = absorber_kernels.condense_stations(rec[0], rec[1], k1, k2, k3)
     rig = np.stack([bars.mode_shapes(b, length, 2, qz) for b in (absorber.bottom, absorber.upper)])
     rig_s = np.stack(
         [bars.mode_shapes(b, length, 2, xs) for b in (absorber.bottom, absorber.upper)]
@@ -109,11 +127,11 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
         k2=k2,
         k3=k3,
         stiffness=stiff,
-        transfer=transfer,
+        receptance=np.stack(rec, axis=1),
         loads=loads,
-        quad_z=qz,
-        quad_w=qw,
-        field=tuple(fields),
+        grid=grid,
+        waves=(waves[0], waves[1]),
+        field=(fields[0], fields[1]),
         rigid=rig,
         rigid_at_stations=rig_s,
         mass_per_length=(absorber.bottom.mass_per_length, absorber.upper.mass_per_length),
@@ -144,13 +162,13 @@ def station_response(ca: CondensedAbsorber, u_rail: np.ndarray):
     loads (on bottom, on upper bar), each (nf, Ma, Mp).
     """
     # (nf, Ma, Mp) @ (nf, Mp, Mp)^T: batched matmul is far faster than einsum here
-    u1 = u_rail @ np.swapaxes(ca.transfer[:, 0], 1, 2)
-    u2 = u_rail @ np.swapaxes(ca.transfer[:, 1], 1, 2)
+    p1 = u_rail @ np.swapaxes(ca.loads[:, 0], 1, 2)  # = f1 + f2, without its cancellation
+    p2 = u_rail @ np.swapaxes(ca.loads[:, 1], 1, 2)  # = f3 - f2
+    u1 = p1 @ np.swapaxes(ca.receptance[:, 0], 1, 2)  # U = beta P
+    u2 = p2 @ np.swapaxes(ca.receptance[:, 1], 1, 2)
     f1 = ca.k1 * (u_rail - u1)  # spring K1 force: pushes the bottom bar up
     f2 = ca.k2 * (u2 - u1)  # spring K2 force: pulls the bottom bar up, the upper bar down
     f3 = ca.k3 * (u_rail - u2)
-    p1 = u_rail @ np.swapaxes(ca.loads[:, 0], 1, 2)  # = f1 + f2, without its cancellation
-    p2 = u_rail @ np.swapaxes(ca.loads[:, 1], 1, 2)  # = f3 - f2
     return u1, u2, f1, f2, f3, (p1, p2)
 
 
@@ -160,10 +178,17 @@ def energy_forms(ca: CondensedAbsorber, bar: int, p: np.ndarray) -> np.ndarray:
     Returns (3, nf, k, k): whole field, rigid-body part (modes 1-2), bending part (the rest); the
     energy of loads p c is c^H form c (m^3/s^2 per N^2 for unit amplitudes).
     """
+    bw = ca.waves[bar]
+    if bw is not None:
+        return bar_waves.energy_forms(
+            bw, ca.rigid[bar], ca.rigid_at_stations[bar], ca.omega, ca.mass_per_length[bar], p
+        )
+    field = ca.field[bar]
+    assert field is not None
     w2 = ca.omega**2
     q = -(ca.rigid_at_stations[bar] @ p) / w2[:, None, None]  # (nf, 2, k) rigid modal coordinates
     out = np.empty((3, w2.size, p.shape[-1], p.shape[-1]), dtype=complex)
-    out[0], out[2] = bar_kernels.field_forms(ca.field[bar], p, ca.rigid[bar], q, ca.quad_w)
+    out[0], out[2] = bar_kernels.field_forms(field, p, ca.rigid[bar], q, ca.quad_w)
     out[1] = np.conj(np.swapaxes(q, 1, 2)) @ q / ca.mass_per_length[bar]
     return out * w2[None, :, None, None]
 
@@ -174,13 +199,28 @@ def bar_response(ca: CondensedAbsorber, u_rail: np.ndarray) -> BarResponse:
     w2 = ca.omega**2
     energy, e_rig, e_bend = [], [], []
     for b, p in enumerate(loads):
+        mp = p.shape[-1]
+        bw, field = ca.waves[b], ca.field[b]
+        few = p.shape[1] <= mp  # few absorbers: their fields directly, not an Mp x Mp Gram matrix
+        if bw is not None and few:
+            e = bar_waves.energies(
+                bw,
+                ca.rigid[b],
+                ca.rigid_at_stations[b],
+                ca.omega,
+                ca.mass_per_length[b],
+                np.swapaxes(p, 1, 2),
+            )
+            energy.append(e[0])
+            e_rig.append(e[1])
+            e_bend.append(e[2])
+            continue
         # Rigid-body part: modal coordinates q_n = sum_j W_n(z_j) P_j / (0 - w^2), n = 1, 2; the
         # rigid shapes are mass-orthonormal, so its integral is (|q1|^2 + |q2|^2) / rhoA.
         q = -(p @ ca.rigid_at_stations[b].T) / w2[:, None, None]  # (nf, Ma, 2)
         e_rig.append(w2 * np.sum(np.abs(q) ** 2, axis=(1, 2)) / ca.mass_per_length[b])
-        mp = p.shape[-1]
-        if p.shape[1] <= mp:  # few absorbers: integrate their fields directly
-            u = ca.field[b] @ np.swapaxes(p, 1, 2)  # (nf, nq, Ma)
+        if field is not None and few:
+            u = field @ np.swapaxes(p, 1, 2)  # (nf, nq, Ma)
             bend = u - ca.rigid[b].T[None] @ np.swapaxes(q, 1, 2)
             energy.append(w2 * (np.sum(np.abs(u) ** 2, axis=2) @ ca.quad_w))
             e_bend.append(w2 * (np.sum(np.abs(bend) ** 2, axis=2) @ ca.quad_w))

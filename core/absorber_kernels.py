@@ -1,9 +1,9 @@
 """Compiled condensation of one absorber onto its rail stations, per frequency (numba).
 
 The two bars' load balance (2 Mp x 2 Mp, see `core.absorber.condense`) is assembled, factorised
-and solved per frequency in one pass, with the transfers and the rail stiffness formed in the same
-loop: for the usual few stations numpy spent most of its time on per-call overhead and
-temporaries of (nf, 2Mp, 2Mp) arrays. Many stations (the 1 mm fine absorber) keep LAPACK, whose
+and solved per frequency in one pass, with the rail stiffness formed in the same loop: for the
+usual few stations numpy spent most of its time on per-call overhead and temporaries of
+(nf, 2Mp, 2Mp) arrays. Many stations (the 1 mm fine absorber) keep LAPACK, whose
 blocked factorisation wins there.
 """
 
@@ -18,7 +18,7 @@ MAX_COMPILED_STATIONS = 16  # above this, the batched LAPACK solve is faster
 
 
 @numba.njit(cache=True, nogil=True)
-def _condense(b1, b2, k1, k2, k3, stiff, transfer, loads, bad):  # pragma: no cover - compiled
+def _condense(b1, b2, k1, k2, k3, stiff, loads, bad):  # pragma: no cover - compiled
     nf, mp = b1.shape[0], b1.shape[1]
     n = 2 * mp
     s = np.empty((n, n), dtype=np.complex128)
@@ -42,27 +42,21 @@ def _condense(b1, b2, k1, k2, k3, stiff, transfer, loads, bad):  # pragma: no co
                 loads[f, 0, i, j] = x[i, j]
                 loads[f, 1, i, j] = x[mp + i, j]
                 stiff[f, i, j] = x[i, j] + x[mp + i, j]
-                t1 = 0j
-                t2 = 0j
-                for m in range(mp):
-                    t1 += b1[f, i, m] * x[m, j]
-                    t2 += b2[f, i, m] * x[mp + m, j]
-                transfer[f, 0, i, j] = t1
-                transfer[f, 1, i, j] = t2
 
 
 def condense_stations(
     b1: np.ndarray, b2: np.ndarray, k1: complex, k2: complex, k3: complex
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rail stiffness (nf, Mp, Mp), transfers and net bar loads (each (nf, 2, Mp, Mp)).
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rail stiffness (nf, Mp, Mp) and net bar loads (nf, 2, Mp, Mp) per rail displacement.
 
     b1, b2 (nf, Mp, Mp): bottom and upper bar receptance between the stations (m/N); k1, k2, k3
     the complex spring stiffnesses (N/m). Loads L solve
-    [[I + (K1 + K2) B1, -K2 B2], [-K2 B1, I + (K2 + K3) B2]] L = [K1 I; K3 I]; transfers B L.
+    [[I + (K1 + K2) B1, -K2 B2], [-K2 B1, I + (K2 + K3) B2]] L = [K1 I; K3 I]; the stiffness is
+    L1 + L2. (The bars' displacements B L are formed only for the rail displacements asked for:
+    `core.absorber.station_response`.)
     """
     nf, mp = b1.shape[0], b1.shape[1]
     stiff = np.empty((nf, mp, mp), dtype=np.complex128)
-    transfer = np.empty((nf, 2, mp, mp), dtype=np.complex128)
     loads = np.empty((nf, 2, mp, mp), dtype=np.complex128)
     if mp > MAX_COMPILED_STATIONS:
         eye = np.eye(mp)
@@ -76,9 +70,8 @@ def condense_stations(
         )
         lo = np.linalg.solve(s, rhs)  # (nf, 2Mp, Mp)
         loads[:, 0], loads[:, 1] = lo[:, :mp], lo[:, mp:]
-        transfer[:, 0], transfer[:, 1] = b1 @ loads[:, 0], b2 @ loads[:, 1]
         np.add(loads[:, 0], loads[:, 1], out=stiff)
-        return stiff, transfer, loads
+        return stiff, loads
     bad = np.zeros(nf, dtype=np.bool_)
     _condense(
         np.ascontiguousarray(b1, dtype=np.complex128),
@@ -87,8 +80,7 @@ def condense_stations(
         complex(k2),
         complex(k3),
         stiff,
-        transfer,
         loads,
         bad,
     )
-    return stiff, transfer, loads
+    return stiff, loads
