@@ -115,7 +115,8 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
             fields.append(field)
     # Net bar loads P (on bottom, upper bar) for rail displacement u at the stations; U = beta P:
     #   P1 = K1 (u - U1) + K2 (U2 - U1),   P2 = K3 (u - U2) + K2 (U1 - U2)
-    stiff, loads = absorber_kernels.condense_stations(rec[0], rec[1], k1, k2, k3)
+    mirror = bool(np.all(np.abs(xs + xs[::-1] - length) <= 1e-12 * length))
+    stiff, loads = absorber_kernels.condense_stations(rec[0], rec[1], k1, k2, k3, mirror)
     rig = np.stack([bars.mode_shapes(b, length, 2, qz) for b in (absorber.bottom, absorber.upper)])
     rig_s = np.stack(
         [bars.mode_shapes(b, length, 2, xs) for b in (absorber.bottom, absorber.upper)]

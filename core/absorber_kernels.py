@@ -14,7 +14,17 @@ import numpy as np
 
 from core.segment_kernels import _lu, _lu_solve
 
-MAX_COMPILED_STATIONS = 16  # above this, the batched LAPACK solve is faster
+# Mirror symmetry. Stations placed symmetrically on a uniform bar give receptances B with
+# B[i, j] = B[i', j'] (i' = Mp - 1 - i). In the basis e_j + e_j' (j < h = Mp // 2; the centre
+# station e_c alone for odd Mp) and e_j - e_j' the balance decouples into an even system of
+# 2 (Mp - h) unknowns and an odd one of 2 h, with B_odd[a, b] = B[a, b] - B[a, b'] and
+#   B_even[a, b] = B[a, b] + B[a, b'] (b < h),  B_even[a, c] = B[a, c];
+# their solutions L_even, L_odd give L[i, j] = L[i', j'] = (L_even + L_odd)[i, j] / 2,
+# L[i, j'] = L[i', j] = (L_even - L_odd)[i, j] / 2, L[i, c] = L[i', c] = L_even[i, c],
+# L[c, j] = L[c, j'] = L_even[c, j] / 2. Two half-size factorisations cost a quarter of one.
+
+MAX_COMPILED_STATIONS = 16  # above this, the batched LAPACK solve is faster (per half system
+# of the mirror-symmetric absorber: 2 * MAX_COMPILED_STATIONS stations)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -44,8 +54,127 @@ def _condense(b1, b2, k1, k2, k3, stiff, loads, bad):  # pragma: no cover - comp
                 stiff[f, i, j] = x[i, j] + x[mp + i, j]
 
 
+@numba.njit(cache=True, nogil=True)
+def _balance(bm1, bm2, k1, k2, k3, s, x, piv):  # pragma: no cover - compiled
+    """Assemble and solve [[I + (K1 + K2) B1, -K2 B2], [-K2 B1, I + (K2 + K3) B2]] X = [K1; K3]."""
+    m = bm1.shape[0]
+    for i in range(m):
+        for j in range(m):
+            d = 1.0 if i == j else 0.0
+            s[i, j] = d + (k1 + k2) * bm1[i, j]
+            s[i, m + j] = -k2 * bm2[i, j]
+            s[m + i, j] = -k2 * bm1[i, j]
+            s[m + i, m + j] = d + (k2 + k3) * bm2[i, j]
+            x[i, j] = k1 if i == j else 0.0
+            x[m + i, j] = k3 if i == j else 0.0
+    ok = _lu(s, piv)
+    _lu_solve(s, piv, x)
+    return ok
+
+
+@numba.njit(cache=True, nogil=True)
+def _condense_mirror(b1, b2, k1, k2, k3, stiff, loads, bad):  # pragma: no cover - compiled
+    nf, mp = b1.shape[0], b1.shape[1]
+    h = mp // 2
+    ne = mp - h  # even unknowns per bar: the pairs and the centre station (odd Mp)
+    be = np.empty((2, ne, ne), dtype=np.complex128)
+    bo = np.empty((2, h, h), dtype=np.complex128)
+    se = np.empty((2 * ne, 2 * ne), dtype=np.complex128)
+    xe = np.empty((2 * ne, ne), dtype=np.complex128)
+    so = np.empty((2 * h, 2 * h), dtype=np.complex128)
+    xo = np.empty((2 * h, h), dtype=np.complex128)
+    pe = np.empty(2 * ne, dtype=np.int64)
+    po = np.empty(2 * h, dtype=np.int64)
+    for f in range(nf):
+        for a in range(ne):
+            for c in range(h):
+                be[0, a, c] = b1[f, a, c] + b1[f, a, mp - 1 - c]
+                be[1, a, c] = b2[f, a, c] + b2[f, a, mp - 1 - c]
+            if ne > h:
+                be[0, a, h] = b1[f, a, h]
+                be[1, a, h] = b2[f, a, h]
+        for a in range(h):
+            for c in range(h):
+                bo[0, a, c] = b1[f, a, c] - b1[f, a, mp - 1 - c]
+                bo[1, a, c] = b2[f, a, c] - b2[f, a, mp - 1 - c]
+        ok = _balance(be[0], be[1], k1, k2, k3, se, xe, pe)
+        if h > 0:
+            ok &= _balance(bo[0], bo[1], k1, k2, k3, so, xo, po)
+        if not ok:
+            bad[f] = True
+        for b in range(2):
+            for i in range(h):
+                for j in range(h):
+                    le = xe[b * ne + i, j]
+                    lo = xo[b * h + i, j]
+                    loads[f, b, i, j] = 0.5 * (le + lo)
+                    loads[f, b, mp - 1 - i, mp - 1 - j] = 0.5 * (le + lo)
+                    loads[f, b, i, mp - 1 - j] = 0.5 * (le - lo)
+                    loads[f, b, mp - 1 - i, j] = 0.5 * (le - lo)
+            if ne > h:
+                for i in range(h):
+                    loads[f, b, i, h] = xe[b * ne + i, h]
+                    loads[f, b, mp - 1 - i, h] = xe[b * ne + i, h]
+                    loads[f, b, h, i] = 0.5 * xe[b * ne + h, i]
+                    loads[f, b, h, mp - 1 - i] = 0.5 * xe[b * ne + h, i]
+                loads[f, b, h, h] = xe[b * ne + h, h]
+        for i in range(mp):
+            for j in range(mp):
+                stiff[f, i, j] = loads[f, 0, i, j] + loads[f, 1, i, j]
+
+
+def _solve_lapack(b1, b2, k1, k2, k3) -> np.ndarray:
+    """Loads (nf, 2, m, m) of the balance, by one batched LAPACK solve."""
+    m = b1.shape[1]
+    eye = np.eye(m)
+    s = np.empty((b1.shape[0], 2 * m, 2 * m), dtype=complex)
+    s[:, :m, :m] = eye + (k1 + k2) * b1
+    s[:, :m, m:] = -k2 * b2
+    s[:, m:, :m] = -k2 * b1
+    s[:, m:, m:] = eye + (k2 + k3) * b2
+    rhs = np.concatenate(
+        [np.broadcast_to(k1 * eye, b1.shape), np.broadcast_to(k3 * eye, b1.shape)], axis=1
+    )
+    lo = np.linalg.solve(s, rhs)  # (nf, 2m, m)
+    return np.stack([lo[:, :m], lo[:, m:]], axis=1)
+
+
+def _mirror_lapack(b1, b2, k1, k2, k3) -> np.ndarray:
+    """`_condense_mirror` with LAPACK: loads (nf, 2, Mp, Mp)."""
+    nf, mp = b1.shape[0], b1.shape[1]
+    h = mp // 2
+    ne = mp - h
+    j, jm = np.arange(h), mp - 1 - np.arange(h)
+    be = np.empty((2, nf, ne, ne), dtype=complex)
+    for b, bb in enumerate((b1, b2)):
+        be[b, :, :, :h] = bb[:, :ne, j] + bb[:, :ne, jm]
+        be[b, :, :, h:] = bb[:, :ne, h:ne]
+    bo = np.stack([bb[:, :h, j] - bb[:, :h, jm] for bb in (b1, b2)])
+    le = _solve_lapack(be[0], be[1], k1, k2, k3)  # (nf, 2, ne, ne)
+    lo = _solve_lapack(bo[0], bo[1], k1, k2, k3) if h else np.zeros((nf, 2, 0, 0), complex)
+    loads = np.empty((nf, 2, mp, mp), dtype=complex)
+    plus = 0.5 * (le[:, :, :h, :h] + lo)
+    minus = 0.5 * (le[:, :, :h, :h] - lo)
+    loads[:, :, :h, :h] = plus
+    loads[:, :, mp - h :, mp - h :] = plus[:, :, ::-1, ::-1]
+    loads[:, :, :h, mp - h :] = minus[:, :, :, ::-1]
+    loads[:, :, mp - h :, :h] = minus[:, :, ::-1, :]
+    if ne > h:
+        loads[:, :, :h, h] = le[:, :, :h, h]
+        loads[:, :, mp - h :, h] = le[:, :, :h, h][:, :, ::-1]
+        loads[:, :, h, :h] = 0.5 * le[:, :, h, :h]
+        loads[:, :, h, mp - h :] = 0.5 * le[:, :, h, :h][:, :, ::-1]
+        loads[:, :, h, h] = le[:, :, h, h]
+    return loads
+
+
 def condense_stations(
-    b1: np.ndarray, b2: np.ndarray, k1: complex, k2: complex, k3: complex
+    b1: np.ndarray,
+    b2: np.ndarray,
+    k1: complex,
+    k2: complex,
+    k3: complex,
+    mirror: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rail stiffness (nf, Mp, Mp) and net bar loads (nf, 2, Mp, Mp) per rail displacement.
 
@@ -53,26 +182,34 @@ def condense_stations(
     the complex spring stiffnesses (N/m). Loads L solve
     [[I + (K1 + K2) B1, -K2 B2], [-K2 B1, I + (K2 + K3) B2]] L = [K1 I; K3 I]; the stiffness is
     L1 + L2. (The bars' displacements B L are formed only for the rail displacements asked for:
-    `core.absorber.station_response`.)
+    `core.absorber.station_response`.) `mirror`: the stations are placed symmetrically on uniform
+    bars, so B[i, j] = B[Mp-1-i, Mp-1-j] and the balance splits into even and odd halves (only
+    the receptance's first Mp - Mp // 2 rows are read).
     """
     nf, mp = b1.shape[0], b1.shape[1]
+    bad = np.zeros(nf, dtype=np.bool_)
+    if mirror and mp > 1:
+        if mp > 2 * MAX_COMPILED_STATIONS:
+            loads = _mirror_lapack(b1, b2, k1, k2, k3)
+            return loads[:, 0] + loads[:, 1], loads
+        stiff = np.empty((nf, mp, mp), dtype=np.complex128)
+        loads = np.empty((nf, 2, mp, mp), dtype=np.complex128)
+        _condense_mirror(
+            np.ascontiguousarray(b1, dtype=np.complex128),
+            np.ascontiguousarray(b2, dtype=np.complex128),
+            complex(k1),
+            complex(k2),
+            complex(k3),
+            stiff,
+            loads,
+            bad,
+        )
+        return stiff, loads
+    if mp > MAX_COMPILED_STATIONS:
+        loads = _solve_lapack(b1, b2, k1, k2, k3)
+        return loads[:, 0] + loads[:, 1], loads
     stiff = np.empty((nf, mp, mp), dtype=np.complex128)
     loads = np.empty((nf, 2, mp, mp), dtype=np.complex128)
-    if mp > MAX_COMPILED_STATIONS:
-        eye = np.eye(mp)
-        s = np.empty((nf, 2 * mp, 2 * mp), dtype=complex)
-        s[:, :mp, :mp] = eye + (k1 + k2) * b1
-        s[:, :mp, mp:] = -k2 * b2
-        s[:, mp:, :mp] = -k2 * b1
-        s[:, mp:, mp:] = eye + (k2 + k3) * b2
-        rhs = np.concatenate(
-            [np.broadcast_to(k1 * eye, b1.shape), np.broadcast_to(k3 * eye, b1.shape)], axis=1
-        )
-        lo = np.linalg.solve(s, rhs)  # (nf, 2Mp, Mp)
-        loads[:, 0], loads[:, 1] = lo[:, :mp], lo[:, mp:]
-        np.add(loads[:, 0], loads[:, 1], out=stiff)
-        return stiff, loads
-    bad = np.zeros(nf, dtype=np.bool_)
     _condense(
         np.ascontiguousarray(b1, dtype=np.complex128),
         np.ascontiguousarray(b2, dtype=np.complex128),
