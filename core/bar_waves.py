@@ -281,8 +281,7 @@ def _forms(
     ni = edge_station.size - 1
     n = weights.shape[1]
     amps = np.empty((ni, 4, nk), dtype=np.complex128)
-    q0 = np.empty(nk, dtype=np.complex128)
-    q1 = np.empty(nk, dtype=np.complex128)
+    q = np.empty((2, nk), dtype=np.complex128)
     b = np.empty(nk, dtype=np.complex128)
     ben = np.empty((nk, nk), dtype=np.complex128)
     for f in range(nf):
@@ -293,8 +292,8 @@ def _forms(
             for j in range(mp):
                 s0 += rig_s[0, j] * p[f, j, c]
                 s1 += rig_s[1, j] * p[f, j, c]
-            q0[c] = -s0 / w2[f]  # rigid modal coordinates: W_n . P / (0 - w^2)
-            q1[c] = -s1 / w2[f]
+            q[0, c] = -s0 / w2[f]  # rigid modal coordinates: W_n . P / (0 - w^2)
+            q[1, c] = -s1 / w2[f]
         for c in range(nk):
             for d in range(nk):
                 ben[c, d] = 0
@@ -311,28 +310,107 @@ def _forms(
                 for c in range(nk):
                     v = amps[i, 0, c] * e0 + amps[i, 1, c] * e1
                     v += amps[i, 2, c] * e2 + amps[i, 3, c] * e3
-                    b[c] = v - (r0 * q0[c] + r1 * q1[c])
+                    b[c] = v - (r0 * q[0, c] + r1 * q[1, c])
                 wt = weights[cl, t]
                 for c in range(nk):
                     bc = b[c].conjugate() * wt
                     for d in range(c, nk):
                         ben[c, d] += bc * b[d]
                 node += 1
-        s = w2[f]
-        for c in range(nk):
-            for d in range(c, nk):
-                rg = (q0[c].conjugate() * q0[d] + q1[c].conjugate() * q1[d]) * (s / mass)
-                bd = ben[c, d] * s
-                if d == c:  # u^H u: real but for rounding
-                    rg = rg.real + 0j
-                    bd = bd.real + 0j
-                out[1, f, c, d] = rg
-                out[2, f, c, d] = bd
-                out[0, f, c, d] = rg + bd  # the bending part is mass-orthogonal to the rigid
-                if d > c:
-                    out[0, f, d, c] = (rg + bd).conjugate()
-                    out[1, f, d, c] = rg.conjugate()
-                    out[2, f, d, c] = bd.conjugate()
+        _store_forms(f, q, ben, w2[f], mass, out)
+
+
+@numba.njit(cache=True, nogil=True)
+def _forms4(
+    amp, coef, tables, gaps, edge_station, cls, weights, rig, rig_s, w2, mass, p, out
+):  # pragma: no cover - compiled
+    """`_forms` for k = 4 load vectors (a cell's end DOFs), its accumulators held in registers
+    (the same operations in the same order: bitwise the same forms, about 1.7x faster)."""
+    nf, mp = p.shape[0], p.shape[1]
+    ni = edge_station.size - 1
+    n = weights.shape[1]
+    amps = np.empty((ni, 4, 4), dtype=np.complex128)
+    q = np.empty((2, 4), dtype=np.complex128)
+    ben = np.empty((4, 4), dtype=np.complex128)
+    for f in range(nf):
+        _amplitudes(f, amp, coef, gaps, edge_station, cls, p, amps)
+        for c in range(4):
+            s0 = 0j
+            s1 = 0j
+            for j in range(mp):
+                s0 += rig_s[0, j] * p[f, j, c]
+                s1 += rig_s[1, j] * p[f, j, c]
+            q[0, c] = -s0 / w2[f]
+            q[1, c] = -s1 / w2[f]
+        q00, q01, q02, q03 = q[0, 0], q[0, 1], q[0, 2], q[0, 3]
+        q10, q11, q12, q13 = q[1, 0], q[1, 1], q[1, 2], q[1, 3]
+        a00 = a01 = a02 = a03 = a11 = a12 = a13 = a22 = a23 = a33 = 0j
+        node = 0
+        for i in range(ni):
+            cl = cls[i]
+            m00, m01, m02, m03 = amps[i, 0, 0], amps[i, 0, 1], amps[i, 0, 2], amps[i, 0, 3]
+            m10, m11, m12, m13 = amps[i, 1, 0], amps[i, 1, 1], amps[i, 1, 2], amps[i, 1, 3]
+            m20, m21, m22, m23 = amps[i, 2, 0], amps[i, 2, 1], amps[i, 2, 2], amps[i, 2, 3]
+            m30, m31, m32, m33 = amps[i, 3, 0], amps[i, 3, 1], amps[i, 3, 2], amps[i, 3, 3]
+            for t in range(n):
+                e0 = tables[f, cl, 0, t]
+                e1 = tables[f, cl, 1, t]
+                e2 = tables[f, cl, 2, t]
+                e3 = tables[f, cl, 3, t]
+                r0 = rig[0, node]
+                r1 = rig[1, node]
+                v = m00 * e0 + m10 * e1
+                v += m20 * e2 + m30 * e3
+                b0 = v - (r0 * q00 + r1 * q10)
+                v = m01 * e0 + m11 * e1
+                v += m21 * e2 + m31 * e3
+                b1 = v - (r0 * q01 + r1 * q11)
+                v = m02 * e0 + m12 * e1
+                v += m22 * e2 + m32 * e3
+                b2 = v - (r0 * q02 + r1 * q12)
+                v = m03 * e0 + m13 * e1
+                v += m23 * e2 + m33 * e3
+                b3 = v - (r0 * q03 + r1 * q13)
+                wt = weights[cl, t]
+                c0 = b0.conjugate() * wt
+                c1 = b1.conjugate() * wt
+                c2 = b2.conjugate() * wt
+                c3 = b3.conjugate() * wt
+                a00 += c0 * b0
+                a01 += c0 * b1
+                a02 += c0 * b2
+                a03 += c0 * b3
+                a11 += c1 * b1
+                a12 += c1 * b2
+                a13 += c1 * b3
+                a22 += c2 * b2
+                a23 += c2 * b3
+                a33 += c3 * b3
+                node += 1
+        ben[0, 0], ben[0, 1], ben[0, 2], ben[0, 3] = a00, a01, a02, a03
+        ben[1, 1], ben[1, 2], ben[1, 3] = a11, a12, a13
+        ben[2, 2], ben[2, 3], ben[3, 3] = a22, a23, a33
+        _store_forms(f, q, ben, w2[f], mass, out)
+
+
+@numba.njit(cache=True, nogil=True)
+def _store_forms(f, q, ben, s, mass, out):  # pragma: no cover - compiled
+    """out[:, f] from the bending form's upper triangle and the rigid modal coordinates q."""
+    nk = ben.shape[0]
+    for c in range(nk):
+        for d in range(c, nk):
+            rg = (q[0, c].conjugate() * q[0, d] + q[1, c].conjugate() * q[1, d]) * (s / mass)
+            bd = ben[c, d] * s
+            if d == c:  # u^H u: real but for rounding
+                rg = rg.real + 0j
+                bd = bd.real + 0j
+            out[1, f, c, d] = rg
+            out[2, f, c, d] = bd
+            out[0, f, c, d] = rg + bd  # the bending part is mass-orthogonal to the rigid
+            if d > c:
+                out[0, f, d, c] = (rg + bd).conjugate()
+                out[1, f, d, c] = rg.conjugate()
+                out[2, f, d, c] = bd.conjugate()
 
 
 @numba.njit(cache=True, nogil=True)
@@ -421,7 +499,8 @@ def energy_forms(
     """
     nf, k = p.shape[0], p.shape[2]
     out = np.empty((3, nf, k, k), dtype=np.complex128)
-    return _call(_forms, bw, rigid, rigid_at_stations, omega, mass_per_length, p, out)
+    kernel = _forms4 if k == 4 else _forms
+    return _call(kernel, bw, rigid, rigid_at_stations, omega, mass_per_length, p, out)
 
 
 def energies(

@@ -80,13 +80,14 @@ def test_station_receptance_converges_to_the_modal_sum():
     assert errors[3] < 1e-7
 
 
+@pytest.mark.parametrize("k", [1, 3, 4])
 @pytest.mark.parametrize("eta", [0.01, 1e-6, 0.0])
 @pytest.mark.parametrize("layout", LAYOUTS)
-def test_energy_forms_are_the_dense_field_integrated(layout, eta):
+def test_energy_forms_are_the_dense_field_integrated(layout, eta, k):
     bar, xs, w = _bar(eta), LAYOUTS[layout], 2 * np.pi * HZ
     g = _grid(bar, xs, w)
     bw = bar_waves.waves(bar, g, w)
-    p = _loads(w.size, xs.size, 3)
+    p = _loads(w.size, xs.size, k)
     rig = bars.mode_shapes(bar, L, 2, g.quad_z)
     rig_s = bars.mode_shapes(bar, L, 2, xs)
     forms = bar_waves.energy_forms(bw, rig, rig_s, w, bar.mass_per_length, p)
@@ -101,6 +102,18 @@ def test_energy_forms_are_the_dense_field_integrated(layout, eta):
     # energies are the traces of the forms
     e = bar_waves.energies(bw, rig, rig_s, w, bar.mass_per_length, p)
     assert_allclose(e, np.real(np.trace(forms, axis1=2, axis2=3)), rtol=1e-13)
+
+
+def test_four_load_vectors_take_the_same_arithmetic_in_registers():
+    """k = 4 (a cell's end DOFs) has its own kernel: bitwise the general one's forms."""
+    bar, w = _bar(0.01), 2 * np.pi * HZ
+    g = _grid(bar, PAPER, w)
+    bw = bar_waves.waves(bar, g, w)
+    p = _loads(w.size, PAPER.size, 4)
+    args = (bw, bars.mode_shapes(bar, L, 2, g.quad_z), bars.mode_shapes(bar, L, 2, PAPER), w, 14.0)
+    general = np.empty((3, w.size, 4, 4), dtype=complex)
+    bar_waves._call(bar_waves._forms, *args, p, general)
+    assert np.array_equal(bar_waves.energy_forms(*args, p), general)
 
 
 @pytest.mark.parametrize("eta", [0.01, 0.0])
