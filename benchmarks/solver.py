@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from core import absorber as absorber_mod
 from core import timoshenko
 from core.geometry import support_positions
 from core.oracle import solve_dense
@@ -157,6 +158,28 @@ def main(argv: list[str] | None = None) -> int:
     t_inf_tiled = fig["infinite_us_tiled"] / 1e6
     fig["infinite_vs_naive50"] = t_naive50 / t_inf_tiled
     print(f"naive Eq. 22 at 50 each side / infinite: {t_naive50 / t_inf_tiled:.0f}x (>= 200x)")
+
+    print("\n== Absorber side of the tiled default track, per frequency (blocks of 256)")
+    ab = Absorber()
+    blocks = [2 * np.pi * f_inf[i : i + 256] for i in range(0, f_inf.size, 256)]
+    cas = [absorber_mod.condense(ab, w) for w in blocks]
+    ones = [np.ones((w.size, len(ab.station_positions()), 4), complex) for w in blocks]
+    t_cond = best_time(lambda: [absorber_mod.condense(ab, w) for w in blocks], args.repeat)
+    pairs = list(zip(cas, ones, strict=True))
+    t_forms = best_time(
+        lambda: [absorber_mod.energy_forms(c, b, p) for c, p in pairs for b in (0, 1)],
+        args.repeat,
+    )
+    t_resp = best_time(
+        lambda: [absorber_mod.bar_response(c, np.swapaxes(p[..., :1], 1, 2)) for c, p in pairs],
+        args.repeat,
+    )
+    t_cond, t_forms, t_resp = (t / f_inf.size * 1e6 for t in (t_cond, t_forms, t_resp))
+    fig.update(absorber_condense_us=t_cond, absorber_forms_us=t_forms, absorber_resp_us=t_resp)
+    print(
+        f"condense {t_cond:.1f} us, cell energy forms (2 bars x 4 loads) {t_forms:.1f} us, "
+        f"bar response (1 absorber) {t_resp:.1f} us"
+    )
 
     print(
         "\n== Bare track, 120 sleepers each side: batched dense support-force solve vs production"
