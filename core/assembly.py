@@ -15,6 +15,7 @@ from core.absorber import CondensedAbsorber
 from core.layout import KEY, Layout
 
 SegmentStiffness = Callable[[int], np.ndarray]
+SegmentForm = Callable[[int], np.ndarray]
 # cells with up to this many internal DOFs are condensed by a compiled kernel (unblocked LU);
 # larger ones (fine absorbers) by the blocked LAPACK solve
 MAX_COMPILED_INTERNAL = 48
@@ -30,6 +31,18 @@ def segment_cache(wv: timoshenko.RailWaves) -> SegmentStiffness:
         return cache[length_key]
 
     return seg
+
+
+def energy_cache(wv: timoshenko.RailWaves) -> SegmentForm:
+    """|u|^2 energy form (nf, 4, 4) of a segment by integer length key (nm), once per length."""
+    cache: dict[int, np.ndarray] = {}
+
+    def form(length_key: int) -> np.ndarray:
+        if length_key not in cache:
+            cache[length_key] = timoshenko.segment_energy_form(wv, length_key / KEY)
+        return cache[length_key]
+
+    return form
 
 
 def cell_matrix(sig: tuple, nf: int, seg: SegmentStiffness, kd: np.ndarray, ca):
@@ -147,13 +160,17 @@ class Chain:
         return dofs
 
 
-def rail_energy(lay: Layout, dofs: np.ndarray, wv: timoshenko.RailWaves) -> np.ndarray:
-    """Integral of |v|^2 over the layout's energy segments (nf,), m^3/s^2 per N^2."""
+def rail_energy(
+    lay: Layout, dofs: np.ndarray, wv: timoshenko.RailWaves, forms: SegmentForm | None = None
+) -> np.ndarray:
+    """Integral of |v|^2 over the layout's energy segments (nf,), m^3/s^2 per N^2.
+
+    forms: an `energy_cache` of these waves to share (default: a new one).
+    """
+    forms = energy_cache(wv) if forms is None else forms
     energy = np.zeros(dofs.shape[1])
     for lk, segs in lay.segments_by_length.items():
-        kernels.add_quadratic_forms(
-            dofs, segs, timoshenko.segment_energy_form(wv, lk / KEY), energy
-        )
+        kernels.add_quadratic_forms(dofs, segs, forms(lk), energy)
     return energy * wv.omega**2
 
 
@@ -167,4 +184,11 @@ def station_u(dofs: np.ndarray, lay: Layout) -> np.ndarray:
     return u_at(dofs, lay.station_idx)
 
 
-__all__ = ["CondensedAbsorber", "Chain", "condense_cell", "rail_energy", "segment_cache"]
+__all__ = [
+    "CondensedAbsorber",
+    "Chain",
+    "condense_cell",
+    "energy_cache",
+    "rail_energy",
+    "segment_cache",
+]

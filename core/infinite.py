@@ -83,19 +83,39 @@ class InfiniteLayout:
         (self.cell_sig,) = self.cell.groups
         self.end_pads = (self.cell.nodes[0].pad, self.cell.nodes[-1].pad)
         self.points = points
-        # output points are not nodes: each is read from the segment holding it
-        self.region_pts = [
+        # output points are not nodes: each is read from the segment holding it by the shape
+        # functions of (segment length, offset), each distinct pair evaluated once per block
+        region = [
             (int(i), *_segment_of(self.region.z, z)) for i, z in enumerate(points) if inside[i]
         ]
-        li, ri = np.nonzero(left)[0], np.nonzero(right)[0]
-        self.left_points = [
-            (int(i), int(n), *_segment_of(self.cell.z, s))
-            for i, n, s in zip(li, n_left, s_left, strict=True)
+        tails = [
+            [
+                (int(i), int(n) - first, *_segment_of(self.cell.z, s))
+                for i, n, s in zip(np.nonzero(side)[0], n_side, s_side, strict=True)
+            ]
+            for side, n_side, s_side, first in (
+                (left, n_left, s_left, 1),
+                (right, n_right, s_right, 0),
+            )
         ]
-        self.right_points = [
-            (int(i), int(n), *_segment_of(self.cell.z, s))
-            for i, n, s in zip(ri, n_right, s_right, strict=True)
+        pairs = sorted({(lk, xk) for *_, lk, xk in region + tails[0] + tails[1]})
+        index = {pair: n for n, pair in enumerate(pairs)}
+        self.shape_lengths = [
+            (lk, np.array([xk for l2, xk in pairs if l2 == lk]))
+            for lk in sorted({p[0] for p in pairs})
         ]
+        self.region_pts = tuple(
+            np.array([c[k] for c in region], dtype=np.int64) for k in (0, 1)
+        ) + (np.array([index[c[2], c[3]] for c in region], dtype=np.int64),)
+        self.left_points, self.right_points = (
+            periodic.TailPoints.of(
+                [c[0] for c in pts],
+                [c[1] for c in pts],
+                [c[2] for c in pts],
+                [index[c[3], c[4]] for c in pts],
+            )
+            for pts in tails
+        )
         self.work_per_frequency = max(self.region.work_per_frequency, self.cell.work_per_frequency)
 
 
@@ -105,41 +125,24 @@ def _segment_of(nodes: np.ndarray, z: float) -> tuple[int, int, int]:
     return a, key(nodes[a + 1] - nodes[a]), key(z - nodes[a])
 
 
-def _shapes(wv: timoshenko.RailWaves, pts: list[tuple[int, int]]) -> np.ndarray:
-    """Shape functions (nf, npts, 4) at (length key, offset key) pairs, one solve per length.
-
-    Points repeat offsets (EN 15461 points every quarter bay fall on a few places of a cell):
-    each distinct (length, offset) is evaluated once.
-    """
-    out = np.empty((wv.omega.size, len(pts), 4), dtype=complex)
-    by_length: dict[int, list[int]] = {}
-    for n, (lk, _) in enumerate(pts):
-        by_length.setdefault(lk, []).append(n)
-    for lk, idx in by_length.items():
-        xk, inverse = np.unique(np.array([pts[n][1] for n in idx]), return_inverse=True)
-        out[:, idx] = timoshenko.segment_shape(wv, lk / KEY, xk / KEY)[:, inverse.ravel()]
-    return out
+def _shape_table(lay: InfiniteLayout, wv: timoshenko.RailWaves) -> np.ndarray:
+    """Shape functions (nf, npairs, 4) at the layout's distinct (segment length, offset) pairs."""
+    parts = [timoshenko.segment_shape(wv, lk / KEY, xk / KEY) for lk, xk in lay.shape_lengths]
+    return np.concatenate(parts, axis=1) if parts else np.zeros((wv.omega.size, 0, 4), complex)
 
 
-def _points(lay, wv, dofs, g, tails, j_l, j_r) -> np.ndarray:
+def _points(lay: InfiniteLayout, wv, dofs, g, tails) -> np.ndarray:
     """Rail displacement (nf, npoints) at the output points: region segments and tail cells."""
-    nf = wv.omega.size
-    u = np.empty((nf, lay.points.size), dtype=complex)
-    if lay.region_pts:
-        i, a, lk, xk = (np.array(c) for c in zip(*lay.region_pts, strict=True))
-        d4 = np.concatenate([dofs[a], dofs[a + 1]], axis=-1)  # (npts, nf, 4)
-        n = _shapes(wv, list(zip(lk, xk, strict=True)))
-        u[:, i] = np.einsum("fpk,pfk->fp", n, d4)
-    sides = (
-        (lay.left_points, tails.t_left, j_l, dofs[0], 1),
-        (lay.right_points, tails.t_right, j_r, dofs[-1], 0),
-    )
-    for pts, t, j, x0, first in sides:
-        if not pts:
-            continue
-        i, cell, a, lk, xk = (np.array(c) for c in zip(*pts, strict=True))
-        n = _shapes(wv, list(zip(lk, xk, strict=True)))
-        u[:, i] = periodic.tail_points(t, x0, j, g, cell - first, a, n)
+    u = np.empty((wv.omega.size, lay.points.size), dtype=complex)
+    table = _shape_table(lay, wv)
+    cols, nodes, shape = lay.region_pts
+    kernels.segment_points(dofs, nodes, shape, table, cols, u)
+    for pts, t, x0, right in (
+        (lay.left_points, tails.t_left, dofs[0], False),
+        (lay.right_points, tails.t_right, dofs[-1], True),
+    ):
+        if pts.cols.size:
+            periodic.tail_points(t, x0, right, g, pts, table, u)
     return u
 
 
@@ -162,11 +165,13 @@ def layout(track: Track, z_force: float, points: tuple[float, ...]) -> InfiniteL
     return InfiniteLayout(track, z_force, np.asarray(points, dtype=float))
 
 
-def _cell_forms(lay: InfiniteLayout, nf: int, seg, wv, ca, x_ib) -> tuple[np.ndarray, np.ndarray]:
-    """G (nf, 2nn, 4): all cell node DOFs from its end DOFs; forms (nf, 7, 4, 4) on end DOFs.
+def _cell_forms(lay: InfiniteLayout, nf: int, qf, wv, ca, x_ib) -> tuple[np.ndarray, np.ndarray]:
+    """G (nf, 2nn, 4): all cell node DOFs from its end DOFs; forms (nf, k, 4, 4) on end DOFs.
 
-    Forms, in `outputs.response` order: rail |v|^2, bottom and upper bar |v|^2, their rigid and
-    their bending parts, each integrated over one cell.
+    Forms, in `outputs.response` order: rail |v|^2, and when the cell holds absorbers (k = 7)
+    bottom and upper bar |v|^2, their rigid and their bending parts, each over one cell. A cell
+    without absorbers has only the rail form (k = 1): its bar energies are 0, not a sum of zeros
+    that is infinite where the waves do not decay.
     """
     sig = lay.cell_sig
     nn = len(sig)
@@ -176,14 +181,14 @@ def _cell_forms(lay: InfiniteLayout, nf: int, seg, wv, ca, x_ib) -> tuple[np.nda
     if x_ib is not None:
         g[:, 2:-2] = -x_ib
     w2 = wv.omega**2
-    forms = np.empty((nf, 7, 4, 4), dtype=complex)
+    bars = ca is not None and lay.cell.stations.size
+    forms = np.empty((nf, 7 if bars else 1, 4, 4), dtype=complex)
     lengths = [sig[a + 1][0] - sig[a][0] for a in range(nn - 1)]
     distinct = sorted(set(lengths))
-    qs = np.stack([timoshenko.segment_energy_form(wv, lk / KEY) for lk in distinct])
+    qs = np.stack([qf(lk) for lk in distinct])
     seg_of = np.array([distinct.index(lk) for lk in lengths])
     forms[:, 0] = kernels.chain_form(g, qs, seg_of) * w2[:, None, None]
-    forms[:, 1:] = 0
-    if ca is not None and lay.cell.stations.size:
+    if bars:
         r = g[:, 2 * lay.cell.station_idx[0]]  # (nf, Mp, 4): rail u at the stations
         for b in range(2):
             e = absorber_mod.energy_forms(ca, b, ca.loads[:, b] @ r)  # (3, nf, 4, 4)
@@ -219,22 +224,25 @@ def solve_block(
     reg = lay.region
     x_lo, x_hi = dofs[0], dofs[-1]
 
-    g, forms = _cell_forms(lay, nf, seg, wv, ca, x_ib)
+    qf = assembly.energy_cache(wv)
+    g, forms = _cell_forms(lay, nf, qf, wv, ca, x_ib)
     eye = np.broadcast_to(np.eye(2), (nf, 2, 2))
     j_r = np.concatenate([eye, tails.t_right], axis=1)  # (nf, 4, 2): [x_n; x_n+1] from x_n
     j_l = np.concatenate([tails.t_left, eye], axis=1)  # [x_-m; x_-m+1] from x_-m+1
 
-    u_points = _points(lay, wv, dofs, g, tails, j_l, j_r)
+    u_points = _points(lay, wv, dofs, g, tails)
 
     energies = np.zeros((7, nf))
-    energies[0] = assembly.rail_energy(reg, dofs, wv)
+    energies[0] = assembly.rail_energy(reg, dofs, wv, qf)
     spring = None
     if ca is not None and reg.stations.size:
         br = absorber_mod.bar_response(ca, assembly.station_u(dofs, reg))
         energies[1:3], energies[3:5], energies[5:7] = br.energy, br.energy_rigid, br.energy_bending
         spring = br.forces if forces else None
     for t, j, x0 in ((tails.t_right, j_r, x_hi), (tails.t_left, j_l, x_lo)):
-        energies += periodic.tail_energies(t, forms, j, x0, tails.decays | singular).T
+        energies[: forms.shape[1]] += periodic.tail_energies(
+            t, forms, j, x0, tails.decays | singular
+        ).T
     if np.any(singular):
         energies[:, singular] = np.nan
         u_points[singular] = np.nan

@@ -299,3 +299,40 @@ def chain_form(g: np.ndarray, qs: np.ndarray, seg_of: np.ndarray) -> np.ndarray:
         out,
     )
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _segment_points(dofs, nodes, shape, table, cols, out):  # pragma: no cover - compiled
+    nf = dofs.shape[1]
+    for p in range(nodes.size):
+        a, s, c = nodes[p], shape[p], cols[p]
+        for f in range(nf):
+            out[f, c] = (
+                table[f, s, 0] * dofs[a, f, 0]
+                + table[f, s, 1] * dofs[a, f, 1]
+                + table[f, s, 2] * dofs[a + 1, f, 0]
+                + table[f, s, 3] * dofs[a + 1, f, 1]
+            )
+
+
+def segment_points(
+    dofs: np.ndarray,
+    nodes: np.ndarray,
+    shape: np.ndarray,
+    table: np.ndarray,
+    cols: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """out[f, cols[p]] = N_p(f) [dofs[a], dofs[a + 1]] for points p inside segments a = nodes[p].
+
+    dofs (nnodes, nf, 2); table (nf, ns, 4) shape functions, shape[p] the row of point p;
+    out (nf, ncols) complex, written in place.
+    """
+    _segment_points(
+        np.ascontiguousarray(dofs, dtype=np.complex128),
+        np.ascontiguousarray(nodes, dtype=np.int64),
+        np.ascontiguousarray(shape, dtype=np.int64),
+        np.ascontiguousarray(table, dtype=np.complex128),
+        np.ascontiguousarray(cols, dtype=np.int64),
+        out,
+    )

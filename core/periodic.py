@@ -34,6 +34,8 @@ _NEAR_UNIT = 1e-3  # eigen-solution: |lambda| this close to 1 is taken as propag
 @numba.njit(cache=True, nogil=True)
 def _inv2(m00, m01, m10, m11):  # pragma: no cover - compiled
     det = m00 * m11 - m01 * m10
+    if det == 0:  # singular: NaN, as numpy's solve would leave the frequency
+        det = np.nan
     return m11 / det, -m01 / det, -m10 / det, m00 / det
 
 
@@ -48,7 +50,54 @@ def _mul2(a, b):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _doubling(kc, s_left, s_right, ok):  # pragma: no cover - compiled
+def _radius2(m00, m01, m10, m11):  # pragma: no cover - compiled
+    """Spectral radius of a 2x2 matrix."""
+    tr = m00 + m11
+    disc = np.sqrt(tr * tr - 4 * (m00 * m11 - m01 * m10) + 0j)
+    return _nanmax(abs(0.5 * (tr + disc)), abs(0.5 * (tr - disc)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _nanmax(x, y):  # pragma: no cover - compiled
+    """max propagating NaN (as np.maximum)."""
+    return np.nan if (x != x or y != y) else max(x, y)
+
+
+@numba.njit(cache=True, nogil=True)
+def _propagate2(kc, f, s_left, s_right, t_left, t_right):  # pragma: no cover - compiled
+    """T_R = -(D + S_R)^-1 C, T_L = -(A + S_L)^-1 B of frequency f; their largest |lambda|."""
+    sr, sl = s_right[f], s_left[f]
+    mi = _inv2(
+        kc[f, 2, 2] + sr[0, 0],
+        kc[f, 2, 3] + sr[0, 1],
+        kc[f, 3, 2] + sr[1, 0],
+        kc[f, 3, 3] + sr[1, 1],
+    )
+    tr = _mul2(mi, (kc[f, 2, 0], kc[f, 2, 1], kc[f, 3, 0], kc[f, 3, 1]))
+    mi = _inv2(
+        kc[f, 0, 0] + sl[0, 0],
+        kc[f, 0, 1] + sl[0, 1],
+        kc[f, 1, 0] + sl[1, 0],
+        kc[f, 1, 1] + sl[1, 1],
+    )
+    tl = _mul2(mi, (kc[f, 0, 2], kc[f, 0, 3], kc[f, 1, 2], kc[f, 1, 3]))
+    t_right[f, 0, 0], t_right[f, 0, 1], t_right[f, 1, 0], t_right[f, 1, 1] = (
+        -tr[0],
+        -tr[1],
+        -tr[2],
+        -tr[3],
+    )
+    t_left[f, 0, 0], t_left[f, 0, 1], t_left[f, 1, 0], t_left[f, 1, 1] = (
+        -tl[0],
+        -tl[1],
+        -tl[2],
+        -tl[3],
+    )
+    return _nanmax(_radius2(tr[0], tr[1], tr[2], tr[3]), _radius2(tl[0], tl[1], tl[2], tl[3]))
+
+
+@numba.njit(cache=True, nogil=True)
+def _doubling(kc, s_left, s_right, t_left, t_right, rho, ok):  # pragma: no cover - compiled
     nf = kc.shape[0]
     for f in range(nf):
         a = (kc[f, 0, 0], kc[f, 0, 1], kc[f, 1, 0], kc[f, 1, 1])
@@ -82,6 +131,34 @@ def _doubling(kc, s_left, s_right, ok):  # pragma: no cover - compiled
         ok[f] = done and fin
         s_right[f, 0, 0], s_right[f, 0, 1], s_right[f, 1, 0], s_right[f, 1, 1] = a
         s_left[f, 0, 0], s_left[f, 0, 1], s_left[f, 1, 0], s_left[f, 1, 1] = d
+        rho[f] = _propagate2(kc, f, s_left, s_right, t_left, t_right)
+
+
+@numba.njit(cache=True, nogil=True)
+def _repropagate(kc, s_left, s_right, t_left, t_right, rho, which):  # pragma: no cover
+    for f in which:
+        rho[f] = _propagate2(kc, f, s_left, s_right, t_left, t_right)
+
+
+@dataclass(frozen=True)
+class TailPoints:
+    """Output points in one tail (frequency independent), sorted by steps.
+
+    cols: the output column of each point; steps: cells outwards from the tail's first cell (0 is
+    the cell next to the treated region); nodes: left node of its segment in the cell; shape:
+    index of its shape functions in the block's table (`tail_points`).
+    """
+
+    cols: np.ndarray
+    steps: np.ndarray
+    nodes: np.ndarray
+    shape: np.ndarray
+
+    @classmethod
+    def of(cls, cols, steps, nodes, shape) -> TailPoints:
+        order = np.argsort(np.asarray(steps, dtype=np.int64), kind="stable")
+        arrays = (np.asarray(a, dtype=np.int64)[order] for a in (cols, steps, nodes, shape))
+        return cls(*(np.ascontiguousarray(a) for a in arrays))
 
 
 @dataclass(frozen=True)
@@ -113,39 +190,23 @@ def tails(kc: np.ndarray, omega: np.ndarray, lossless: bool = False) -> Tails:
     nf = kc.shape[0]
     s_l = np.empty((nf, 2, 2), dtype=np.complex128)
     s_r = np.empty((nf, 2, 2), dtype=np.complex128)
+    t_l = np.empty((nf, 2, 2), dtype=np.complex128)
+    t_r = np.empty((nf, 2, 2), dtype=np.complex128)
+    rho = np.empty(nf)
     ok = np.zeros(nf, dtype=np.bool_)
-    _doubling(kc, s_l, s_r, ok)
-    a, b, c, d = kc[:, :2, :2], kc[:, :2, 2:], kc[:, 2:, :2], kc[:, 2:, 2:]
-    with np.errstate(all="ignore"):
-        t_r, t_l = _propagators(a, b, c, d, s_l, s_r)
-    rho = np.maximum(_spectral_radius(t_r), _spectral_radius(t_l))
-    redo = ~ok | ~(rho < 1) | lossless
+    _doubling(kc, s_l, s_r, t_l, t_r, rho, ok)
+    redo = np.nonzero(~ok | ~(rho < 1) | lossless)[0]
     singular = np.zeros(nf, dtype=bool)
-    for f in np.nonzero(redo)[0]:
+    for f in redo:
         try:
             s_l[f], s_r[f] = _radiating(kc[f], float(omega[f]))
         except (np.linalg.LinAlgError, ValueError):
             singular[f] = True
             s_l[f] = s_r[f] = np.nan
-    if np.any(redo):
-        with np.errstate(all="ignore"):
-            t_r[redo], t_l[redo] = _propagators(
-                a[redo], b[redo], c[redo], d[redo], s_l[redo], s_r[redo]
-            )
-        rho = np.maximum(_spectral_radius(t_r), _spectral_radius(t_l))
+    if redo.size:
+        _repropagate(kc, s_l, s_r, t_l, t_r, rho, redo)
     decays = rho < (1 - _NEAR_UNIT if lossless else 1)
     return Tails(s_l, s_r, t_l, t_r, decays, singular | ~np.isfinite(rho))
-
-
-def _propagators(a, b, c, d, s_l, s_r) -> tuple[np.ndarray, np.ndarray]:
-    return -np.linalg.solve(d + s_r, c), -np.linalg.solve(a + s_l, b)
-
-
-def _spectral_radius(t: np.ndarray) -> np.ndarray:
-    tr = t[:, 0, 0] + t[:, 1, 1]
-    det = t[:, 0, 0] * t[:, 1, 1] - t[:, 0, 1] * t[:, 1, 0]
-    disc = np.sqrt(tr * tr - 4 * det + 0j)
-    return np.maximum(np.abs(0.5 * (tr + disc)), np.abs(0.5 * (tr - disc)))
 
 
 def _radiating(k: np.ndarray, omega: float) -> tuple[np.ndarray, np.ndarray]:
@@ -186,60 +247,62 @@ def propagate(t: np.ndarray, x0: np.ndarray, n_max: int) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _tail_points(t, x0, j, g, steps, nodes, shapes, out):  # pragma: no cover - compiled
+def _tail_points(t, x0, right, g, steps, nodes, shape, table, cols, out):  # pragma: no cover
     nf, npts = x0.shape[0], steps.size
-    n_max = 0
-    for p in range(npts):
-        n_max = max(n_max, steps[p])
     db = np.empty(4, dtype=np.complex128)  # a cell's end DOFs
     for f in range(nf):
         x_a, x_b = x0[f, 0], x0[f, 1]
-        for n in range(n_max + 1):
-            for p in range(npts):
-                if steps[p] != n:
-                    continue
-                for r in range(4):
-                    db[r] = j[f, r, 0] * x_a + j[f, r, 1] * x_b
-                acc = 0j
-                r0 = 2 * nodes[p]
-                for r in range(4):
-                    d = 0j
-                    for c in range(4):
-                        d += g[f, r0 + r, c] * db[c]
-                    acc += shapes[f, p, r] * d
-                out[f, p] = acc
+        n = 0
+        for p in range(npts):  # steps ascending: one pass outwards
+            while n < steps[p]:
+                y_a = t[f, 0, 0] * x_a + t[f, 0, 1] * x_b
+                x_b = t[f, 1, 0] * x_a + t[f, 1, 1] * x_b
+                x_a = y_a
+                n += 1
             y_a = t[f, 0, 0] * x_a + t[f, 0, 1] * x_b
-            x_b = t[f, 1, 0] * x_a + t[f, 1, 1] * x_b
-            x_a = y_a
+            y_b = t[f, 1, 0] * x_a + t[f, 1, 1] * x_b
+            if right:  # the cell runs from x_n to x_n+1 = T x_n
+                db[0], db[1], db[2], db[3] = x_a, x_b, y_a, y_b
+            else:  # from x_-m-1 = T x_-m to x_-m
+                db[0], db[1], db[2], db[3] = y_a, y_b, x_a, x_b
+            acc = 0j
+            r0, s = 2 * nodes[p], shape[p]
+            for r in range(4):
+                d = 0j
+                for c in range(4):
+                    d += g[f, r0 + r, c] * db[c]
+                acc += table[f, s, r] * d
+            out[f, cols[p]] = acc
 
 
 def tail_points(
     t: np.ndarray,
     x0: np.ndarray,
-    j: np.ndarray,
+    right: bool,
     g: np.ndarray,
-    steps: np.ndarray,
-    nodes: np.ndarray,
-    shapes: np.ndarray,
-) -> np.ndarray:
-    """Rail displacement (nf, npts) at points in a tail, by Bloch propagation: x_n = t^n x0.
+    points: TailPoints,
+    table: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Rail displacement at points in a tail, by Bloch propagation x_n = t^n x0, into out.
 
-    t (nf, 2, 2); x0 (nf, 2) the tail's first boundary DOFs; j (nf, 4, 2) a cell's end DOFs from
-    x_n; g (nf, 2nn, 4) the cell's node DOFs from its end DOFs; per point: steps n (npts,),
-    left node of its segment (npts,), shape functions there (nf, npts, 4). O(n_max) per point set.
+    t (nf, 2, 2); x0 (nf, 2) the tail's boundary DOFs (the right tail's first node, the left
+    tail's last); right: which tail; g (nf, 2nn, 4) the cell's node DOFs from its end DOFs;
+    table (nf, ns, 4) shape functions the points index; out (nf, ncols), written at
+    points.cols. One pass outwards per frequency: O(steps + points).
     """
-    out = np.empty((x0.shape[0], steps.size), dtype=np.complex128)
     _tail_points(
         np.ascontiguousarray(t, dtype=np.complex128),
         np.ascontiguousarray(x0, dtype=np.complex128),
-        np.ascontiguousarray(j, dtype=np.complex128),
+        right,
         np.ascontiguousarray(g, dtype=np.complex128),
-        np.ascontiguousarray(steps, dtype=np.int64),
-        np.ascontiguousarray(nodes, dtype=np.int64),
-        np.ascontiguousarray(shapes, dtype=np.complex128),
+        points.steps,
+        points.nodes,
+        points.shape,
+        np.ascontiguousarray(table, dtype=np.complex128),
+        points.cols,
         out,
     )
-    return out
 
 
 @numba.njit(cache=True, nogil=True)

@@ -146,19 +146,34 @@ def _stiffness(lam, r, a, ei, length, out, bad):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
+def _shape_values(lam, r, length, x, mirrored, ht, psi, piv):  # pragma: no cover - compiled
+    """psi (4, nx) <- N(x)^T at one frequency, solving H^T N^T = psi^T (wave values psi).
+
+    mirrored: the points are symmetric about the middle (x[nx-1-q] = length - x[q], Gauss
+    nodes): the right-end waves are then the left-end ones read backwards, half the exps.
+    """
+    nx = x.size
+    _basis_t(lam, r, length, ht)
+    for j in range(2):
+        for q in range(nx):
+            psi[j, q] = np.exp(-lam[j] * x[q])
+        for q in range(nx):
+            if mirrored:
+                psi[2 + j, q] = psi[j, nx - 1 - q]
+            else:
+                psi[2 + j, q] = np.exp(-lam[j] * (length - x[q]))
+    _lu(ht, piv)
+    _lu_solve(ht, piv, psi)
+
+
+@numba.njit(cache=True, nogil=True)
 def _shapes(lam, r, length, x, out):  # pragma: no cover - compiled
     nf, nx = lam.shape[0], x.size
     ht = np.empty((4, 4), dtype=np.complex128)
     psi = np.empty((4, nx), dtype=np.complex128)
     piv = np.empty(4, dtype=np.int64)
     for f in range(nf):
-        _basis_t(lam[f], r[f], length, ht)
-        for j in range(2):
-            for q in range(nx):
-                psi[j, q] = np.exp(-lam[f, j] * x[q])
-                psi[2 + j, q] = np.exp(-lam[f, j] * (length - x[q]))
-        _lu(ht, piv)
-        _lu_solve(ht, piv, psi)  # H^T N^T = psi^T
+        _shape_values(lam[f], r[f], length, x, False, ht, psi, piv)
         for q in range(nx):
             for i in range(4):
                 out[f, q, i] = psi[i, q]
@@ -171,13 +186,7 @@ def _energy_form(lam, r, length, x, wq, out):  # pragma: no cover - compiled
     psi = np.empty((4, nx), dtype=np.complex128)
     piv = np.empty(4, dtype=np.int64)
     for f in range(nf):
-        _basis_t(lam[f], r[f], length, ht)
-        for j in range(2):
-            for q in range(nx):
-                psi[j, q] = np.exp(-lam[f, j] * x[q])
-                psi[2 + j, q] = np.exp(-lam[f, j] * (length - x[q]))
-        _lu(ht, piv)
-        _lu_solve(ht, piv, psi)
+        _shape_values(lam[f], r[f], length, x, True, ht, psi, piv)
         for i in range(4):
             for j in range(i, 4):
                 acc = 0j
@@ -208,7 +217,12 @@ def shapes(lam, r, length: float, x: np.ndarray) -> np.ndarray:
 
 
 def energy_form(lam, r, length: float, x: np.ndarray, wq: np.ndarray) -> np.ndarray:
-    """Hermitian Q (nf, 4, 4) = sum_q wq N(x_q)^H N(x_q): quadrature of |u|^2 on the segment."""
+    """Hermitian Q (nf, 4, 4) = sum_q wq N(x_q)^H N(x_q): quadrature of |u|^2 on the segment.
+
+    x must be symmetric about the middle of the segment (Gauss nodes).
+    """
+    if not np.allclose(x + x[::-1], length, rtol=1e-12, atol=0):
+        raise ValueError("energy_form: quadrature points must be symmetric about the middle")
     out = np.empty((lam.shape[0], 4, 4), dtype=np.complex128)
     _energy_form(
         _c(lam),

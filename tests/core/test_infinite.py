@@ -160,6 +160,18 @@ def test_vanishing_and_zero_loss_factors_give_the_radiating_limit_without_nan(ab
     assert np.all(np.isfinite(r0.energy_rail[f < 50]))  # below the track's first cut-on
 
 
+@pytest.mark.parametrize("eta", [0.0, 1e-6])
+def test_a_bare_track_without_loss_has_rail_energy_and_no_bar_energy(eta):
+    """No bars, so no bar energy: 0 exactly, also in the lossless pass bands where the rail's
+    energy sum over the infinite tails is +inf."""
+    r = solve(_undamped(eta, False), np.geomspace(1, 20000, 40), 0.3)
+    for key in ("energy_bottom", "energy_upper", "energy_bottom_rigid", "energy_upper_rigid",
+                "energy_bottom_bending", "energy_upper_bending"):
+        assert np.all(getattr(r, key) == 0), key
+    assert np.all(r.energy_rail > 0)
+    assert np.any(np.isinf(r.energy_rail)) == (eta == 0)
+
+
 def test_fine_station_absorber_matches_the_dense_oracle_and_a_fine_trapezoid():
     """500 stations at 1 mm (issue 13's reproducer): exact, and its bar energy integrated right."""
     from core.oracle import solve_dense
