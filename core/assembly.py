@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Callable
+from functools import lru_cache
 
 import numpy as np
 
@@ -91,22 +92,30 @@ def condense_cell(sig: tuple, nf: int, seg: SegmentStiffness, kd: np.ndarray, ca
     return kbb - kbi @ x_ib, x_ib, y, -(kbi @ y[..., None])[..., 0], bad
 
 
-def _compiled_condense(sig: tuple, seg: SegmentStiffness, kd: np.ndarray, ca):
-    """`condense_cell` by one compiled assemble-and-eliminate pass (no (nf, n, n) temporaries)."""
+@lru_cache(maxsize=256)
+def _cell_plan(sig: tuple) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Frequency-independent index arrays of a cell signature for `kernels.assemble_condense`:
+    distinct segment length keys, which for each segment, pad nodes, load nodes, station nodes."""
     lengths = [sig[a + 1][0] - sig[a][0] for a in range(len(sig) - 1)]
     distinct = sorted(set(lengths))
-    segk = np.stack([seg(lk) for lk in distinct])
-    seg_of = np.array([distinct.index(lk) for lk in lengths])
+    seg_of = np.array([distinct.index(lk) for lk in lengths], dtype=np.int64)
     pads = np.array([a for a, node in enumerate(sig) if node[1]], dtype=np.int64)
     force = np.array([a for a, node in enumerate(sig) if node[3]], dtype=np.int64)
     stations_by_slot: dict[int, dict[int, int]] = defaultdict(dict)
     for a, (_, _, st, _) in enumerate(sig):
         for slot, j in st:
             stations_by_slot[slot][j] = a
-    if stations_by_slot:
-        station_nodes = np.array(
-            [[m[j] for j in range(len(m))] for m in stations_by_slot.values()], dtype=np.int64
-        )
+    station_nodes = np.array(
+        [[m[j] for j in range(len(m))] for m in stations_by_slot.values()], dtype=np.int64
+    )
+    return distinct, seg_of, pads, force, station_nodes
+
+
+def _compiled_condense(sig: tuple, seg: SegmentStiffness, kd: np.ndarray, ca):
+    """`condense_cell` by one compiled assemble-and-eliminate pass (no (nf, n, n) temporaries)."""
+    distinct, seg_of, pads, force, station_nodes = _cell_plan(sig)
+    segk = np.stack([seg(lk) for lk in distinct])
+    if station_nodes.ndim == 2:
         ka = ca.stiffness
     else:
         station_nodes = np.zeros((0, 1), dtype=np.int64)

@@ -50,6 +50,11 @@ def _mul2(a, b):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
+def _abs2(z):  # pragma: no cover - compiled
+    return z.real * z.real + z.imag * z.imag
+
+
+@numba.njit(cache=True, nogil=True)
 def _radius2(m00, m01, m10, m11):  # pragma: no cover - compiled
     """Spectral radius of a 2x2 matrix."""
     tr = m00 + m11
@@ -106,11 +111,12 @@ def _doubling(kc, s_left, s_right, t_left, t_right, rho, ok):  # pragma: no cove
         d = (kc[f, 2, 2], kc[f, 2, 3], kc[f, 3, 2], kc[f, 3, 3])
         done = False
         for _ in range(MAX_DOUBLINGS):
-            nb = max(abs(b[0]), abs(b[1]), abs(b[2]), abs(b[3]))
-            nc = max(abs(c[0]), abs(c[1]), abs(c[2]), abs(c[3]))
-            na = max(abs(a[0]), abs(a[1]), abs(a[2]), abs(a[3]))
-            nd = max(abs(d[0]), abs(d[1]), abs(d[2]), abs(d[3]))
-            if nb * nc <= _CONVERGED * na * nd:
+            # squared magnitudes: the same test as on max |.|, without a hypot per entry
+            nb = max(_abs2(b[0]), _abs2(b[1]), _abs2(b[2]), _abs2(b[3]))
+            nc = max(_abs2(c[0]), _abs2(c[1]), _abs2(c[2]), _abs2(c[3]))
+            na = max(_abs2(a[0]), _abs2(a[1]), _abs2(a[2]), _abs2(a[3]))
+            nd = max(_abs2(d[0]), _abs2(d[1]), _abs2(d[2]), _abs2(d[3]))
+            if nb * nc <= _CONVERGED**2 * na * nd:
                 done = True
                 break
             mi = _inv2(d[0] + a[0], d[1] + a[1], d[2] + a[2], d[3] + a[3])
@@ -249,6 +255,7 @@ def propagate(t: np.ndarray, x0: np.ndarray, n_max: int) -> np.ndarray:
 @numba.njit(cache=True, nogil=True)
 def _tail_points(t, x0, right, g, steps, nodes, shape, table, cols, out):  # pragma: no cover
     nf, npts = x0.shape[0], steps.size
+    nodes_in_cell = g.shape[1] // 2
     db = np.empty(4, dtype=np.complex128)  # a cell's end DOFs
     for f in range(nf):
         x_a, x_b = x0[f, 0], x0[f, 1]
@@ -268,9 +275,12 @@ def _tail_points(t, x0, right, g, steps, nodes, shape, table, cols, out):  # pra
             acc = 0j
             r0, s = 2 * nodes[p], shape[p]
             for r in range(4):
-                d = 0j
-                for c in range(4):
-                    d += g[f, r0 + r, c] * db[c]
+                if nodes_in_cell == 2:  # no internal nodes: g is the identity
+                    d = db[r]
+                else:
+                    d = 0j
+                    for c in range(4):
+                        d += g[f, r0 + r, c] * db[c]
                 acc += table[f, s, r] * d
             out[f, cols[p]] = acc
 

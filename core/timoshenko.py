@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numba
 import numpy as np
 
 from core import segment_kernels
@@ -39,24 +40,41 @@ def rail_waves(rail: Rail, omega: np.ndarray) -> RailWaves:
         raise ValueError("frequency must be positive and finite")
     e_c = rail.youngs_modulus * (1 + 1j * rail.loss_factor)
     g_c = rail.shear_modulus * (1 + 1j * rail.loss_factor)
-    rho, area, inertia, kappa = rail.density, rail.area, rail.second_moment, rail.shear_coefficient
-    a = kappa * g_c * area * np.ones_like(w)
-    ei = e_c * inertia * np.ones_like(w)
-    w2 = w**2
-    b = w2 * rho * (1 / (kappa * g_c) + 1 / e_c)
-    c = rho * area * w2 * (rho * inertia * w2 - a) / (a * ei)
-    disc = np.sqrt(b * b - 4 * c + 0j)
-    # Two roots of s^2 + b s + c = 0, each computed in its numerically stable form.
-    q = -0.5 * (b + np.where(np.real(np.conj(b) * disc) >= 0, disc, -disc))
-    s = np.stack([q, c / q], axis=-1)
-    lam = np.sqrt(s)
-    # decaying (Re > 0) or, without damping, outgoing (Re = 0, Im > 0: exp(i(w t - k z)))
-    flip = (np.real(lam) < 0) | ((np.real(lam) == 0) & (np.imag(lam) < 0))
-    lam = np.where(flip, -lam, lam)
-    rho_a_w2 = rho * area * w2
-    # For u = exp(-lam z): -rho A w^2 - a(lam^2 + lam r) = 0  ->  r = -(rho A w^2 + a lam^2)/(a lam)
-    r = -(rho_a_w2[:, None] + a[:, None] * lam**2) / (a[:, None] * lam)
-    return RailWaves(omega=w, a=a, ei=ei, rho_a_w2=rho_a_w2, lam=lam, r=r)
+    a, ei = rail.shear_coefficient * g_c * rail.area, e_c * rail.second_moment
+    lam = np.empty((w.size, 2), dtype=np.complex128)
+    r = np.empty((w.size, 2), dtype=np.complex128)
+    kg = rail.shear_coefficient * g_c
+    _waves(w, rail.density, rail.area, rail.second_moment, kg, e_c, lam, r)
+    return RailWaves(
+        omega=w,
+        a=np.full(w.size, a),
+        ei=np.full(w.size, ei),
+        rho_a_w2=rail.density * rail.area * w**2,
+        lam=lam,
+        r=r,
+    )
+
+
+@numba.njit(cache=True, nogil=True)
+def _waves(w, rho, area, inertia, kg, e_c, lam, r):  # pragma: no cover - compiled
+    """Per frequency: the two roots s of s^2 + b s + c = 0 (lambda^2), lambda = sqrt(s)."""
+    a, ei = kg * area, e_c * inertia
+    for f in range(w.size):
+        w2 = w[f] ** 2
+        b = w2 * rho * (1 / kg + 1 / e_c)
+        c = rho * area * w2 * (rho * inertia * w2 - a) / (a * ei)
+        disc = np.sqrt(b * b - 4 * c + 0j)
+        # each root in its numerically stable form
+        q = -0.5 * (b + (disc if (b.conjugate() * disc).real >= 0 else -disc))
+        rho_a_w2 = rho * area * w2
+        for j in range(2):
+            lj = np.sqrt(q if j == 0 else c / q)
+            # decaying (Re > 0) or, without damping, outgoing (Re = 0, Im > 0: exp(i(w t - k z)))
+            if lj.real < 0 or (lj.real == 0 and lj.imag < 0):
+                lj = -lj
+            lam[f, j] = lj
+            # for u = exp(-lam z): -rho A w^2 - a(lam^2 + lam r) = 0
+            r[f, j] = -(rho_a_w2 + a * lj * lj) / (a * lj)
 
 
 def receptance(rail: Rail, omega: np.ndarray, dz: np.ndarray) -> np.ndarray:
