@@ -126,7 +126,9 @@ def _compiled_condense(sig: tuple, seg: SegmentStiffness, kd: np.ndarray, ca):
 class Chain:
     """The block-tridiagonal chain over a layout's cut nodes at one block of frequencies."""
 
-    def __init__(self, lay: Layout, nf: int, seg: SegmentStiffness, kd: np.ndarray, ca):
+    def __init__(self, lay: Layout, nf: int, seg: SegmentStiffness, kd: np.ndarray, ca, known=None):
+        """known: `condense_cell` results already computed, by cell signature."""
+        known = known or {}
         ncut = len(lay.cuts)
         self.lay, self.nf = lay, nf
         self.diag = np.zeros((ncut, nf, 2, 2), dtype=complex)
@@ -137,7 +139,7 @@ class Chain:
         self.recover = []  # (cells, first global node of each cell, nodes per cell, X, y)
         for sig, cells_list in lay.groups.items():
             cells = np.array(cells_list)
-            kc, x_ib, y, feq, bad = condense_cell(sig, nf, seg, kd, ca)
+            kc, x_ib, y, feq, bad = known.get(sig) or condense_cell(sig, nf, seg, kd, ca)
             self.singular |= bad
             self.diag[cells] += kc[None, :, :2, :2]
             self.diag[cells + 1] += kc[None, :, 2:, 2:]

@@ -69,18 +69,30 @@ class InfiniteLayout:
             if (geometry.tiled(track))
             else np.zeros(0)
         )
-        self.cell = Layout(
-            geometry.supports_between(track, c0, c0 + p) - c0,
-            geometry.station_positions(track, cell_centres) - c0
-            if geometry.tiled(track)
-            else np.zeros((0, 0)),
-            None,
-            np.array([0.0, p]),
-            0.0,
-            p,
-            cut_inside=False,
-        )
-        (self.cell_sig,) = self.cell.groups
+        # the cell also has a node where the load sits in its own cell (splitting a segment is
+        # exact): the treated region's loaded cell is then the tail cell with the load, and one
+        # condensation serves both (`loaded_sig`); without such a region cell, no extra node
+        load_key = (key(z_force) - key(self.b_lo)) % key(p)
+        self.loaded_sig = None
+        for extra in ([load_key / KEY] if load_key else [], []):
+            self.cell = Layout(
+                geometry.supports_between(track, c0, c0 + p) - c0,
+                geometry.station_positions(track, cell_centres) - c0
+                if geometry.tiled(track)
+                else np.zeros((0, 0)),
+                None,
+                np.array([0.0, p, *extra]),
+                0.0,
+                p,
+                cut_inside=False,
+            )
+            (self.cell_sig,) = self.cell.groups
+            loaded = tuple(
+                (zk, pad, st, bool(load_key) and zk == load_key) for zk, pad, st, _ in self.cell_sig
+            )
+            if loaded in self.region.groups:
+                self.loaded_sig = loaded
+                break
         self.end_pads = (self.cell.nodes[0].pad, self.cell.nodes[-1].pad)
         self.points = points
         # output points are not nodes: each is read from the segment holding it by the shape
@@ -207,13 +219,18 @@ def solve_block(
     kd = pad_stiffness(track.support, w)
     ca = absorber_mod.condense(track.absorber, w) if track.absorber is not None else None
     seg = assembly.segment_cache(wv)
-    kc, x_ib, _, _, bad_cell = assembly.condense_cell(lay.cell_sig, nf, seg, kd, ca)
+    known = {}
+    if lay.loaded_sig is not None:  # the loaded region cell is the tail cell with the load
+        known[lay.loaded_sig] = assembly.condense_cell(lay.loaded_sig, nf, seg, kd, ca)
+        kc, x_ib, _, _, bad_cell = known[lay.loaded_sig]
+    else:
+        kc, x_ib, _, _, bad_cell = assembly.condense_cell(lay.cell_sig, nf, seg, kd, ca)
     kc = kc.copy()
     half = [0.5 * kd if pad else np.zeros(nf) for pad in lay.end_pads]
     kc[:, 0, 0] += half[0]
     kc[:, 2, 2] += half[1]
     tails = periodic.tails(kc, w, lay.lossless)
-    chain = assembly.Chain(lay.region, nf, seg, kd, ca)
+    chain = assembly.Chain(lay.region, nf, seg, kd, ca, known)
     chain.diag[0] += tails.s_left
     chain.diag[0, :, 0, 0] -= half[1]  # the left tail ends with the right end of a cell
     chain.diag[-1] += tails.s_right
