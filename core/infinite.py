@@ -30,7 +30,10 @@ _TOL = 1e-9
 class InfiniteLayout:
     """Treated region, tail cell and where each output point lies (frequency independent)."""
 
-    def __init__(self, track: Track, z_force: float, points: np.ndarray):
+    def __init__(self, track: Track, z_force: float, points: np.ndarray, share: bool = True):
+        """share: give the tail cell a node at the load's offset so that the treated region's
+        loaded cell is the tail cell plus the load (one condensation for both); False keeps the
+        plain cell and condenses the region on its own (the general path, for checking)."""
         self.track = track
         self.lossless = _lossless(track)
         p, off = geometry.period(track)
@@ -74,7 +77,7 @@ class InfiniteLayout:
         # condensation serves both (`loaded_sig`); without such a region cell, no extra node
         load_key = (key(z_force) - key(self.b_lo)) % key(p)
         self.loaded_sig = None
-        for extra in ([load_key / KEY] if load_key else [], []):
+        for extra in ([load_key / KEY] if load_key and share else [], []):
             self.cell = Layout(
                 geometry.supports_between(track, c0, c0 + p) - c0,
                 geometry.station_positions(track, cell_centres) - c0
@@ -90,7 +93,7 @@ class InfiniteLayout:
             loaded = tuple(
                 (zk, pad, st, bool(load_key) and zk == load_key) for zk, pad, st, _ in self.cell_sig
             )
-            if loaded in self.region.groups:
+            if share and loaded in self.region.groups:
                 self.loaded_sig = loaded
                 break
         self.end_pads = (self.cell.nodes[0].pad, self.cell.nodes[-1].pad)

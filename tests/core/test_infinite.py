@@ -87,6 +87,34 @@ def test_moving_the_load_by_whole_periods_changes_nothing(name):
             assert_allclose(b.arrays()[key], va, rtol=1e-9, atol=1e-300, err_msg=key)
 
 
+@pytest.mark.parametrize("eta", [None, 1e-6, 0.0], ids=["damped", "eta1e-6", "lossless"])
+@pytest.mark.parametrize("z_force", [0.0, 0.3, 0.21], ids=["sleeper", "midspan", "offset"])
+@pytest.mark.parametrize("name", ["bare", "beam"])
+def test_the_shared_loaded_cell_equals_the_general_path(name, z_force, eta):
+    """The tail cell with a node at the load (its condensation shared with the treated region)
+    against the plain cell and a separately condensed region: the same outputs to round-off as
+    the problem's conditioning lets two exact factorisations agree (measured in the comments)."""
+    track = Track(absorber=CASES[name]) if eta is None else _undamped(eta, name != "bare")
+    f = np.array([1.0, 1.07e3, 2.0e4])  # below cut-on, pinned-pinned, 20 kHz
+    # transfer points in the region and far in both tails, EN 15461-like points, the DR5 point
+    pts = np.concatenate([[0.45, 3.4, -40.2], z_force + np.arange(7) * 0.15, [z_force + 3]])
+    shared = infinite.InfiniteLayout(track, z_force, pts)
+    general = infinite.InfiniteLayout(track, z_force, pts, share=False)
+    assert shared.loaded_sig is not None and general.loaded_sig is None
+    a = infinite.solve_block(shared, f, pts[:3], 7, True).arrays()
+    b = infinite.solve_block(general, f, pts[:3], 7, True).arrays()
+    for key, va in a.items():
+        rtol = 1e-10  # measured at most 2.3e-11 damped, 8.5e-11 (DR5) at eta = 1e-6
+        if key.startswith("energy") and eta is not None:
+            rtol = 1e-7  # tail sums amplify round-off by 1/(1 - |lambda|^2): 4.6e-9 at 1e-6
+        elif eta == 0:
+            assert_allclose(va[:1], b[key][:1], rtol=1e-10, err_msg=key)  # 1 Hz: evanescent
+            # propagating waves: a multiplier's round-off times the 67 cells out to -40 m in
+            # the phase (3e-6 at 20 kHz)
+            rtol = 1e-4
+        assert_allclose(va, b[key], rtol=rtol, atol=0, err_msg=key)
+
+
 def _cell(track: Track, f_hz: np.ndarray):
     lay = infinite.layout(track, 0.3, ())
     w = 2 * np.pi * f_hz
