@@ -261,28 +261,31 @@ def assemble_condense(
 
 
 @numba.njit(cache=True, nogil=True)
+def _add_congruence(q, g, r0, work, out):  # pragma: no cover - compiled
+    """out (m, m) += G^H q G, G = g[r0 : r0 + k] (k, m) rows of g, q (k, k); work (k, m)."""
+    k, m = q.shape[0], g.shape[1]
+    for i in range(k):
+        for b in range(m):
+            acc = 0j
+            for c in range(k):
+                acc += q[i, c] * g[r0 + c, b]
+            work[i, b] = acc
+    for a in range(m):
+        for b in range(m):
+            acc = 0j
+            for i in range(k):
+                acc += g[r0 + i, a].conjugate() * work[i, b]
+            out[a, b] += acc
+
+
+@numba.njit(cache=True, nogil=True)
 def _chain_form(g, qs, seg_of, out):  # pragma: no cover - compiled
     nf, m = g.shape[0], g.shape[2]
-    qg = np.empty((4, m), dtype=np.complex128)
+    work = np.empty((4, m), dtype=np.complex128)
     for f in range(nf):
-        for a in range(m):
-            for b in range(m):
-                out[f, a, b] = 0
+        out[f] = 0
         for s in range(seg_of.size):
-            u = seg_of[s]
-            r0 = 2 * s
-            for i in range(4):
-                for b in range(m):
-                    acc = 0j
-                    for c in range(4):
-                        acc += qs[u, f, i, c] * g[f, r0 + c, b]
-                    qg[i, b] = acc
-            for a in range(m):
-                for b in range(m):
-                    acc = 0j
-                    for i in range(4):
-                        acc += g[f, r0 + i, a].conjugate() * qg[i, b]
-                    out[f, a, b] += acc
+            _add_congruence(qs[seg_of[s], f], g[f], 2 * s, work, out[f])
 
 
 def chain_form(g: np.ndarray, qs: np.ndarray, seg_of: np.ndarray) -> np.ndarray:

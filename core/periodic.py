@@ -24,6 +24,7 @@ import numba
 import numpy as np
 import scipy.linalg
 
+from core.kernels import _add_congruence
 from core.segment_kernels import _lu, _lu_solve
 
 MAX_DOUBLINGS = 64  # 2^64 cells
@@ -320,7 +321,8 @@ def _tail_energies(t, forms, j, x0, decays, out):  # pragma: no cover - compiled
     nf, k, m = forms.shape[0], forms.shape[1], forms.shape[2]
     lhs = np.empty((4, 4), dtype=np.complex128)
     rhs = np.empty((4, k), dtype=np.complex128)
-    fj = np.empty((m, 2), dtype=np.complex128)
+    work = np.empty((m, 2), dtype=np.complex128)
+    red = np.empty((2, 2), dtype=np.complex128)
     piv = np.empty(4, dtype=np.int64)
     for f in range(nf):
         if not decays[f]:
@@ -328,18 +330,11 @@ def _tail_energies(t, forms, j, x0, decays, out):  # pragma: no cover - compiled
                 out[f, c] = np.inf
             continue
         for c in range(k):  # R = J^H F J, made exactly Hermitian
-            for r in range(m):
-                for b in range(2):
-                    acc = 0j
-                    for q in range(m):
-                        acc += forms[f, c, r, q] * j[f, q, b]
-                    fj[r, b] = acc
+            red[:, :] = 0
+            _add_congruence(forms[f, c], j[f], 0, work, red)
             for a in range(2):
                 for b in range(2):
-                    acc = 0j
-                    for r in range(m):
-                        acc += j[f, r, a].conjugate() * fj[r, b]
-                    rhs[2 * a + b, c] = acc
+                    rhs[2 * a + b, c] = red[a, b]
             r01 = 0.5 * (rhs[1, c] + rhs[2, c].conjugate())
             rhs[0, c] = rhs[0, c].real
             rhs[3, c] = rhs[3, c].real
