@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Callable
+from functools import lru_cache
 
 import numpy as np
 
@@ -15,6 +16,7 @@ from core.absorber import CondensedAbsorber
 from core.layout import KEY, Layout
 
 SegmentStiffness = Callable[[int], np.ndarray]
+SegmentForm = Callable[[int], np.ndarray]
 # cells with up to this many internal DOFs are condensed by a compiled kernel (unblocked LU);
 # larger ones (fine absorbers) by the blocked LAPACK solve
 MAX_COMPILED_INTERNAL = 48
@@ -30,6 +32,18 @@ def segment_cache(wv: timoshenko.RailWaves) -> SegmentStiffness:
         return cache[length_key]
 
     return seg
+
+
+def energy_cache(wv: timoshenko.RailWaves) -> SegmentForm:
+    """|u|^2 energy form (nf, 4, 4) of a segment by integer length key (nm), once per length."""
+    cache: dict[int, np.ndarray] = {}
+
+    def form(length_key: int) -> np.ndarray:
+        if length_key not in cache:
+            cache[length_key] = timoshenko.segment_energy_form(wv, length_key / KEY)
+        return cache[length_key]
+
+    return form
 
 
 def cell_matrix(sig: tuple, nf: int, seg: SegmentStiffness, kd: np.ndarray, ca):
@@ -80,22 +94,30 @@ def condense_cell(sig: tuple, nf: int, seg: SegmentStiffness, kd: np.ndarray, ca
     return kbb - kbi @ x_ib, x_ib, y, -(kbi @ y[..., None])[..., 0], bad
 
 
-def _compiled_condense(sig: tuple, seg: SegmentStiffness, kd: np.ndarray, ca):
-    """`condense_cell` by one compiled assemble-and-eliminate pass (no (nf, n, n) temporaries)."""
+@lru_cache(maxsize=256)
+def _cell_plan(sig: tuple) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Frequency-independent index arrays of a cell signature for `kernels.assemble_condense`:
+    distinct segment length keys, which for each segment, pad nodes, load nodes, station nodes."""
     lengths = [sig[a + 1][0] - sig[a][0] for a in range(len(sig) - 1)]
     distinct = sorted(set(lengths))
-    segk = np.stack([seg(lk) for lk in distinct])
-    seg_of = np.array([distinct.index(lk) for lk in lengths])
+    seg_of = np.array([distinct.index(lk) for lk in lengths], dtype=np.int64)
     pads = np.array([a for a, node in enumerate(sig) if node[1]], dtype=np.int64)
     force = np.array([a for a, node in enumerate(sig) if node[3]], dtype=np.int64)
     stations_by_slot: dict[int, dict[int, int]] = defaultdict(dict)
     for a, (_, _, st, _) in enumerate(sig):
         for slot, j in st:
             stations_by_slot[slot][j] = a
-    if stations_by_slot:
-        station_nodes = np.array(
-            [[m[j] for j in range(len(m))] for m in stations_by_slot.values()], dtype=np.int64
-        )
+    station_nodes = np.array(
+        [[m[j] for j in range(len(m))] for m in stations_by_slot.values()], dtype=np.int64
+    )
+    return distinct, seg_of, pads, force, station_nodes
+
+
+def _compiled_condense(sig: tuple, seg: SegmentStiffness, kd: np.ndarray, ca):
+    """`condense_cell` by one compiled assemble-and-eliminate pass (no (nf, n, n) temporaries)."""
+    distinct, seg_of, pads, force, station_nodes = _cell_plan(sig)
+    segk = np.stack([seg(lk) for lk in distinct])
+    if station_nodes.ndim == 2:
         ka = ca.stiffness
     else:
         station_nodes = np.zeros((0, 1), dtype=np.int64)
@@ -106,7 +128,9 @@ def _compiled_condense(sig: tuple, seg: SegmentStiffness, kd: np.ndarray, ca):
 class Chain:
     """The block-tridiagonal chain over a layout's cut nodes at one block of frequencies."""
 
-    def __init__(self, lay: Layout, nf: int, seg: SegmentStiffness, kd: np.ndarray, ca):
+    def __init__(self, lay: Layout, nf: int, seg: SegmentStiffness, kd: np.ndarray, ca, known=None):
+        """known: `condense_cell` results already computed, by cell signature."""
+        known = known or {}
         ncut = len(lay.cuts)
         self.lay, self.nf = lay, nf
         self.diag = np.zeros((ncut, nf, 2, 2), dtype=complex)
@@ -117,7 +141,7 @@ class Chain:
         self.recover = []  # (cells, first global node of each cell, nodes per cell, X, y)
         for sig, cells_list in lay.groups.items():
             cells = np.array(cells_list)
-            kc, x_ib, y, feq, bad = condense_cell(sig, nf, seg, kd, ca)
+            kc, x_ib, y, feq, bad = known.get(sig) or condense_cell(sig, nf, seg, kd, ca)
             self.singular |= bad
             self.diag[cells] += kc[None, :, :2, :2]
             self.diag[cells + 1] += kc[None, :, 2:, 2:]
@@ -149,13 +173,17 @@ class Chain:
         return dofs
 
 
-def rail_energy(lay: Layout, dofs: np.ndarray, wv: timoshenko.RailWaves) -> np.ndarray:
-    """Integral of |v|^2 over the layout's energy segments (nf,), m^3/s^2 per N^2."""
+def rail_energy(
+    lay: Layout, dofs: np.ndarray, wv: timoshenko.RailWaves, forms: SegmentForm | None = None
+) -> np.ndarray:
+    """Integral of |v|^2 over the layout's energy segments (nf,), m^3/s^2 per N^2.
+
+    forms: an `energy_cache` of these waves to share (default: a new one).
+    """
+    forms = energy_cache(wv) if forms is None else forms
     energy = np.zeros(dofs.shape[1])
     for lk, segs in lay.segments_by_length.items():
-        kernels.add_quadratic_forms(
-            dofs, segs, timoshenko.segment_energy_form(wv, lk / KEY), energy
-        )
+        kernels.add_quadratic_forms(dofs, segs, forms(lk), energy)
     return energy * wv.omega**2
 
 
@@ -169,4 +197,11 @@ def station_u(dofs: np.ndarray, lay: Layout) -> np.ndarray:
     return u_at(dofs, lay.station_idx)
 
 
-__all__ = ["CondensedAbsorber", "Chain", "condense_cell", "rail_energy", "segment_cache"]
+__all__ = [
+    "CondensedAbsorber",
+    "Chain",
+    "condense_cell",
+    "energy_cache",
+    "rail_energy",
+    "segment_cache",
+]
