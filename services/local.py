@@ -4,22 +4,66 @@
 local worker processes connected to it (`LocalWorkers`), and stops them before itself. Worker
 processes use the `spawn` start method (forking after zenoh.open hangs) and stop on SIGTERM or
 when this process exits or dies (they watch a pipe whose other end only this process holds).
+
+With `in_process=True` it also runs one worker in a thread of this process (`ThreadWorker`): a
+real worker on a real zenoh client session to the embedded router, which starts at once with the
+solver this process has already imported. `railsweep run` computes small studies on it alone and
+spawns processes only for studies big enough to repay their start (`local_plan`).
 """
 
 from __future__ import annotations
 
 import logging
 import multiprocessing as mp
+import threading
+from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
 
 from services.coordinator.engine import Coordinator
 from services.settings import Settings
-from services.worker import process_main
+from services.worker import Worker, process_main
 
 log = logging.getLogger(__name__)
 
 STOP_TIMEOUT_S = 10.0  # a worker finishing its chunk gets this long after SIGTERM
+
+#: Variant x frequency points from which `railsweep run` spawns worker processes besides its
+#: in-process worker. A spawned worker needs 1.5 s (quiet 2-core machine) to 2.5 s (loaded) of
+#: interpreter start, imports and solver warm-up before its first chunk, and takes CPU from the
+#: in-process worker meanwhile; the default track solves ~10,000 points per second on one core
+#: (benchmarks/startup.py, Dec 2026, and faster as the solver improves). Measured with
+#: benchmarks/startup.py's spawn comparison: below ~50,000 points (~5 s of solving, twice a
+#: worker's start) a run with processes finished no sooner than one without.
+SPAWN_MIN_POINTS = 50_000
+
+
+@dataclass(frozen=True)
+class LocalPlan:
+    """Which local workers compute a study: a thread of this process and/or `processes`."""
+
+    in_process: bool
+    processes: int
+
+    @property
+    def count(self) -> int:
+        return self.processes + (1 if self.in_process else 0)
+
+
+def local_plan(settings: Settings, points: int, chunks: int) -> LocalPlan:
+    """The local workers of a `railsweep run` of `points` variant x frequency points in `chunks`.
+
+    An explicit worker count (flag --workers or RAILSWEEP_WORKERS) is that many processes and no
+    in-process worker (0: none, the study waits for workers started elsewhere). Otherwise one
+    in-process worker, plus `settings.workers - 1` processes (one per core in all) when the study
+    has at least SPAWN_MIN_POINTS points, never more workers than chunks.
+    """
+    if not settings.embedded:
+        return LocalPlan(False, settings.workers)
+    if "workers" in settings.model_fields_set:
+        return LocalPlan(False, min(settings.workers, max(1, chunks)))
+    spawn = points >= SPAWN_MIN_POINTS and chunks > 1
+    return LocalPlan(True, max(0, min(settings.workers, chunks) - 1) if spawn else 0)
 
 
 class LocalWorkers:
@@ -93,25 +137,98 @@ class LocalWorkers:
         self._pipes.clear()
 
 
-class EmbeddedService(Coordinator):
-    """Coordinator (router in-process unless `connect` is set) plus `settings.workers` workers."""
+class ThreadWorker:
+    """One worker in a thread of this process (no warm-up: it solves what its chunks need)."""
 
-    def __init__(self, settings: Settings, *, background_restore: bool = False) -> None:
-        super().__init__(settings, background_restore=background_restore)
-        self.local = LocalWorkers(settings)
+    def __init__(self, settings: Settings) -> None:
+        self.worker = Worker(settings, warm=False)
+        self.thread = threading.Thread(target=self._run, name="railsweep-worker-thread",
+                                       daemon=True)
+        self._go = threading.Event()
+
+    def _run(self) -> None:
+        import core.solver  # noqa: F401 - imported while the router and coordinator start
+
+        self._go.wait()  # connecting before the coordinator answers would only back off
+        if not self.worker.stop_event.is_set():
+            self.worker.run()
 
     def start(self) -> None:
-        # Workers first: their interpreter start, imports and solver warm-up (seconds) overlap
+        """Start the thread: it imports the solver, then waits for `connect()`."""
+        self.thread.start()
+        log.info("in-process worker %s started", self.worker.worker_id)
+
+    def connect(self) -> None:
+        """The coordinator answers now: connect and pull chunks."""
+        self._go.set()
+
+    def signal_stop(self) -> None:
+        """Stop after the current chunk (fetched ones are requeued, as for any worker)."""
+        self.worker.stop()
+        self._go.set()
+
+    def stop(self, timeout: float = STOP_TIMEOUT_S) -> None:
+        self.signal_stop()
+        if self.thread.is_alive():
+            self.thread.join(timeout)
+            if self.thread.is_alive():
+                log.warning("in-process worker %s did not stop in %.0f s", self.worker.worker_id,
+                            timeout)
+
+
+class EmbeddedService(Coordinator):
+    """Coordinator (router in-process unless `connect` is set) plus local workers: `processes`
+    worker processes (default `settings.workers`) and, with `in_process`, a ThreadWorker."""
+
+    def __init__(self, settings: Settings, *, background_restore: bool = False,
+                 processes: int | None = None, in_process: bool = False) -> None:
+        super().__init__(settings, background_restore=background_restore)
+        self.local = LocalWorkers(settings, processes)
+        self.thread_worker = ThreadWorker(settings) if in_process else None
+
+    @property
+    def worker_count(self) -> int:
+        """Local workers started with this service (processes and the in-process one)."""
+        return self.local.count + (1 if self.thread_worker is not None else 0)
+
+    def describe_workers(self) -> str:
+        """What starts, e.g. "1 in-process worker and 1 worker process"."""
+        parts = []
+        if self.thread_worker is not None:
+            parts.append("1 in-process worker")
+        if self.local.count:
+            n = self.local.count
+            parts.append(f"{n} worker process{'es' if n != 1 else ''}")
+        return " and ".join(parts) or "no local workers"
+
+    def start(self) -> None:
+        # Processes first: their interpreter start, imports and solver warm-up (seconds) overlap
         # the router's and coordinator's start; they connect once warm, and retry until then.
+        # The in-process worker imports the solver in its thread while the router opens.
         self.local.start()
+        if self.thread_worker is not None:
+            self.thread_worker.start()
         try:
             super().start()
+            if self.thread_worker is not None:
+                self.thread_worker.connect()
         except BaseException:
+            self.signal_stop_workers()
+            if self.thread_worker is not None:
+                self.thread_worker.stop()
             self.local.stop()
             raise
 
-    def stop(self) -> None:
+    def signal_stop_workers(self) -> None:
+        """Tell every local worker to stop after its current chunk (returns at once)."""
+        if self.thread_worker is not None:
+            self.thread_worker.signal_stop()
         self.local.signal_stop()
+
+    def stop(self) -> None:
+        self.signal_stop_workers()
         self.drain()  # release the workers' held queries so they see the signal at once
+        if self.thread_worker is not None:
+            self.thread_worker.stop()
         self.local.stop()
         super().stop()

@@ -88,9 +88,9 @@ def run_on(coord: Any, request: Any, out_dir: Path, *, plots: bool = True,
         raise StudyRejected(f"study {name}: {exc}") from exc
     log.info("study %s (%s) submitted: %d chunks", status.id, name, status.chunks_total)
     bar = progress(status.chunks_total, label=name) if progress is not None else None
-    starting = getattr(getattr(coord, "local", None), "count", 0)
+    starting = getattr(coord, "worker_count", 0)
     if bar is not None and starting and hasattr(bar, "note"):
-        bar.note(f"starting {starting} worker{'s' if starting != 1 else ''}")
+        bar.note(f"starting {coord.describe_workers()}")
     try:
         status = wait_for_study(coord, status.id, bar)
     finally:
@@ -128,9 +128,17 @@ def max_chunks(request: Any, chunk_size: int) -> int:
     return max(1, sum(-(-v.frequency_count // size) for v in request.resolve()))
 
 
+def work_points(request: Any) -> int:
+    """Variant x frequency points `request` asks for (what its solve costs, roughly)."""
+    return sum(v.frequency_count for v in request.resolve())
+
+
 def run_study(request: Any, settings: Any, out_dir: Path, *, archive_in_out: bool = False,
               **kwargs: Any) -> RunOutputs:
     """Compute one study through the embedded router, coordinator and local workers.
+
+    The workers are services.local.local_plan's: an in-process worker, and worker processes only
+    for a study big enough to repay their start (or exactly the `--workers` asked for).
 
     The study's archive is the coordinator's one file, nothing is copied: with `archive_in_out`
     the coordinator archives into `out_dir` and the finished file is renamed to
@@ -138,19 +146,18 @@ def run_study(request: Any, settings: Any, out_dir: Path, *, archive_in_out: boo
     ``out_dir/<id>.mcap``, which the next run into `out_dir` resumes); otherwise it stays at
     ``settings.archive/<id>.mcap``.
     """
-    from services.local import EmbeddedService
+    from services.local import EmbeddedService, local_plan
 
+    plan = local_plan(settings, work_points(request), max_chunks(request, settings.chunk_size))
     if archive_in_out:
         out_dir.mkdir(parents=True, exist_ok=True)
         settings = settings.model_copy(update={"archive": out_dir})
-    if settings.workers > 1 and settings.embedded:  # no more local workers than chunks
-        chunks = max_chunks(request, settings.chunk_size)
-        settings = settings.model_copy(update={"workers": min(settings.workers, chunks)})
-    service = EmbeddedService(settings)
+    service = EmbeddedService(settings, processes=plan.processes, in_process=plan.in_process)
+    log.info("local workers: %s", service.describe_workers())
     with service as coord:
         # workers go as soon as the study is final: their exit overlaps writing the outputs
         outputs = run_on(coord, request, out_dir, copy_archive=False,
-                         when_final=service.local.signal_stop, **kwargs)
+                         when_final=service.signal_stop_workers, **kwargs)
     if archive_in_out:
         named = out_dir / f"{outputs.name}.mcap"
         os.replace(outputs.archive, named)

@@ -116,6 +116,7 @@ class _WaitNotice:
         self.grace = grace
         self._since: float | None = None
         self._next = 0.0
+        self._told = False  # a notice was logged during this wait
 
     def tick(self) -> None:
         now = time.monotonic()
@@ -126,12 +127,15 @@ class _WaitNotice:
             waited = now - self._since
             log.warning("%s%s", self.message, f" ({waited:.0f} s so far)" if waited >= 1 else "")
             self._next = now + self.every
+            self._told = True
 
     def done(self, message: str) -> None:
-        if self._since is not None:
+        """The wait is over: say so if the wait was reported (a short wait stays quiet)."""
+        if self._since is not None and self._told:
             log.warning("%s after %.0f s", message, time.monotonic() - self._since)
         self._since = None
         self._next = 0.0
+        self._told = False
 
 
 def _error_text(exc: BaseException) -> str:

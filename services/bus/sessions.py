@@ -50,6 +50,10 @@ def zenoh_config(mode: str, *, listen: Iterable[str] = (), connect: Iterable[str
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps(listen))
     conf.insert_json5("connect/endpoints", json.dumps(connect))
+    if mode == "router" and not connect and json.loads(conf.get_json("scouting/delay")) is None:
+        # A router waits scouting/delay (500 ms by default) in zenoh.open for peers to scout;
+        # with multicast off and no router to link to there is none: no wait (unless set).
+        conf.insert_json5("scouting/delay", "0")
     return conf
 
 

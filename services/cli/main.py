@@ -410,13 +410,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _http_error(exc: Exception, args: argparse.Namespace) -> Exception | None:
+    """The UsageError / CommandFailed for an error of the HTTP client, None for any other.
+
+    services.client (and httpx) are imported only by the commands that talk HTTP: an error of
+    theirs can only have been raised if they are loaded.
+    """
+    client = sys.modules.get("services.client")
+    httpx = sys.modules.get("httpx")
+    if client is not None and isinstance(exc, client.InvalidRequest):
+        fields = "; ".join(f"{e.get('field', '?')}: {e.get('message', '')}" for e in exc.errors)
+        return UsageError(f"the service refused the study: {fields or exc}")
+    if client is not None and isinstance(exc, client.Unauthorized):
+        given = "the token given was refused" if _token(args) else "no token was given"
+        return CommandFailed(
+            f"the service at {_api_url(args)} answered 401 Unauthorized: {given}; pass the "
+            "server's token with --token or RAILSWEEP_API_TOKEN")
+    if client is not None and isinstance(exc, client.ApiError):
+        return CommandFailed(f"the service at {_api_url(args)} answered {exc}")
+    if httpx is not None and isinstance(exc, httpx.TransportError):
+        reason = str(exc).split("] ", 1)[-1] or type(exc).__name__
+        return CommandFailed(
+            f"cannot reach the service at {_api_url(args)} ({reason}); is `railsweep serve` "
+            "running there? Point --api (or RAILSWEEP_API_URL) at it")
+    return None
+
+
 def _run_command(args: argparse.Namespace) -> int:
-    """Run the subcommand, mapping the HTTP client's errors onto UsageError / CommandFailed."""
-    import httpx
+    """Run the subcommand, mapping its errors (archive, study, HTTP client, zenoh) onto
+    UsageError / CommandFailed."""
     import zenoh
 
     from services.archive.lock import ArchiveLocked
-    from services.client import ApiError, InvalidRequest, Unauthorized
     from services.runs import StudyFailed, StudyRejected
 
     try:
@@ -427,21 +452,6 @@ def _run_command(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from exc
     except StudyFailed as exc:
         raise CommandFailed(str(exc)) from exc
-    except InvalidRequest as exc:
-        fields = "; ".join(f"{e.get('field', '?')}: {e.get('message', '')}" for e in exc.errors)
-        raise UsageError(f"the service refused the study: {fields or exc}") from exc
-    except Unauthorized as exc:
-        given = "the token given was refused" if _token(args) else "no token was given"
-        raise CommandFailed(
-            f"the service at {_api_url(args)} answered 401 Unauthorized: {given}; pass the "
-            "server's token with --token or RAILSWEEP_API_TOKEN") from exc
-    except ApiError as exc:
-        raise CommandFailed(f"the service at {_api_url(args)} answered {exc}") from exc
-    except httpx.TransportError as exc:
-        reason = str(exc).split("] ", 1)[-1] or type(exc).__name__
-        raise CommandFailed(
-            f"cannot reach the service at {_api_url(args)} ({reason}); is `railsweep serve` "
-            "running there? Point --api (or RAILSWEEP_API_URL) at it") from exc
     except zenoh.ZError as exc:
         text = str(exc).split(" at /")[0]
         if "Unable to connect" in text:
@@ -455,6 +465,20 @@ def _run_command(args: argparse.Namespace) -> int:
             hint = (" (is another railsweep running there? choose another endpoint with --listen "
                     "or RAILSWEEP_LISTEN)")
         raise CommandFailed(f"zenoh: {text}{hint}") from exc
+    except Exception as exc:
+        mapped = _http_error(exc, args)
+        if mapped is None:
+            raise
+        raise mapped from exc
+
+
+def _exit_fast() -> None:
+    """Spare the exiting process its last garbage collections (~0.4 s after a run: they would
+    traverse every object numpy, scipy, numba and pydantic made at import). Every output is
+    written and closed by now; objects still alive are freed by the process's exit."""
+    import gc
+
+    gc.freeze()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -473,3 +497,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write(f"railsweep {args.command}: interrupted\n")
         return EXIT_INTERRUPTED
+    finally:
+        if argv is None:  # the console script, about to exit
+            _exit_fast()

@@ -26,7 +26,6 @@ from schemas.paths import PathError
 from schemas.study import StudyRequest
 from schemas.variant import Variant
 from services.design.drivers import driver_for
-from services.design.optimize import OptimizeDriver
 from services.design.quantities import (
     QuantityUnavailable,
     calibrate_outcome,
@@ -174,6 +173,8 @@ class DesignLoop:
         every trial told so far)."""
         told = list(self.driver.records if told is None else told)
         if self.request.optimize is not None:
+            from services.design.optimize import OptimizeDriver  # loaded by driver_for already
+
             assert isinstance(self.driver, OptimizeDriver)
             best = self.driver.best(told)
             single = len(self.request.optimize.objectives) == 1

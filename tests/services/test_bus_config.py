@@ -22,3 +22,17 @@ def test_a_missing_zenoh_config_file_is_refused_at_start(tmp_path, monkeypatch):
     monkeypatch.setenv("RAILSWEEP_ZENOH_CONFIG", str(tmp_path / "absent.json5"))
     with pytest.raises(ValidationError, match="zenoh_config"):
         Settings()
+
+
+def test_a_lone_router_does_not_wait_to_scout_peers_but_a_linked_or_configured_one_does(tmp_path):
+    from services.bus.sessions import zenoh_config
+
+    listen = ["tcp/127.0.0.1:7447"]
+    # multicast off, nothing to link to: zenoh's default 500 ms scouting wait would be idle
+    assert zenoh_config("router", listen=listen).get_json("scouting/delay") == "0"
+    linked = zenoh_config("router", listen=listen, connect=["tcp/127.0.0.1:7448"])
+    assert linked.get_json("scouting/delay") == "null"
+    conf = tmp_path / "zenoh.json5"
+    conf.write_text("{ scouting: { delay: 250 } }\n")
+    assert zenoh_config("router", listen=listen, base=conf).get_json("scouting/delay") == "250"
+    assert zenoh_config("client", connect=listen).get_json("scouting/delay") == "null"
