@@ -7,7 +7,8 @@ Measured side by side in one run, medians of `--repeat` (wall clock, this machin
 - a one-frequency `railsweep run --no-plots` against importing the project's dependencies in a
   fresh Python (target: at most 2x);
 - a 5,000-frequency `railsweep run --no-plots` against the same solve in-process, solver warm
-  (target: at most 1.3x);
+  (the issue's target: at most 1.3x, set when that solve took 1.95 s), and against the floor no
+  CLI run can go below: a fresh process's dependency import plus that solve (target: 1.3x);
 - the six standard plots of a two-variant study (receptance, decay rate, decay-rate bands, energy,
   rigid/bending, noise reduction) in a fresh Python, matplotlib's import apart (target: 0.5 s);
 - whether the progress output says "starting N workers" before the first chunk.
@@ -142,14 +143,16 @@ def main() -> int:
     rows = [
         ("one-frequency run", med(one), "dependency import", med(imports), 2.0),
         ("5,000-frequency run (--no-plots)", med(many), "in-process solve", solve_s, 1.3),
+        ("5,000-frequency run (--no-plots)", med(many), "import + solve (floor)",
+         med(imports) + solve_s, 1.3),
     ]
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; medians of {n}")
-    print(f"{'measured':34s} {'s':>7s}   {'against':20s} {'s':>7s} {'ratio':>6s} {'target':>7s}")
+    print(f"{'measured':34s} {'s':>7s}   {'against':22s} {'s':>7s} {'ratio':>6s} {'target':>7s}")
     for name, value, ref_name, ref, target in rows:
         ratio = value / ref
-        print(f"{name:34s} {value:7.2f}   {ref_name:20s} {ref:7.2f} {ratio:6.2f} "
+        print(f"{name:34s} {value:7.2f}   {ref_name:22s} {ref:7.2f} {ratio:6.2f} "
               f"{'<= ' + format(target, 'g'):>7s} {'ok' if ratio <= target else 'OVER'}")
-    print(f"{'six standard plots (drawing)':34s} {med(plots):7.2f}   {'target':20s} "
+    print(f"{'six standard plots (drawing)':34s} {med(plots):7.2f}   {'target':22s} "
           f"{0.5:7.2f} {med(plots) / 0.5:6.2f} {'<= 1':>7s} "
           f"{'ok' if med(plots) <= 0.5 else 'OVER'}  (matplotlib import apart: "
           f"{med(plot_imports):.2f} s)")

@@ -29,12 +29,12 @@ log = logging.getLogger(__name__)
 STOP_TIMEOUT_S = 10.0  # a worker finishing its chunk gets this long after SIGTERM
 
 #: Variant x frequency points from which `railsweep run` spawns worker processes besides its
-#: in-process worker. A spawned worker needs 1.5 s (quiet 2-core machine) to 2.5 s (loaded) of
+#: in-process worker. A spawned worker needs 1.5 s (quiet machine) to 2.5 s (loaded) of
 #: interpreter start, imports and solver warm-up before its first chunk, and takes CPU from the
-#: in-process worker meanwhile; the default track solves ~10,000 points per second on one core
-#: (benchmarks/startup.py, Dec 2026, and faster as the solver improves). Measured with
-#: benchmarks/startup.py's spawn comparison: below ~50,000 points (~5 s of solving, twice a
-#: worker's start) a run with processes finished no sooner than one without.
+#: in-process worker meanwhile. Chosen by measurement (run_study of the beam-absorber track, log
+#: grid 50-3000 Hz, in-process worker alone / with one process, 2 cores at load 2.5, Dec 2026):
+#: 10,000 points 1.98 / 3.87 s, 25,000 4.71 / 6.21 s, 50,000 8.70 / 8.63 s, 100,000 13.7 / 13.7 s.
+#: Below ~50,000 points spawning only costs; above, it pays wherever a core is free.
 SPAWN_MIN_POINTS = 50_000
 
 
