@@ -229,3 +229,64 @@ def test_titles_say_what_the_plot_is(small_results: dict[str, Any]) -> None:
     (legend,) = fig.legends
     assert all("dB(A)" in t.get_text() and "weighted equally" in t.get_text()
                for t in legend.get_texts())
+
+
+def _drawn_tick_labels(axis: Any) -> list[Any]:
+    """The tick labels an axis draws: those of its ticks within the view limits."""
+    return [t.label1 for t in axis._update_ticks() if t.label1.get_visible()]
+
+
+def _text_boxes(fig: Any) -> list[tuple[str, Any]]:
+    """(text, window extent) of every non-empty visible text of the figure: titles, labels,
+    visible tick labels, legend entries."""
+    renderer = fig.canvas.get_renderer()
+    texts = [fig._suptitle, fig._supylabel, *[t for lg in fig.legends for t in lg.get_texts()]]
+    for ax in fig.axes:
+        texts += [ax.title, ax._left_title, ax.xaxis.label, ax.yaxis.label,
+                  *_drawn_tick_labels(ax.xaxis), *_drawn_tick_labels(ax.yaxis)]
+    return [(t.get_text(), t.get_window_extent(renderer)) for t in texts
+            if t is not None and t.get_visible() and t.get_text()]
+
+
+@pytest.fixture(scope="module")
+def many_variants_results() -> dict[str, Any]:
+    """Six absorber lengths and the bare track on a short grid: a legend of several rows."""
+    lengths = [0.4, 0.6, 0.8, 1.0, 1.2, 1.4]
+    return results_for({
+        "name": "lengths", "absorber": {"model": "beam", "length": 1.2},
+        "track": {"sleepers_each_side": 30},
+        "frequencies": {"start": 100, "stop": 2000, "count": 60, "spacing": "log"},
+        "variants": [{"name": "without absorber", "absorber": None},
+                     *[{"name": f"beam absorber {x:g} m long",
+                        "absorber": {"model": "beam", "length": x}} for x in lengths]]})
+
+
+@pytest.mark.parametrize("quantity", [q for q in QUANTITIES if q != "transfer_receptance"])
+@pytest.mark.parametrize("fixture", ["small_results", "many_variants_results"])
+def test_fixed_margins_keep_every_label_inside_the_figure_and_the_legend_clear_of_them(
+        request: pytest.FixtureRequest, fixture: str, quantity: str) -> None:
+    fig, axes = _drawn(request.getfixturevalue(fixture), quantity)
+    width, height = fig.canvas.get_width_height()
+    boxes = _text_boxes(fig)
+    assert boxes
+    for text, box in boxes:  # nothing cut off at the edges (a fixed layout cannot shrink text)
+        assert box.x0 >= 0 and box.y0 >= 0 and box.x1 <= width and box.y1 <= height, (
+            quantity, text, box)
+    (legend,) = fig.legends
+    legend_box = legend.get_window_extent()
+    lowest = axes[-1]
+    below = [lowest.xaxis.label, *[t for t in _drawn_tick_labels(lowest.xaxis) if t.get_text()]]
+    for t in below:  # the legend sits below the x labels, not over them
+        assert not legend_box.overlaps(t.get_window_extent()), (quantity, t.get_text())
+    for upper, lower in zip(axes, axes[1:], strict=False):  # panel titles clear of the panel above
+        if lower.get_title(loc="left"):
+            assert lower._left_title.get_window_extent().y1 < upper.get_window_extent().y0
+
+
+def test_log_axes_are_labelled_by_a_1_2_5_sequence_just_spanning_the_data() -> None:
+    from services.results.plots import one_two_five
+
+    assert one_two_five(1.5e-10, 8e-9) == pytest.approx(
+        [1e-10, 2e-10, 5e-10, 1e-9, 2e-9, 5e-9, 1e-8], rel=1e-12)
+    assert one_two_five(2.0, 2.0) == [2.0]  # a value on the sequence is its own bound
+    assert one_two_five(3.0, 40.0) == pytest.approx([2.0, 5.0, 10.0, 20.0, 50.0])
