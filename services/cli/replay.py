@@ -65,8 +65,10 @@ def main(args: argparse.Namespace) -> int:
             from services.ids import safe_name
             from services.results.plots import write_standard_plots
 
-            # the archive's study_id is unchecked input: never let it name a path outside DIR
-            prefix = safe_name(study.study_id, path.stem)
+            # named after the study, as `run` and `submit --wait` name theirs; the archive's
+            # name and id are unchecked input: never let them name a path outside DIR
+            prefix = safe_name((doc.get("study") or {}).get("name"),
+                               safe_name(study.study_id, path.stem))
             paths = write_standard_plots(doc, Path(args.plot), prefix=f"{prefix}-")
             if "optimization" in doc:
                 from services.design.plots import write_design_plots

@@ -29,6 +29,7 @@ from services.bus.sessions import open_session
 from services.cli.replay import main
 from services.coordinator.planning import plan_chunks
 from services.worker import compute
+from services.results.plots import available_quantities
 from tests.services.test_archive import (
     REQUEST,
     VARIANTS,
@@ -253,6 +254,9 @@ def test_replay_main_plot_writes_the_standard_plots(solved: SolvedStudy, tmp_pat
     pngs = sorted((tmp_path / "plots").glob("*.png"))
     assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
     assert "plots:" in capsys.readouterr().out
+    # named after the study ("archive test"), as `run` and `submit --wait` name theirs
+    assert {p.name for p in pngs} == {f"archive_test-{q}.png"
+                                       for q in available_quantities(solved.live)}
 
 
 def test_railsweep_replay_command_runs_as_a_process(solved: SolvedStudy) -> None:

@@ -26,8 +26,9 @@ def railsweep(*args: str) -> subprocess.CompletedProcess[str]:
                           cwd=ROOT, check=False)
 
 
-def with_study_id(source: Path, target: Path, study_id: str) -> Path:
-    """A copy of the archive `source` whose records all carry `study_id` (unchecked)."""
+def with_study_id(source: Path, target: Path, study_id: str, **request: object) -> Path:
+    """A copy of the archive `source` whose records all carry `study_id` (unchecked), its study
+    request updated with `request` (e.g. name=...: unchecked)."""
     messages, _ = read_raw(source)
     with target.open("wb") as f:
         writer = Writer(f)
@@ -41,6 +42,8 @@ def with_study_id(source: Path, target: Path, study_id: str) -> Path:
             record = json.loads(m.data)
             if "study_id" in record:
                 record["study_id"] = study_id
+            if isinstance(record.get("request"), dict):
+                record["request"].update(request)
             writer.add_message(channels[m.topic], m.log_time, json.dumps(record).encode(),
                                m.publish_time)
         writer.finish()
@@ -49,7 +52,9 @@ def with_study_id(source: Path, target: Path, study_id: str) -> Path:
 
 def test_replay_plot_keeps_a_hostile_study_id_inside_the_directory(
         solved: SolvedStudy, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:  # noqa: F811
-    evil = with_study_id(solved.archive, tmp_path / "evil.mcap", "../escaped/pwn")
+    # the plots are named after the study (as `run` names them): id and name both hostile
+    evil = with_study_id(solved.archive, tmp_path / "evil.mcap", "../escaped/pwn",
+                         name="../escaped/pwn")
     out = tmp_path / "deep" / "plots"
     args = argparse.Namespace(archive_file=evil, plot=out, json=False, publish=False, speed=None)
     assert main(args) == 0
