@@ -196,6 +196,24 @@ def noise_reduction_db(energy_without: np.ndarray, energy_with: np.ndarray) -> n
     return 10 * np.log10(np.asarray(energy_without) / np.asarray(energy_with))
 
 
+def overall_noise_reduction_db(band_energy_without: np.ndarray, band_energy_with: np.ndarray,
+                               weights_db: np.ndarray | None = None) -> float:
+    """The project's overall rail-noise reduction (dB) from band-mean rail energies.
+
+    10 log10(sum_b w_b E_b,without / sum_b w_b E_b,with) with w_b = 10^(weights_db_b / 10): the
+    A-weighting at the band centres for dB(A), every band equal (a pink force spectrum) when
+    `weights_db` is None. Bands not finite in both, or with zero energy with the absorber, are
+    left out; nan when none is left.
+    """
+    e0 = np.asarray(band_energy_without, dtype=float)
+    e1 = np.asarray(band_energy_with, dtype=float)
+    ok = np.isfinite(e0) & np.isfinite(e1) & (e1 > 0)
+    if not ok.any():
+        return float("nan")
+    w = np.ones_like(e0) if weights_db is None else 10 ** (np.asarray(weights_db) / 10)
+    return float(noise_reduction_db(np.sum(w[ok] * e0[ok]), np.sum(w[ok] * e1[ok])))
+
+
 def a_weighting_db(frequency_hz: np.ndarray) -> np.ndarray:
     """A-weighting (dB) of IEC 61672-1 at `frequency_hz` (analytic form, 0 dB at 1 kHz)."""
     f2 = np.asarray(frequency_hz, dtype=float) ** 2

@@ -47,12 +47,9 @@ def energy_reduction_db(frequency_hz: np.ndarray, energy_bare: np.ndarray,
     mean-square velocity, every band weighted equally (a pink force spectrum, no A-weighting).
     """
     centres = np.asarray(bands_hz, dtype=float)
-    e_ref = metrics.band_average(frequency_hz, energy_bare, centres)
-    e = metrics.band_average(frequency_hz, energy, centres)
-    ok = np.isfinite(e) & np.isfinite(e_ref) & (e > 0)
-    if not ok.any():
-        return math.nan
-    return float(metrics.noise_reduction_db(np.sum(e_ref[ok]), np.sum(e[ok])))
+    return metrics.overall_noise_reduction_db(metrics.band_average(frequency_hz, energy_bare,
+                                                                   centres),
+                                              metrics.band_average(frequency_hz, energy, centres))
 
 
 def absorber_mass_per_metre(variant: Variant) -> float:

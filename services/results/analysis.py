@@ -15,6 +15,7 @@ from core.metrics import (
     exact_third_octave,
     level_db,
     noise_reduction_db,
+    overall_noise_reduction_db,
     third_octave_centres,
 )
 from services.results.series import QuantityUnavailable, VariantSeries
@@ -61,16 +62,9 @@ class NoiseReduction:
     overall_a_db: float = math.nan
 
 
-def overall_reduction_db(e_without: np.ndarray, e_with: np.ndarray,
-                         weights_db: np.ndarray | None = None) -> float:
-    """10 log10 of the band energies summed without / with, each band weighted by
-    10^(weights_db / 10) (equal weights when None); bands not finite in both are left out."""
-    e0, e1 = np.asarray(e_without, dtype=float), np.asarray(e_with, dtype=float)
-    ok = np.isfinite(e0) & np.isfinite(e1) & (e1 > 0)
-    if not ok.any():
-        return math.nan
-    w = np.ones_like(e0) if weights_db is None else 10 ** (np.asarray(weights_db) / 10)
-    return float(noise_reduction_db(np.sum(w[ok] * e0[ok]), np.sum(w[ok] * e1[ok])))
+#: The overall reduction of band energies (core.metrics.overall_noise_reduction_db), also used
+#: by design studies' noise_reduction_db (services.design.quantities): one implementation.
+overall_reduction_db = overall_noise_reduction_db
 
 
 def noise_reductions(variants: Sequence[VariantSeries]) -> list[NoiseReduction]:

@@ -28,8 +28,8 @@ from services.archive.writer import ArchiveWriter
 from services.bus.sessions import open_session
 from services.cli.replay import main
 from services.coordinator.planning import plan_chunks
-from services.worker import compute
 from services.results.plots import available_quantities
+from services.worker import compute
 from tests.services.test_archive import (
     REQUEST,
     VARIANTS,
