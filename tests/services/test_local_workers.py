@@ -112,3 +112,38 @@ def test_a_big_run_spawns_worker_processes_besides_the_in_process_one(
     assert archived.complete and len(archived.chunks) == max_chunks(request, 256)
     pids = {worker_pid(c.worker_id) for c in archived.chunks.values()}
     assert pids <= {os.getpid(), *(int(m.rsplit("pid ", 1)[1].rstrip(")")) for m in started)}
+
+
+def test_an_interrupted_run_keeps_what_its_in_process_worker_computed_and_the_next_resumes_it(
+        tmp_path: Path) -> None:
+    import re
+    import signal
+
+    study = tmp_path / "long.json"  # ~47 chunks: seconds of solving, interrupted early
+    study.write_text(json.dumps({"name": "long", "frequencies": {"start": 50, "stop": 3000,
+                                                                 "count": 12000}}))
+    env = {k: v for k, v in os.environ.items() if k not in ("RAILSWEEP_WORKERS",
+                                                             "RAILSWEEP_ARCHIVE")}
+    env.update(PYTHONPATH=str(ROOT), RAILSWEEP_CHUNK_SIZE="256")
+    command = [sys.executable, "-m", "services.cli", "-v", "run", str(study), "--out",
+               str(tmp_path / "out"), "--no-plots", "--listen", f"tcp/127.0.0.1:{free_port()}"]
+    with subprocess.Popen(command, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                          text=True, cwd=tmp_path, env=env) as proc:
+        assert proc.stderr is not None
+        accepted = 0
+        for line in proc.stderr:  # interrupt once a few chunks are in
+            accepted += " accepted from " in line
+            if accepted == 3:
+                proc.send_signal(signal.SIGINT)
+                break
+        rest = proc.stderr.read()
+        assert proc.wait(timeout=60) == 130, rest[-3000:]
+    (left,) = (tmp_path / "out").glob("*.mcap")  # out/<id>.mcap, unfinished
+    archived = read_archive(left)
+    assert not archived.complete and 3 <= len(archived.chunks) < 47
+    again = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path, env=env,
+                           timeout=180, check=False)
+    assert again.returncode == 0, again.stderr[-3000:]
+    missing = re.search(rf"study {archived.study_id} resumed: (\d+) of 47 chunks missing",
+                        again.stderr)
+    assert missing and int(missing.group(1)) == 47 - len(archived.chunks)
