@@ -45,10 +45,6 @@ class LocalPlan:
     in_process: bool
     processes: int
 
-    @property
-    def count(self) -> int:
-        return self.processes + (1 if self.in_process else 0)
-
 
 def local_plan(settings: Settings, points: int, chunks: int) -> LocalPlan:
     """The local workers of a `railsweep run` of `points` variant x frequency points in `chunks`.

@@ -3,28 +3,20 @@
 Every plot overlays the variants of the study, each named in the legend by what makes it differ
 from the others (e.g. ``absorber.length=0.6``), so a parametric study reads at a glance.
 
-Drawn for speed (the six standard plots of a run in well under a second): fixed margins in
-inches instead of a layout pass at draw time, the legend in a bottom margin sized by its rows,
-fixed tick locations limited to the data (matplotlib makes one costly Tick object per location,
-visible or not), one Line2D per curve and the Agg canvas directly.
+Figure, margins, ticks and legend placement (fixed, for speed) are services.results.axes's.
 """
 
 from __future__ import annotations
 
-import io
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib import rc_context
 from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
-from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
 
-from core.metrics import ENERGY_REFERENCE, NOMINAL_THIRD_OCTAVES
+from core.metrics import ENERGY_REFERENCE
 from services.results.analysis import (
     band_means,
     bands_in,
@@ -32,21 +24,25 @@ from services.results.analysis import (
     iso3095_curve,
     noise_reductions,
 )
+from services.results.axes import (  # re-exported: the plots' sizes and axes helpers
+    DPI,
+    FIGSIZE_IN,
+    OCTAVE_CENTRES_HZ,
+    PNG_SIZE,
+    X_LABELS_IN,
+    figure_png,
+    frequency_axis,
+    hz_label,
+    one_two_five,
+)
+from services.results.axes import legend as _legend
+from services.results.axes import log_y as _log_y
+from services.results.axes import new_figure as _new_figure
 from services.results.series import QuantityUnavailable, VariantSeries, read_variants
 
-FIGSIZE_IN = (9.0, 6.0)
-DPI = 100
-#: Pixel size (width, height) of every PNG written here.
-PNG_SIZE = (int(FIGSIZE_IN[0] * DPI), int(FIGSIZE_IN[1] * DPI))
-
-#: Fixed margins (inches) around the axes: the y tick labels and label, the suptitle.
-MARGIN_LEFT_IN, MARGIN_RIGHT_IN, MARGIN_TOP_IN = 0.95, 0.25, 0.55
-#: Below the lowest axes: its x tick labels and x label (more for rotated band labels).
-X_LABELS_IN = 0.6
-#: Height of one legend row (fontsize "small") and the legend's distance from the bottom edge.
-LEGEND_ROW_IN, LEGEND_PAD_IN = 0.2, 0.08
-#: Gap between stacked axes: room for a panel's title.
-PANEL_GAP_IN = 0.4
+__all__ = ["DPI", "FIGSIZE_IN", "OCTAVE_CENTRES_HZ", "PNG_SIZE", "QUANTITIES", "TITLES",
+           "UnknownQuantity", "available_quantities", "figure_png", "frequency_axis", "hz_label",
+           "one_two_five", "plot_quantity", "write_standard_plots"]
 
 
 _ENERGY_UNIT = "m\u00b3 s\u207b\u00b2 N\u207b\u00b2"
@@ -63,76 +59,12 @@ TITLES = {
     "rigid_bending": "absorber bar energy: rigid-body motion (modes 1-2) and bending",
     "noise_reduction": "estimated rail-noise reduction by the absorber",
 }
-#: Labelled frequency ticks: octave-band centres (IEC 61260), the third octaves between as
-#: unlabelled minor ticks.
-OCTAVE_CENTRES_HZ = (16, 31.5, 63, 125, 250, 500, 1000, 2000, 4000, 8000, 16000)
-
 
 class UnknownQuantity(KeyError):
     """The plot name is not one of QUANTITIES."""
 
 
-def hz_label(f: float) -> str:
-    """A frequency tick label: 63, 125, 500, 1k, 2k, 31.5, 1.25k."""
-    if f >= 1000:
-        return f"{f / 1000:g}k"
-    return f"{f:g}"
-
-
-def _within(ticks: Iterable[float], lo: float, hi: float, margin: float = 1.3) -> list[float]:
-    """The ticks within [lo / margin, hi * margin] (all of them when the range is not finite)."""
-    ticks = [float(t) for t in ticks]
-    if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= hi):
-        return ticks
-    return [t for t in ticks if lo / margin <= t <= hi * margin]
-
-
-def frequency_axis(ax: Axes, third_octaves: str = "ticks") -> None:
-    """Log frequency axis labelled at the octave-band centres (63, 125, ..., 1k, 2k, 4k);
-    limited to the data drawn so far.
-
-    The one-third-octave centres are minor ticks, or with ``third_octaves="lines"`` faint grid
-    lines of one LineCollection (much cheaper to draw than ~20 minor Tick objects an axes).
-    """
-    lo, hi = ax.dataLim.intervalx if ax.has_data() else (np.nan, np.nan)
-    ax.set_xscale("log")
-    ax.xaxis.set_major_locator(FixedLocator(_within(OCTAVE_CENTRES_HZ, lo, hi)))
-    ax.xaxis.set_major_formatter(FuncFormatter(lambda f, _pos: hz_label(f)))
-    thirds = _within(NOMINAL_THIRD_OCTAVES, lo, hi)
-    if third_octaves == "lines":
-        ax.xaxis.set_minor_locator(FixedLocator([]))
-        lines = LineCollection([[(f, 0.0), (f, 1.0)] for f in thirds], colors="k",
-                               linewidths=0.6, alpha=0.1, transform=ax.get_xaxis_transform(),
-                               zorder=0.5)
-        ax.add_collection(lines, autolim=False)
-    else:
-        ax.xaxis.set_minor_locator(FixedLocator(thirds))
-    ax.xaxis.set_minor_formatter(NullFormatter())
-
-
 # --------------------------------------------------------------------------- drawing
-
-
-def _new_figure(nrows: int = 1) -> tuple[Figure, list[Axes]]:
-    fig = Figure(figsize=FIGSIZE_IN, dpi=DPI)  # no layout engine: margins are fixed
-    FigureCanvasAgg(fig)
-    # titles at a fixed height (no top tick labels to clear): no title placement pass per draw
-    with rc_context({"axes.titley": 1.0}):
-        axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0]
-    _place(fig, nrows)
-    return fig, list(axes)
-
-
-def _place(fig: Figure, nrows: int, legend_rows: int = 0, x_labels_in: float = X_LABELS_IN
-           ) -> None:
-    """Position `nrows` stacked axes inside the fixed margins, leaving `legend_rows` legend
-    rows and `x_labels_in` inches of x labels below them."""
-    width, height = fig.get_size_inches()
-    bottom_in = x_labels_in + (legend_rows * LEGEND_ROW_IN + LEGEND_PAD_IN if legend_rows else 0)
-    axes_in = (height - MARGIN_TOP_IN - bottom_in - (nrows - 1) * PANEL_GAP_IN) / nrows
-    fig.subplots_adjust(left=MARGIN_LEFT_IN / width, right=1 - MARGIN_RIGHT_IN / width,
-                        top=1 - MARGIN_TOP_IN / height, bottom=bottom_in / height,
-                        hspace=PANEL_GAP_IN / axes_in)
 
 
 def _style(i: int, v: VariantSeries) -> dict[str, Any]:
@@ -148,53 +80,6 @@ def _finish(ax: Axes, ylabel: str | None, log_x: bool = True) -> None:
     if ylabel:
         ax.set_ylabel(ylabel)
     ax.grid(True, which="major", alpha=0.35)
-
-
-def one_two_five(lo: float, hi: float) -> list[float]:
-    """The 1-2-5 sequence (..., 0.1, 0.2, 0.5, 1, 2, 5, ...) from just below `lo` to just above
-    `hi` (both > 0): the labelled ticks of a log axis."""
-    first, last = int(np.floor(np.log10(lo))), int(np.ceil(np.log10(hi)))
-    ticks = [m * 10.0**e for e in range(first, last + 1) for m in (1.0, 2.0, 5.0)]
-    below = [t for t in ticks if t <= lo]
-    above = [t for t in ticks if t >= hi]
-    return [t for t in ticks if (below[-1] if below else lo) <= t <= (above[0] if above else hi)]
-
-
-def _log_y(ax: Axes) -> None:
-    """Log y axis labelled at a fixed 1-2-5 sequence over the data, when the axes hold positive
-    values (a partial study may have none yet)."""
-    values = [np.asarray(line.get_ydata(), dtype=float) for line in ax.get_lines()]
-    positive = np.concatenate([v[np.isfinite(v) & (v > 0)] for v in values] or [np.empty(0)])
-    if positive.size:
-        ax.set_yscale("log")
-        ax.yaxis.set_major_locator(FixedLocator(one_two_five(float(np.min(positive)),
-                                                             float(np.max(positive)))))
-        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
-        ax.yaxis.set_minor_locator(FixedLocator([]))
-
-
-def _legend(fig: Figure, axes: Sequence[Axes] | None = None,
-            x_labels_in: float = X_LABELS_IN) -> None:
-    """One legend for the whole figure, below the axes (never over the data); each label once.
-
-    The axes are placed again (`_place`) to leave the legend's rows free below their x labels.
-    """
-    axes = list(axes if axes is not None else fig.axes)
-    seen: dict[str, Any] = {}
-    for ax in axes:
-        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
-            if label and not label.startswith("_"):
-                seen.setdefault(label, handle)
-    rows = 0
-    if seen:
-        longest = max(len(label) for label in seen)
-        ncols = max(1, min(len(seen), 3 if longest < 30 else 2 if longest < 48 else 1))
-        rows = -(-len(seen) // ncols)
-        fig.legend(list(seen.values()), list(seen), loc="lower center", ncols=ncols,
-                   bbox_to_anchor=(0.5, LEGEND_PAD_IN / fig.get_size_inches()[1]),
-                   fontsize="small", frameon=False, borderaxespad=0.0, borderpad=0.0,
-                   labelspacing=0.4)
-    _place(fig, len(axes), rows, x_labels_in)
 
 
 def draw_receptance(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries],
@@ -403,23 +288,6 @@ def _study_name(results: Mapping[str, Any]) -> str:
     study = results.get("study") or {}
     name = study.get("name") if isinstance(study, Mapping) else None
     return str(name) if name else "study"
-
-
-#: zlib level of the PNGs: 3 encodes in about half the time of PIL's default 6, files ~5% larger.
-PNG_COMPRESS_LEVEL = 3
-
-
-def figure_png(fig: Figure) -> bytes:
-    """The figure as PNG bytes of PNG_SIZE pixels (RGB: the figures are opaque), at DPI."""
-    from PIL import Image  # matplotlib's own dependency
-
-    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
-    canvas.draw()
-    image = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba())
-    buf = io.BytesIO()
-    image.convert("RGB").save(buf, format="png", compress_level=PNG_COMPRESS_LEVEL,
-                              dpi=(DPI, DPI))
-    return buf.getvalue()
 
 
 def plot_quantity(results: Mapping[str, Any], quantity: str) -> bytes:

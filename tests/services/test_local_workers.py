@@ -88,6 +88,7 @@ def test_a_one_chunk_run_is_computed_in_the_run_s_own_process(tmp_path: Path) ->
     assert proc.returncode == 0, err[-3000:]
     assert "local worker process" not in err  # services.local logs each process it spawns
     assert "starting 1 in-process worker" in err
+    assert " WARNING " not in err, err  # a normal run warns of nothing (no lost worker)
     (chunk,) = read_archive(tmp_path / "out" / "one.mcap").chunks.values()
     assert worker_pid(chunk.worker_id) == proc.pid
 
