@@ -7,7 +7,8 @@ Measured side by side in one run, medians of `--repeat` (wall clock, this machin
 - a one-frequency `railsweep run --no-plots` against importing the project's dependencies in a
   fresh Python (target: at most 2x);
 - a 5,000-frequency `railsweep run --no-plots` against the same solve in-process, solver warm
-  (target: at most 1.3x);
+  (the issue's target: at most 1.3x, set when that solve took 1.95 s), and against the floor no
+  CLI run can go below: a fresh process's dependency import plus that solve (target: 1.3x);
 - the six standard plots of a two-variant study (receptance, decay rate, decay-rate bands, energy,
   rigid/bending, noise reduction) in a fresh Python, matplotlib's import apart (target: 0.5 s);
 - whether the progress output says "starting N workers" before the first chunk.
@@ -30,6 +31,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPENDENCIES = "numpy, scipy, numba, pydantic, pydantic_settings, zenoh, mcap, zstandard"
+#: Imported by core's solver besides `import scipy` (which loads no submodule): not in the
+#: issue's reference, shown beside it.
+SOLVER_MODULES = "scipy.linalg, scipy.optimize"
 ONE = {"name": "one", "absorber": {"model": "beam", "length": 1.2},
        "frequencies": {"values": [500.0]}}
 MANY = {"name": "many", "absorber": {"model": "beam", "length": 1.2},
@@ -125,12 +129,13 @@ def main() -> int:
     n = max(1, args.repeat)
     with tempfile.TemporaryDirectory(prefix="railsweep-startup-") as tmp:
         work = Path(tmp)
-        imports, one, many, plots, plot_imports = [], [], [], [], []
+        imports, one, many, plots, plot_imports, solver_imports = [], [], [], [], [], []
         stderr_one = ""
         timed_run(PLOTTED, work)  # results for the plots; also warms the OS file cache
         plotted = work / "out" / "plotted.json"
         for _ in range(n):  # interleaved, so each ratio compares runs under the same load
             imports.append(python_seconds(f"import {DEPENDENCIES}"))
+            solver_imports.append(python_seconds(f"import {DEPENDENCIES}, {SOLVER_MODULES}"))
             t, stderr_one = timed_run(ONE, work)
             one.append(t)
             many.append(timed_run(MANY, work)[0])
@@ -142,17 +147,22 @@ def main() -> int:
     rows = [
         ("one-frequency run", med(one), "dependency import", med(imports), 2.0),
         ("5,000-frequency run (--no-plots)", med(many), "in-process solve", solve_s, 1.3),
+        ("5,000-frequency run (--no-plots)", med(many), "import + solve (floor)",
+         med(imports) + solve_s, 1.3),
     ]
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; medians of {n}")
-    print(f"{'measured':34s} {'s':>7s}   {'against':20s} {'s':>7s} {'ratio':>6s} {'target':>7s}")
+    print(f"{'measured':34s} {'s':>7s}   {'against':22s} {'s':>7s} {'ratio':>6s} {'target':>7s}")
     for name, value, ref_name, ref, target in rows:
         ratio = value / ref
-        print(f"{name:34s} {value:7.2f}   {ref_name:20s} {ref:7.2f} {ratio:6.2f} "
+        print(f"{name:34s} {value:7.2f}   {ref_name:22s} {ref:7.2f} {ratio:6.2f} "
               f"{'<= ' + format(target, 'g'):>7s} {'ok' if ratio <= target else 'OVER'}")
-    print(f"{'six standard plots (drawing)':34s} {med(plots):7.2f}   {'target':20s} "
+    print(f"{'six standard plots (drawing)':34s} {med(plots):7.2f}   {'target':22s} "
           f"{0.5:7.2f} {med(plots) / 0.5:6.2f} {'<= 1':>7s} "
           f"{'ok' if med(plots) <= 0.5 else 'OVER'}  (matplotlib import apart: "
           f"{med(plot_imports):.2f} s)")
+    print(f"(the solver's {SOLVER_MODULES} add {med(solver_imports) - med(imports):.2f} s to a "
+          f"fresh import: {med(solver_imports):.2f} s; the one-frequency run is "
+          f"{med(one) / med(solver_imports):.2f}x that)")
     said = "starting" in stderr_one and "worker" in stderr_one
     print(f"progress says 'starting N workers' before the first chunk: {'yes' if said else 'NO'}")
     return 0

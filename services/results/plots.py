@@ -2,22 +2,21 @@
 
 Every plot overlays the variants of the study, each named in the legend by what makes it differ
 from the others (e.g. ``absorber.length=0.6``), so a parametric study reads at a glance.
+
+Figure, margins, ticks and legend placement (fixed, for speed) are services.results.axes's.
 """
 
 from __future__ import annotations
 
-import io
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import FixedLocator, FuncFormatter, LogLocator, NullFormatter
 
-from core.metrics import ENERGY_REFERENCE, NOMINAL_THIRD_OCTAVES
+from core.metrics import ENERGY_REFERENCE
 from services.results.analysis import (
     band_means,
     bands_in,
@@ -25,12 +24,25 @@ from services.results.analysis import (
     iso3095_curve,
     noise_reductions,
 )
+from services.results.axes import (  # re-exported: the plots' sizes and axes helpers
+    DPI,
+    FIGSIZE_IN,
+    OCTAVE_CENTRES_HZ,
+    PNG_SIZE,
+    X_LABELS_IN,
+    figure_png,
+    frequency_axis,
+    hz_label,
+    one_two_five,
+)
+from services.results.axes import legend as _legend
+from services.results.axes import log_y as _log_y
+from services.results.axes import new_figure as _new_figure
 from services.results.series import QuantityUnavailable, VariantSeries, read_variants
 
-FIGSIZE_IN = (9.0, 6.0)
-DPI = 100
-#: Pixel size (width, height) of every PNG written here.
-PNG_SIZE = (int(FIGSIZE_IN[0] * DPI), int(FIGSIZE_IN[1] * DPI))
+__all__ = ["DPI", "FIGSIZE_IN", "OCTAVE_CENTRES_HZ", "PNG_SIZE", "QUANTITIES", "TITLES",
+           "UnknownQuantity", "available_quantities", "figure_png", "frequency_axis", "hz_label",
+           "one_two_five", "plot_quantity", "write_standard_plots"]
 
 
 _ENERGY_UNIT = "m\u00b3 s\u207b\u00b2 N\u207b\u00b2"
@@ -47,40 +59,12 @@ TITLES = {
     "rigid_bending": "absorber bar energy: rigid-body motion (modes 1-2) and bending",
     "noise_reduction": "estimated rail-noise reduction by the absorber",
 }
-#: Labelled frequency ticks: octave-band centres (IEC 61260), the third octaves between as
-#: unlabelled minor ticks.
-OCTAVE_CENTRES_HZ = (16, 31.5, 63, 125, 250, 500, 1000, 2000, 4000, 8000, 16000)
-
 
 class UnknownQuantity(KeyError):
     """The plot name is not one of QUANTITIES."""
 
 
-def hz_label(f: float) -> str:
-    """A frequency tick label: 63, 125, 500, 1k, 2k, 31.5, 1.25k."""
-    if f >= 1000:
-        return f"{f / 1000:g}k"
-    return f"{f:g}"
-
-
-def frequency_axis(ax: Axes) -> None:
-    """Log frequency axis labelled at the octave-band centres (63, 125, ..., 1k, 2k, 4k), with
-    the one-third-octave centres as minor ticks; limited to the data drawn."""
-    ax.set_xscale("log")
-    ax.xaxis.set_major_locator(FixedLocator(OCTAVE_CENTRES_HZ))
-    ax.xaxis.set_major_formatter(FuncFormatter(lambda f, _pos: hz_label(f)))
-    ax.xaxis.set_minor_locator(FixedLocator(NOMINAL_THIRD_OCTAVES.tolist()))
-    ax.xaxis.set_minor_formatter(NullFormatter())
-
-
 # --------------------------------------------------------------------------- drawing
-
-
-def _new_figure(nrows: int = 1) -> tuple[Figure, list[Axes]]:
-    fig = Figure(figsize=FIGSIZE_IN, dpi=DPI, layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0]
-    return fig, list(axes)
 
 
 def _style(i: int, v: VariantSeries) -> dict[str, Any]:
@@ -92,35 +76,10 @@ def _style(i: int, v: VariantSeries) -> dict[str, Any]:
 
 def _finish(ax: Axes, ylabel: str | None, log_x: bool = True) -> None:
     if log_x:
-        frequency_axis(ax)
+        frequency_axis(ax, third_octaves="lines")
     if ylabel:
         ax.set_ylabel(ylabel)
     ax.grid(True, which="major", alpha=0.35)
-    ax.grid(True, which="minor", alpha=0.12)
-
-
-def _log_y(ax: Axes) -> None:
-    """Log y axis when the axes hold positive values (a partial study may have none yet)."""
-    values = [np.asarray(line.get_ydata(), dtype=float) for line in ax.get_lines()]
-    if any(np.any(np.isfinite(v) & (v > 0)) for v in values):
-        ax.set_yscale("log")
-        ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))  # 1-2-5 labels
-        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
-        ax.yaxis.set_minor_formatter(NullFormatter())
-
-
-def _legend(fig: Figure, axes: Sequence[Axes] | None = None) -> None:
-    """One legend for the whole figure, below the axes (never over the data); each label once."""
-    seen: dict[str, Any] = {}
-    for ax in axes if axes is not None else fig.axes:
-        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
-            if label and not label.startswith("_"):
-                seen.setdefault(label, handle)
-    if seen:
-        longest = max(len(label) for label in seen)
-        ncols = max(1, min(len(seen), 3 if longest < 30 else 2 if longest < 48 else 1))
-        fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncols=ncols,
-                   fontsize="small", frameon=False)
 
 
 def draw_receptance(fig: Figure, axes: list[Axes], variants: Sequence[VariantSeries],
@@ -307,7 +266,7 @@ def draw_noise_reduction(fig: Figure, axes: list[Axes], variants: Sequence[Varia
     ax.set_ylabel("reduction, dB (10 log\u2081\u2080 rail energy without / with)")
     ax.grid(True, axis="y", alpha=0.3)
     fig.suptitle(title)
-    _legend(fig)
+    _legend(fig, x_labels_in=X_LABELS_IN + 0.25)  # band labels rotated 60 degrees
 
 
 _Drawer = Callable[[Figure, list[Axes], Sequence[VariantSeries], str], None]
@@ -329,13 +288,6 @@ def _study_name(results: Mapping[str, Any]) -> str:
     study = results.get("study") or {}
     name = study.get("name") if isinstance(study, Mapping) else None
     return str(name) if name else "study"
-
-
-def figure_png(fig: Figure) -> bytes:
-    """The figure as PNG bytes of PNG_SIZE pixels."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
-    return buf.getvalue()
 
 
 def plot_quantity(results: Mapping[str, Any], quantity: str) -> bytes:
