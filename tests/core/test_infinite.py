@@ -107,6 +107,13 @@ def test_the_shared_loaded_cell_equals_the_general_path(name, z_force, eta):
         rtol = 1e-10  # measured at most 2.3e-11 damped, 8.5e-11 (DR5) at eta = 1e-6
         if key.startswith("energy") and eta is not None:
             rtol = 1e-7  # tail sums amplify round-off by 1/(1 - |lambda|^2): 4.6e-9 at 1e-6
+        elif key == "spring_forces":
+            # at 1 Hz each spring's stroke u - U is a difference of nearly equal displacements
+            # (the absorber rides with the rail): compare against the largest force; measured
+            # 4e-9 of it between the bar-wave and the field-matrix transfers
+            scale = np.max(np.abs(b[key]), axis=(1, 2, 3), keepdims=True)
+            assert np.all(np.abs(va - b[key]) <= 1e-7 * scale), key
+            continue
         elif eta == 0:
             assert_allclose(va[:1], b[key][:1], rtol=1e-10, err_msg=key)  # 1 Hz: evanescent
             # propagating waves: a multiplier's round-off times the 67 cells out to -40 m in
