@@ -149,7 +149,7 @@ def station_response(ca: CondensedAbsorber, u_rail: np.ndarray):
     loads (on bottom, on upper bar), each (nf, Ma, Mp).
     """
     if fine_absorber.is_fine(ca):
-        return fine_absorber.station_response(ca, u_rail)  # type: ignore[arg-type]
+        return fine_absorber.station_response(ca, u_rail)
     # (nf, Ma, Mp) @ (nf, Mp, Mp)^T: batched matmul is far faster than einsum here
     u1 = u_rail @ np.swapaxes(ca.transfer[:, 0], 1, 2)
     u2 = u_rail @ np.swapaxes(ca.transfer[:, 1], 1, 2)
@@ -178,14 +178,14 @@ def energy_forms(ca: CondensedAbsorber, bar: int, p: np.ndarray) -> np.ndarray:
 def rail_energy_forms(ca: CondensedAbsorber, bar: int, r: np.ndarray) -> np.ndarray:
     """`energy_forms` for rail displacements r (nf, Mp, k) at the stations (3, nf, k, k)."""
     if fine_absorber.is_fine(ca):
-        return fine_absorber.energy_forms(ca, bar, r)  # type: ignore[arg-type]
+        return fine_absorber.energy_forms(ca, bar, r)
     return energy_forms(ca, bar, ca.loads[:, bar] @ r)
 
 
 def bar_response(ca: CondensedAbsorber, u_rail: np.ndarray) -> BarResponse:
     """Bars' response for rail displacements `u_rail` (nf, Ma, Mp) at every absorber's stations."""
     if fine_absorber.is_fine(ca):
-        return fine_absorber.bar_response(ca, u_rail)  # type: ignore[arg-type]
+        return BarResponse(**fine_absorber.bar_response(ca, u_rail))
     u1, u2, f1, f2, f3, loads = station_response(ca, u_rail)
     w2 = ca.omega**2
     energy, e_rig, e_bend = [], [], []

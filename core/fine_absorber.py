@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TypeGuard
 
 import numpy as np
 
@@ -156,7 +157,7 @@ def _solve(rows, cols, vals, static, g2i, n_band, n_border, n_rhs, n_boundary, l
     return x, kbi, kbb, bad
 
 
-def is_fine(ca: object) -> bool:
+def is_fine(ca: object) -> TypeGuard[FineAbsorber]:
     """True for the banded representation of an absorber."""
     return isinstance(ca, FineAbsorber)
 
@@ -353,9 +354,8 @@ def bar_dofs(fa: FineAbsorber, u_rail: np.ndarray) -> tuple[np.ndarray, np.ndarr
     g2i = np.concatenate([n_band + np.arange(N_BORDER), np.arange(n_band)])
     load = np.zeros((nf, fa.n_dof, k), dtype=complex)
     # -K[dof, u] u, in internal order
-    np.add.at(
-        load, (slice(None), g2i[fa.c_dof]), -fa.c_val[None, :, None] * u_rail[:, fa.c_station]
-    )
+    coupled = -fa.c_val[None, :, None] * u_rail[:, fa.c_station]  # (nf, nc, k)
+    np.add.at(load.transpose(1, 0, 2), g2i[fa.c_dof], coupled.transpose(1, 0, 2))
     x, _, _, bad = _solve(fa.rows, fa.cols, fa.vals, fa.static, g2i, n_band, N_BORDER, k, 0, load)
     return x[:, g2i], bad
 
@@ -433,20 +433,18 @@ def _bar_energies(fa: FineAbsorber, b: int, d: np.ndarray) -> tuple[np.ndarray, 
     return w2[:, None] * total, w2[:, None] * rig, w2[:, None] * bend
 
 
-def bar_response(fa: FineAbsorber, u_rail: np.ndarray):
-    """As `core.absorber.bar_response`, for rail displacements u_rail (nf, Ma, Mp)."""
-    from core.absorber import BarResponse
-
+def bar_response(fa: FineAbsorber, u_rail: np.ndarray) -> dict[str, np.ndarray]:
+    """The fields of `core.absorber.BarResponse` for rail displacements u_rail (nf, Ma, Mp)."""
     d, _ = bar_dofs(fa, np.swapaxes(u_rail, 1, 2))
     u1, u2, f1, f2, f3, _ = _from_dofs(fa, u_rail, d)
     parts = [_bar_energies(fa, b, d) for b in range(2)]
-    return BarResponse(
-        u_bars=np.stack([u1, u2]),
-        forces=np.stack([f1, f2, f3], axis=-1),
-        energy=np.stack([p[0].sum(axis=1) for p in parts]),
-        energy_rigid=np.stack([p[1].sum(axis=1) for p in parts]),
-        energy_bending=np.stack([p[2].sum(axis=1) for p in parts]),
-    )
+    return {
+        "u_bars": np.stack([u1, u2]),
+        "forces": np.stack([f1, f2, f3], axis=-1),
+        "energy": np.stack([p[0].sum(axis=1) for p in parts]),
+        "energy_rigid": np.stack([p[1].sum(axis=1) for p in parts]),
+        "energy_bending": np.stack([p[2].sum(axis=1) for p in parts]),
+    }
 
 
 def energy_forms(fa: FineAbsorber, b: int, r: np.ndarray) -> np.ndarray:
@@ -580,8 +578,8 @@ def condense_cell(sig: tuple, nf: int, seg, kd: np.ndarray, fa: FineAbsorber):
         np.tile(ss, n_slots),
     )
     load = np.zeros((nf, pat.n_band + pat.n_border, 1), dtype=complex)
-    for a in [a for a, node in enumerate(sig) if node[3]]:
-        load[:, pat.g2i[base[a]], 0] = 1.0
+    for at in [i for i, node in enumerate(sig) if node[3]]:
+        load[:, pat.g2i[base[at]], 0] = 1.0
     x, kbi, kbb, bad = _solve(r, c, v, static, pat.g2i, pat.n_band, pat.n_border, 5, 4, load)
     kc = kbb - kbi @ x[..., :4]
     feq = -(kbi @ x[..., 4:5])[..., 0]

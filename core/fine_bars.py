@@ -176,4 +176,3 @@ def gauss(n: int, length: float) -> tuple[np.ndarray, np.ndarray]:
     """n Gauss-Legendre nodes and weights on [0, length] (m)."""
     x, w = leggauss(n)
     return 0.5 * length * (x + 1), 0.5 * length * w
-

@@ -4,9 +4,11 @@ A cell holding an absorber with many stations is, with the bars' own DOFs kept b
 a banded matrix (DOFs ordered along the rail) plus, for the rigid bar model, a few dense border
 DOFs (the bars' two modal coordinates) coupling every station. `assemble` scatters the cell's
 entries into band storage, the border blocks, the boundary columns and the boundary rows;
-`solve_bordered` factorises the band by LU with partial pivoting within the band (LINPACK
-`gbfa` style: each row interchange and elimination applied in turn) and eliminates the border by
-its Schur complement. Cost per frequency: n kl (kl + ku) for n DOFs, bandwidths kl, ku.
+`Factors` factorises the band by LU with partial pivoting within the band (LINPACK `gbfa`
+style: each row interchange and elimination applied in turn) and the border by its Schur
+complement, once per frequency, and solves for any right-hand sides (the refinement steps reuse
+it). Cost per frequency: n kl (kl + ku) for n DOFs, bandwidths kl, ku. `subtract_product` and
+`subtract_static` form residuals; the second in compensated arithmetic.
 """
 
 from __future__ import annotations
@@ -151,78 +153,6 @@ def _band_lu_solve(a, kl, ku, piv, b):  # pragma: no cover - compiled
         inv = 1.0 / a[i, kl]
         for j in range(k):
             b[i, j] *= inv
-
-
-@numba.njit(cache=True, nogil=True)
-def _solve_bordered(ab, cb, db, eb, rhs, kl, ku, bad):  # pragma: no cover - compiled
-    nf, n = ab.shape[0], ab.shape[1]
-    nbd = eb.shape[1]
-    k = rhs.shape[2]
-    piv = np.empty(max(n, 1), dtype=np.int64)
-    y = np.empty((n, nbd + k), dtype=np.complex128)
-    s = np.empty((nbd, nbd), dtype=np.complex128)
-    z = np.empty((nbd, k), dtype=np.complex128)
-    pz = np.empty(max(nbd, 1), dtype=np.int64)
-    for f in range(nf):
-        ok = _band_lu(ab[f], kl, ku, piv)
-        for i in range(n):
-            for j in range(nbd):
-                y[i, j] = cb[f, i, j]
-            for j in range(k):
-                y[i, nbd + j] = rhs[f, i, j]
-        if n:
-            _band_lu_solve(ab[f], kl, ku, piv, y)
-        if nbd:
-            for i in range(nbd):
-                for j in range(nbd):
-                    acc = eb[f, i, j]
-                    for m in range(n):
-                        acc -= db[f, i, m] * y[m, j]
-                    s[i, j] = acc
-                for j in range(k):
-                    acc = rhs[f, n + i, j]
-                    for m in range(n):
-                        acc -= db[f, i, m] * y[m, nbd + j]
-                    z[i, j] = acc
-            if not _lu(s, pz):
-                ok = False
-            _lu_solve(s, pz, z)
-            for i in range(nbd):
-                for j in range(k):
-                    rhs[f, n + i, j] = z[i, j]
-        for i in range(n):
-            for j in range(k):
-                acc = y[i, nbd + j]
-                for m in range(nbd):
-                    acc -= y[i, m] * z[m, j]
-                rhs[f, i, j] = acc
-        for i in range(n + nbd):
-            for j in range(k):
-                v = rhs[f, i, j]
-                if not (np.isfinite(v.real) and np.isfinite(v.imag)):
-                    ok = False
-        if not ok:
-            bad[f] = True
-            rhs[f] = np.nan
-
-
-def solve_bordered(
-    ab: np.ndarray,
-    cb: np.ndarray,
-    db: np.ndarray,
-    eb: np.ndarray,
-    rhs: np.ndarray,
-    kl: int,
-    ku: int,
-) -> tuple[np.ndarray, np.ndarray]:
-    """x with [[B, C], [D, E]] x = rhs per frequency, B banded (as `assemble` stores it).
-
-    Overwrites ab and rhs (returned as x, (nf, n_band + n_border, k)); NaN and a True mask
-    (nf,) where the system (or the band block B on its own) is singular.
-    """
-    bad = np.zeros(ab.shape[0], dtype=np.bool_)
-    _solve_bordered(ab, cb, db, eb, rhs, kl, ku, bad)
-    return rhs, bad
 
 
 @numba.njit(cache=True, nogil=True)
