@@ -1,8 +1,10 @@
 """How fast `railsweep run` starts and finishes, against what it cannot avoid (run by hand).
 
-    python benchmarks/startup.py [--repeat 3]
+    python benchmarks/startup.py [--repeat 3] [--cpu]
 
-Measured side by side in one run, medians of `--repeat` (wall clock, this machine as it is):
+Measured side by side in one run, medians of `--repeat` (wall clock, this machine as it is; with
+`--cpu`, CPU seconds instead, of every process involved: steadier on a shared machine, but a
+run's parallel work then counts in full):
 
 - a one-frequency `railsweep run --no-plots` against importing the project's dependencies in a
   fresh Python (target: at most 2x);
@@ -21,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import socket
 import statistics
 import subprocess
@@ -58,28 +61,42 @@ def _railsweep() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "services.cli"]
 
 
+#: Set by --cpu: measure CPU seconds (this process's, or its children's) instead of wall time.
+CPU = False
+
+
+def _clock() -> float:
+    """Wall seconds, or with --cpu the CPU seconds of this process and its ended children."""
+    if not CPU:
+        return time.perf_counter()
+    own, children = (resource.getrusage(w) for w in (resource.RUSAGE_SELF,
+                                                     resource.RUSAGE_CHILDREN))
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def timed_run(study: dict, work: Path) -> tuple[float, str]:
-    """Wall seconds of `railsweep run STUDY --no-plots` in a fresh process, and its stderr."""
+    """Seconds (see _clock) of `railsweep run STUDY --no-plots` in a fresh process, and its
+    stderr."""
     path = work / f"{study['name']}.json"
     path.write_text(json.dumps(study))
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("RAILSWEEP_ARCHIVE", None)
-    t0 = time.perf_counter()
+    t0 = _clock()
     done = subprocess.run([*_railsweep(), "run", str(path), "--out", str(work / "out"),
                            "--no-plots", "--listen", f"tcp/127.0.0.1:{_port()}"],
                           capture_output=True, text=True, env=env, cwd=work, check=False)
-    elapsed = time.perf_counter() - t0
+    elapsed = _clock() - t0
     if done.returncode != 0:
         raise RuntimeError(f"railsweep run failed: {done.stderr[-2000:]}")
     return elapsed, done.stderr
 
 
 def python_seconds(code: str) -> float:
-    """Wall seconds of `python -c code` in a fresh interpreter."""
-    t0 = time.perf_counter()
+    """Seconds (see _clock) of `python -c code` in a fresh interpreter."""
+    t0 = _clock()
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT,
                    env={**os.environ, "PYTHONPATH": str(ROOT)})
-    return time.perf_counter() - t0
+    return _clock() - t0
 
 
 def in_process_solve_seconds(study: dict, repeat: int) -> float:
@@ -91,32 +108,35 @@ def in_process_solve_seconds(study: dict, repeat: int) -> float:
 
     variants = StudyRequest.model_validate(study).resolve()
     times = []
+    clock = time.process_time if CPU else time.perf_counter
     for i in range(repeat + 1):
-        t0 = time.perf_counter()
+        t0 = clock()
         for v in variants:
             track, z_force, transfer_z = v.to_core()
             solve(track, np.asarray(v.frequency_hz), z_force=z_force, transfer_z=transfer_z)
         if i:  # the first pass loads the compiled kernels
-            times.append(time.perf_counter() - t0)
+            times.append(clock() - t0)
     return statistics.median(times)
 
 
 PLOT_CODE = """
 import json, sys, time
-t0 = time.perf_counter()
+clock = time.process_time if sys.argv[3] == "cpu" else time.perf_counter
+t0 = clock()
 from services.results.plots import write_standard_plots
-t1 = time.perf_counter()
+t1 = clock()
 doc = json.load(open(sys.argv[1]))
-t2 = time.perf_counter()
+t2 = clock()
 write_standard_plots(doc, sys.argv[2], prefix="b-", quantities=%r)
-t3 = time.perf_counter()
+t3 = clock()
 print(json.dumps({"import_s": t1 - t0, "plots_s": t3 - t2}))
 """
 
 
 def plot_seconds(results: Path, out: Path) -> dict[str, float]:
     """Import and drawing seconds of the six standard plots in a fresh interpreter."""
-    done = subprocess.run([sys.executable, "-c", PLOT_CODE % SIX, str(results), str(out)],
+    done = subprocess.run([sys.executable, "-c", PLOT_CODE % SIX, str(results), str(out),
+                           "cpu" if CPU else "wall"],
                           capture_output=True, text=True, check=True, cwd=ROOT,
                           env={**os.environ, "PYTHONPATH": str(ROOT)})
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -125,7 +145,11 @@ def plot_seconds(results: Path, out: Path) -> dict[str, float]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--cpu", action="store_true",
+                        help="CPU seconds of every process involved instead of wall time")
     args = parser.parse_args()
+    global CPU
+    CPU = args.cpu
     n = max(1, args.repeat)
     with tempfile.TemporaryDirectory(prefix="railsweep-startup-") as tmp:
         work = Path(tmp)
@@ -150,7 +174,8 @@ def main() -> int:
         ("5,000-frequency run (--no-plots)", med(many), "import + solve (floor)",
          med(imports) + solve_s, 1.3),
     ]
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; medians of {n}")
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; medians of {n}; "
+          f"{'CPU' if CPU else 'wall'} seconds")
     print(f"{'measured':34s} {'s':>7s}   {'against':22s} {'s':>7s} {'ratio':>6s} {'target':>7s}")
     for name, value, ref_name, ref, target in rows:
         ratio = value / ref
