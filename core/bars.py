@@ -9,22 +9,32 @@ at z due to a unit harmonic force (N) at z1. Functions are vectorised over angul
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import brentq
 
 from core import bar_kernels
 from core.params import Bar
 
 
 def free_free_roots(n_bending: int) -> np.ndarray:
-    """First `n_bending` positive roots k_n L of cos(x) cosh(x) = 1 (4.7300, 7.8532, ...)."""
-    roots = np.empty(n_bending)
-    for m in range(n_bending):
-        guess = (2 * m + 3) * np.pi / 2
-        if guess > 30:  # cos x cosh x = 1 -> cos x = 1/cosh x, below double precision's reach
-            roots[m] = guess + (-1) ** m * 2 * np.exp(-guess)
-            continue
-        f = lambda x: np.cos(x) - 1.0 / np.cosh(x)  # noqa: E731 - same roots, well scaled
-        roots[m] = brentq(f, guess - 0.4, guess + 0.4, xtol=1e-15, rtol=1e-15)
+    """First `n_bending` positive roots k_n L of cos(x) cosh(x) = 1 (4.7300, 7.8532, ...).
+
+    Bisection of cos x - 1/cosh x (same roots, well scaled) on [guess - 0.4, guess + 0.4], all
+    roots at once, to the last representable bracket: no scipy.optimize import (a quarter of a
+    second of every run's start) for six numbers.
+    """
+    m = np.arange(n_bending)
+    guess = (2 * m + 3) * np.pi / 2
+    # beyond 30, cos x cosh x = 1 -> cos x = 1/cosh x is below double precision's reach
+    roots = guess + (-1.0) ** m * 2 * np.exp(-guess)
+    near = guess <= 30
+    lo, hi = guess[near] - 0.4, guess[near] + 0.4
+    f_lo = np.cos(lo) - 1.0 / np.cosh(lo)
+    for _ in range(80):  # 0.8 / 2^80 is far below one ulp of x: the bracket stops shrinking
+        mid = 0.5 * (lo + hi)
+        f_mid = np.cos(mid) - 1.0 / np.cosh(mid)
+        left = np.sign(f_mid) == np.sign(f_lo)
+        lo, f_lo = np.where(left, mid, lo), np.where(left, f_mid, f_lo)
+        hi = np.where(left, hi, mid)
+    roots[near] = 0.5 * (lo + hi)
     return roots
 
 

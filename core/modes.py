@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import eigh
 
 from core import bars
 from core.params import Absorber
@@ -61,7 +60,7 @@ def absorber_modes(
     k[n:, n:] = np.diag(wn2[1]) + (k2 + k3) * phi[1].T @ phi[1]
     k[:n, n:] = -k2 * phi[0].T @ phi[1]
     k[n:, :n] = k[:n, n:].T
-    lam, vec = eigh(k)
+    lam, vec = np.linalg.eigh(k)  # numpy's LAPACK: no scipy.linalg import at every start
     freq = np.sqrt(np.clip(lam, 0, None)) / (2 * np.pi)
     keep = np.ones(freq.size, bool) if max_hz is None else freq <= max_hz
     freq, vec = freq[keep], vec[:, keep]

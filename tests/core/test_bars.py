@@ -18,6 +18,19 @@ def test_roots_and_mode_constants_match_table_3():
     assert_allclose(sg[:3], [0.9825, 1.0008, 1.0000], atol=1e-4)
 
 
+def test_roots_solve_the_frequency_equation_to_round_off():
+    """cos x cosh x = 1, as cos x - 1/cosh x = 0 within a few ulps, and the published digits
+    (Blevins, Formulas for natural frequency and mode shape, table 8-1: 4.73004074, 7.85320462,
+    10.9956078, 14.1371655, 17.2787597) for the first five."""
+    kl = bars.free_free_roots(40)
+    assert np.all(np.diff(kl) > 3.0)
+    near = kl < 30
+    residual = np.abs(np.cos(kl[near]) - 1 / np.cosh(kl[near]))
+    assert np.all(residual <= 4 * np.spacing(kl[near]))
+    assert_allclose(kl[:5], [4.73004074, 7.85320462, 10.9956078, 14.1371655, 17.2787597],
+                    atol=1e-7)
+
+
 def test_modes_are_mass_orthonormal():
     z = np.linspace(0, L, 8001)
     w = bars.mode_shapes(BOTTOM, L, 25, z)
