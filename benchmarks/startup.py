@@ -34,9 +34,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPENDENCIES = "numpy, scipy, numba, pydantic, pydantic_settings, zenoh, mcap, zstandard"
-#: Imported by core's solver besides `import scipy` (which loads no submodule): not in the
-#: issue's reference, shown beside it.
-SOLVER_MODULES = "scipy.linalg, scipy.optimize"
 ONE = {"name": "one", "absorber": {"model": "beam", "length": 1.2},
        "frequencies": {"values": [500.0]}}
 MANY = {"name": "many", "absorber": {"model": "beam", "length": 1.2},
@@ -153,13 +150,12 @@ def main() -> int:
     n = max(1, args.repeat)
     with tempfile.TemporaryDirectory(prefix="railsweep-startup-") as tmp:
         work = Path(tmp)
-        imports, one, many, plots, plot_imports, solver_imports = [], [], [], [], [], []
+        imports, one, many, plots, plot_imports = [], [], [], [], []
         stderr_one = ""
         timed_run(PLOTTED, work)  # results for the plots; also warms the OS file cache
         plotted = work / "out" / "plotted.json"
         for _ in range(n):  # interleaved, so each ratio compares runs under the same load
             imports.append(python_seconds(f"import {DEPENDENCIES}"))
-            solver_imports.append(python_seconds(f"import {DEPENDENCIES}, {SOLVER_MODULES}"))
             t, stderr_one = timed_run(ONE, work)
             one.append(t)
             many.append(timed_run(MANY, work)[0])
@@ -185,9 +181,6 @@ def main() -> int:
           f"{0.5:7.2f} {med(plots) / 0.5:6.2f} {'<= 1':>7s} "
           f"{'ok' if med(plots) <= 0.5 else 'OVER'}  (matplotlib import apart: "
           f"{med(plot_imports):.2f} s)")
-    print(f"(the solver's {SOLVER_MODULES} add {med(solver_imports) - med(imports):.2f} s to a "
-          f"fresh import: {med(solver_imports):.2f} s; the one-frequency run is "
-          f"{med(one) / med(solver_imports):.2f}x that)")
     said = "starting" in stderr_one and "worker" in stderr_one
     print(f"progress says 'starting N workers' before the first chunk: {'yes' if said else 'NO'}")
     return 0

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-import scipy.linalg
 
 from core.kernels import _add_congruence
 from core.segment_kernels import _lu, _lu_solve
@@ -222,6 +221,8 @@ def _radiating(k: np.ndarray, omega: float) -> tuple[np.ndarray, np.ndarray]:
     eye, zero = np.eye(2), np.zeros((2, 2))
     lhs = np.block([[zero, eye], [-c, -(a + d)]])
     rhs = np.block([[eye, zero], [zero, b]])
+    import scipy.linalg  # only lossless tracks come here: not at every run's start
+
     lam, vec = scipy.linalg.eig(lhs, rhs)
     phi = vec[:2]
     right, left = [], []

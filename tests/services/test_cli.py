@@ -35,7 +35,7 @@ def free_port() -> int:
 
 def railsweep(*args: str, env: dict[str, str] | None = None, timeout: float = 180,
               cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    """Run the `railsweep` entry point (services.cli.main:main) as a subprocess."""
+    """Run the `railsweep` entry point (services.cli.launch:main) as a subprocess."""
     full_env = {**os.environ, "PYTHONPATH": str(ROOT), **(env or {})}
     return subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True,
                           text=True, timeout=timeout, env=full_env, cwd=cwd or ROOT,
