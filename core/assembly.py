@@ -166,8 +166,8 @@ class Chain:
             db = np.concatenate([xb[cells], xb[cells + 1]], axis=-1)  # (nc, nf, 4)
             di = y[None] - (x_ib[None] @ db[..., None])[..., 0]  # (nc, nf, ni)
             di = di.reshape(len(cells), nf, nn - 2, 2)
-            for a in range(nn - 2):
-                dofs[g0 + 1 + a] = di[:, :, a]
+            inner = g0[:, None] + 1 + np.arange(nn - 2)  # (nc, nn - 2) global node indices
+            dofs[inner] = np.moveaxis(di, 2, 1)  # one scatter, not a Python loop over nodes
         if np.any(self.singular):
             dofs[:, self.singular] = np.nan
         return dofs
