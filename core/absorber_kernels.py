@@ -192,19 +192,25 @@ def condense_stations(
         if mp > 2 * MAX_COMPILED_STATIONS:
             loads = _mirror_lapack(b1, b2, k1, k2, k3)
             return loads[:, 0] + loads[:, 1], loads
-        stiff = np.empty((nf, mp, mp), dtype=np.complex128)
-        loads = np.empty((nf, 2, mp, mp), dtype=np.complex128)
-        _condense_mirror(
-            np.ascontiguousarray(b1, dtype=np.complex128),
-            np.ascontiguousarray(b2, dtype=np.complex128),
-            complex(k1),
-            complex(k2),
-            complex(k3),
-            stiff,
-            loads,
-            bad,
-        )
-        return stiff, loads
+        kernel = _condense_mirror
+    elif mp > MAX_COMPILED_STATIONS:
+        loads = _solve_lapack(b1, b2, k1, k2, k3)
+        return loads[:, 0] + loads[:, 1], loads
+    else:
+        kernel = _condense
+    stiff = np.empty((nf, mp, mp), dtype=np.complex128)
+    loads = np.empty((nf, 2, mp, mp), dtype=np.complex128)
+    kernel(
+        np.ascontiguousarray(b1, dtype=np.complex128),
+        np.ascontiguousarray(b2, dtype=np.complex128),
+        complex(k1),
+        complex(k2),
+        complex(k3),
+        stiff,
+        loads,
+        bad,
+    )
+    return stiff, loads
     if mp > MAX_COMPILED_STATIONS:
         loads = _solve_lapack(b1, b2, k1, k2, k3)
         return loads[:, 0] + loads[:, 1], loads
