@@ -8,6 +8,8 @@ at z due to a unit harmonic force (N) at z1. Functions are vectorised over angul
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from core import bar_kernels
@@ -19,8 +21,14 @@ def free_free_roots(n_bending: int) -> np.ndarray:
 
     Bisection of cos x - 1/cosh x (same roots, well scaled) on [guess - 0.4, guess + 0.4], all
     roots at once, to the last representable bracket: no scipy.optimize import (a quarter of a
-    second of every run's start) for six numbers.
+    second of every run's start) for six numbers. Computed once per count (every solved block
+    asks for them).
     """
+    return np.array(_free_free_roots(int(n_bending)))
+
+
+@lru_cache(maxsize=64)
+def _free_free_roots(n_bending: int) -> tuple[float, ...]:
     m = np.arange(n_bending)
     guess = (2 * m + 3) * np.pi / 2
     # beyond 30, cos x cosh x = 1 -> cos x = 1/cosh x is below double precision's reach
@@ -35,7 +43,7 @@ def free_free_roots(n_bending: int) -> np.ndarray:
         lo, f_lo = np.where(left, mid, lo), np.where(left, f_mid, f_lo)
         hi = np.where(left, hi, mid)
     roots[near] = 0.5 * (lo + hi)
-    return roots
+    return tuple(float(r) for r in roots)
 
 
 def sigma(kl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
