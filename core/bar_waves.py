@@ -12,6 +12,9 @@ exponentials per frequency are a few per distinct width, not per node and statio
 
 Everything here is the closed form above its low-frequency range (`core.bars.beam_receptance`);
 `core.absorber` keeps the explicit field for the modal and rigid bars.
+
+Over 400 lines: the general energy-form kernel and its four-load specialisation (sums held in
+registers, 1.7x faster, bitwise equal, tested against each other) are the same loops twice.
 """
 
 from __future__ import annotations

@@ -24,6 +24,9 @@ their |v|^2 integrals by Gauss quadrature of the exact piece shapes, the rigid-b
 the modal coordinates q_n = int rho A W_n u dz of the two mass-normalised rigid modes, and the
 bending part as the field less its rigid part, integrated directly. Same model, same outputs as
 `core.absorber` (`BarResponse`), to round-off (tested against it and against `core.oracle`).
+
+Over 400 lines: assembly, elimination, recovery and energies all index one DOF numbering of
+the banded system (station nodes, border DOFs); split it when a second banded structure needs it.
 """
 
 from __future__ import annotations

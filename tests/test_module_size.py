@@ -11,7 +11,8 @@ LIMIT = 400
 
 def test_modules_over_the_limit_say_why_in_their_docstring() -> None:
     unexplained = []
-    for path in sorted([*ROOT.glob("schemas/**/*.py"), *ROOT.glob("services/**/*.py")]):
+    for path in sorted([*ROOT.glob("core/**/*.py"), *ROOT.glob("schemas/**/*.py"),
+                        *ROOT.glob("services/**/*.py")]):
         text = path.read_text(encoding="utf-8")
         lines = text.count("\n")
         if lines > LIMIT and f"{LIMIT} lines" not in (ast.get_docstring(ast.parse(text)) or ""):
