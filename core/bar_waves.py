@@ -13,8 +13,9 @@ exponentials per frequency are a few per distinct width, not per node and statio
 Everything here is the closed form above its low-frequency range (`core.bars.beam_receptance`);
 `core.absorber` keeps the explicit field for the modal and rigid bars.
 
-Over 400 lines: the general energy-form kernel and its four-load specialisation (sums held in
-registers, 1.7x faster, bitwise equal, tested against each other) are the same loops twice.
+Over 400 lines: three compiled kernels run the same quadrature loop: the energy forms, their
+four-load specialisation (sums held in registers, 1.7x faster, bitwise equal to the general one,
+tested) and the energies of given loads; one generic loop would cost the registers.
 """
 
 from __future__ import annotations
