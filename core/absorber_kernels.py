@@ -211,19 +211,3 @@ def condense_stations(
         bad,
     )
     return stiff, loads
-    if mp > MAX_COMPILED_STATIONS:
-        loads = _solve_lapack(b1, b2, k1, k2, k3)
-        return loads[:, 0] + loads[:, 1], loads
-    stiff = np.empty((nf, mp, mp), dtype=np.complex128)
-    loads = np.empty((nf, 2, mp, mp), dtype=np.complex128)
-    _condense(
-        np.ascontiguousarray(b1, dtype=np.complex128),
-        np.ascontiguousarray(b2, dtype=np.complex128),
-        complex(k1),
-        complex(k2),
-        complex(k3),
-        stiff,
-        loads,
-        bad,
-    )
-    return stiff, loads
