@@ -337,6 +337,17 @@ class Worker:
 
     def _ask(self, session: zenoh.Session,
              request: bytes) -> tuple[ChunkTask | None, IdleReply | None]:
+        try:
+            return self._ask_once(session, request)
+        except zenoh.ZError:
+            # stop() cancels the pending query, and one started just after it is refused at
+            # once ("Query was cancelled"): a stop, not a failure of the fetch thread
+            if self.stop_event.is_set():
+                return None, None
+            raise
+
+    def _ask_once(self, session: zenoh.Session,
+                  request: bytes) -> tuple[ChunkTask | None, IdleReply | None]:
         task: ChunkTask | None = None
         idle: IdleReply | None = None
         for reply in session.get(self.keys.work, payload=request, timeout=QUERY_TIMEOUT_S,
