@@ -222,8 +222,12 @@ def test_idempotency_key_with_another_body_is_409(client: Client, svc: LiveServi
 
 
 def _long_study(name: str) -> dict[str, Any]:
-    # One variant, 12 chunks: a second or two on one worker, long enough to interrupt.
-    return small_study(name=name, count=LONG_CHUNKS * CHUNK, sweep=None)
+    # One variant, 12 chunks, on the truncated track with 400 sleepers each side and tiled
+    # absorbers (~1 ms a frequency): seconds on one worker, long enough to interrupt. (The
+    # infinite bare track solves these 3,072 frequencies in ~20 ms: a cancel came too late.)
+    return small_study(name=name, count=LONG_CHUNKS * CHUNK, sweep=None,
+                       absorber={"model": "beam", "length": 1.2},
+                       track={"sleepers_each_side": 400})
 
 
 def test_sse_resume_with_last_event_id_yields_every_chunk_exactly_once(client: Client) -> None:
