@@ -15,10 +15,8 @@ from __future__ import annotations
 
 import hashlib
 import json
-import socket
 import sys
 import tempfile
-import threading
 import uuid
 from pathlib import Path
 from typing import Any
@@ -43,12 +41,6 @@ def document_digest(doc: dict[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def compute_digests(work_dir: Path) -> dict[str, str]:
     """Every pinned digest, computed now through coordinator, zenoh and in-process workers."""
     from schemas.study import StudyRequest
@@ -56,17 +48,14 @@ def compute_digests(work_dir: Path) -> dict[str, str]:
     from services.paper.report import analyse
     from services.paper.studies import paper_studies
     from services.settings import Settings
-    from services.worker import Worker
+    from tests.support.api import free_port
+    from tests.support.workers import worker_threads
 
-    settings = Settings(listen=[f"tcp/127.0.0.1:{_free_port()}"], connect=[],
+    settings = Settings(listen=[f"tcp/127.0.0.1:{free_port()}"], connect=[],
                         namespace=f"digest{uuid.uuid4().hex[:8]}", workers=0,
                         archive=work_dir / "archive")
     documents: dict[str, dict[str, Any]] = {}
-    workers = [Worker(settings, warm=False) for _ in range(2)]
-    threads = [threading.Thread(target=w.run, daemon=True) for w in workers]
-    with Coordinator(settings) as coord:
-        for t in threads:
-            t.start()
+    with Coordinator(settings) as coord, worker_threads(settings, 2, warm=False):
         try:
             jobs = [(f"examples/{p.name}", json.loads(p.read_text(encoding="utf-8")))
                     for p in sorted(EXAMPLES.glob("*.json"))]
@@ -77,11 +66,7 @@ def compute_digests(work_dir: Path) -> dict[str, str]:
                 assert status.status == "done", f"{key}: {status.status} {status.error}"
                 documents[key] = coord.results(status.id)
         finally:
-            coord.drain()
-            for w in workers:
-                w.stop()
-            for t in threads:
-                t.join(timeout=30.0)
+            coord.drain()  # workers see their stop at once
     digests = {key: document_digest(doc) for key, doc in documents.items()}
     paper_dir = work_dir / "paper"
     analyse({key.split("/", 1)[1]: doc for key, doc in documents.items()

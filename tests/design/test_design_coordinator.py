@@ -3,7 +3,6 @@ the trials match the in-process loop, and a restarted coordinator serves the sam
 
 from __future__ import annotations
 
-import threading
 import uuid
 from pathlib import Path
 
@@ -12,9 +11,9 @@ from services.coordinator.engine import Coordinator
 from services.design.local import solve_variant
 from services.design.loop import DesignLoop
 from services.settings import Settings
-from services.worker import Worker
 from tests.design.conftest import case
 from tests.support.api import free_port
+from tests.support.workers import worker_threads
 
 DOC = {**case(500, 1250, absorber={}), "optimize": {
     "parameters": {"absorber.k1": {"low": 1.5e7, "high": 1.6e8, "log": True},
@@ -34,11 +33,7 @@ def test_trials_match_the_in_process_loop_and_restart_serves_the_same_events(
     while not loop.done:
         for v in loop.pending():
             loop.solved(v, solve_variant(v))
-    workers = [Worker(settings) for _ in range(2)]
-    threads = [threading.Thread(target=w.run, daemon=True) for w in workers]
-    with Coordinator(settings) as coord:
-        for t in threads:
-            t.start()
+    with Coordinator(settings) as coord, worker_threads(settings, 2):
         try:
             status = coord.submit(request)
             status = coord.wait(status.id, timeout=120)
@@ -46,11 +41,7 @@ def test_trials_match_the_in_process_loop_and_restart_serves_the_same_events(
             served = coord.results(status.id)
             events = coord.events(status.id, after=0, timeout=1)
         finally:
-            coord.drain()
-            for w in workers:
-                w.stop()
-            for t in threads:
-                t.join(timeout=30)
+            coord.drain()  # workers see their stop at once
     assert served["optimization"]["trial_records"] == [r.to_json() for r in loop.records]
     trial_events = [e for e in events if e.kind == "trial"]
     assert [e.data["trial"]["number"] for e in trial_events] != []

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import socket
-import threading
 import uuid
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -15,6 +14,7 @@ from services.coordinator.engine import Coordinator
 from services.local import LocalWorkers
 from services.settings import Settings
 from services.worker import Worker
+from tests.support.workers import WorkerThreads
 
 
 def free_port() -> int:
@@ -77,22 +77,9 @@ def spawn_workers() -> Iterator[Callable[..., LocalWorkers]]:
 @pytest.fixture
 def thread_workers() -> Iterator[Callable[..., Worker]]:
     """Run real workers in threads of this process (faster to start than processes)."""
-    running: list[tuple[Worker, threading.Thread]] = []
-
-    def start(settings: Settings, **kwargs: Any) -> Worker:
-        worker = Worker(settings, **kwargs)
-        thread = threading.Thread(target=worker.run, name=f"worker {worker.worker_id}",
-                                  daemon=True)
-        thread.start()
-        running.append((worker, thread))
-        return worker
-
-    yield start
-    for worker, _ in running:
-        worker.stop()
-    for _, thread in running:
-        thread.join(timeout=15.0)
-        assert not thread.is_alive(), "a worker thread did not stop"
+    group = WorkerThreads()
+    yield group.start
+    assert not group.stop(15.0), "a worker thread did not stop"
 
 
 def alive_workers(coord: Coordinator) -> set[str]:
