@@ -37,11 +37,10 @@ FSIZE_LIMIT = 100_000  # bytes: the study record and a few chunks fit, the whole
 
 @pytest.fixture
 def cluster(tmp_path: Path) -> Iterator[Cluster]:
-    c = Cluster(tmp_path)
     try:
-        yield c
+        with Cluster(tmp_path) as c:
+            yield c
     finally:
-        c.close()
         for d in tmp_path.rglob("*"):
             if d.is_dir():
                 d.chmod(0o755)

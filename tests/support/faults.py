@@ -244,6 +244,12 @@ class Cluster:
         for proc in reversed(self.procs):
             proc.stop()
 
+    def __enter__(self) -> Cluster:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
 
 @dataclass
 class Server:
