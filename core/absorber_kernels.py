@@ -9,9 +9,9 @@ blocked factorisation wins there.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from core.compiled import kernel
 from core.segment_kernels import _lu, _lu_solve
 
 # Mirror symmetry. Stations placed symmetrically on a uniform bar give receptances B with
@@ -27,7 +27,7 @@ MAX_COMPILED_STATIONS = 16  # above this, the batched LAPACK solve is faster (pe
 # of the mirror-symmetric absorber: 2 * MAX_COMPILED_STATIONS stations)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _condense(b1, b2, k1, k2, k3, stiff, loads, bad):  # pragma: no cover - compiled
     nf, mp = b1.shape[0], b1.shape[1]
     n = 2 * mp
@@ -54,7 +54,7 @@ def _condense(b1, b2, k1, k2, k3, stiff, loads, bad):  # pragma: no cover - comp
                 stiff[f, i, j] = x[i, j] + x[mp + i, j]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _balance(bm1, bm2, k1, k2, k3, s, x, piv):  # pragma: no cover - compiled
     """Assemble and solve [[I + (K1 + K2) B1, -K2 B2], [-K2 B1, I + (K2 + K3) B2]] X = [K1; K3]."""
     m = bm1.shape[0]
@@ -72,7 +72,7 @@ def _balance(bm1, bm2, k1, k2, k3, s, x, piv):  # pragma: no cover - compiled
     return ok
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _condense_mirror(b1, b2, k1, k2, k3, stiff, loads, bad):  # pragma: no cover - compiled
     nf, mp = b1.shape[0], b1.shape[1]
     h = mp // 2

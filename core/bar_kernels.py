@@ -8,13 +8,13 @@ kL), so the grid of nz x n1 values costs about 2 nz + 4 n1 complex exponentials,
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from core.compiled import kernel
 from core.segment_kernels import _lu, _lu_solve
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _fill(k, amp, coef, z, z1, length, dest, first, rest):  # pragma: no cover - compiled
     nf, n1 = k.size, z1.size
     nz = z.size
@@ -79,7 +79,7 @@ def _fill(k, amp, coef, z, z1, length, dest, first, rest):  # pragma: no cover -
                 rest[f, d - n_first] = out[q]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _free_end_coefficients(k, amp, z1, length, coef):  # pragma: no cover - compiled
     nf, n1 = k.size, z1.size
     m = np.empty((4, 4), dtype=np.complex128)
@@ -159,7 +159,7 @@ def green_plus_waves(
     return first if split is None else (first, rest)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _forms(field, p, rig, q, wq, total, bend):  # pragma: no cover - compiled
     nf, nq, mp = field.shape
     k = p.shape[2]

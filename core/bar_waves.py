@@ -23,10 +23,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
-import numba
 import numpy as np
 from numpy.polynomial.legendre import leggauss
 
+from core.compiled import kernel
 from core.params import Bar
 from core.segment_kernels import _lu, _lu_solve
 
@@ -117,7 +117,7 @@ class BarWaves:
     receptance: np.ndarray
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _waves(
     k, amp, edge_station, station_edge, cls, offsets, tables, gaps, coef, rec
 ):  # pragma: no cover - compiled
@@ -238,7 +238,7 @@ def waves(bar: Bar, g: BarGrid, omega: np.ndarray) -> BarWaves:
     return BarWaves(g, k, amp, coef, tables, gaps, rec)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _amplitudes(f, amp, coef, gaps, edge_station, cls, p, amps):  # pragma: no cover - compiled
     """amps (ni, 4, k): the four interval waves' amplitudes for the loads p[f] (Mp, k)."""
     ne = edge_station.size
@@ -277,7 +277,7 @@ def _amplitudes(f, amp, coef, gaps, edge_station, cls, p, amps):  # pragma: no c
             bi = bi * gaps[f, cls[i], 1]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _forms(
     amp, coef, tables, gaps, edge_station, cls, weights, rig, rig_s, w2, mass, p, out
 ):  # pragma: no cover - compiled
@@ -324,7 +324,7 @@ def _forms(
         _store_forms(f, q, ben, w2[f], mass, out)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _forms4(
     amp, coef, tables, gaps, edge_station, cls, weights, rig, rig_s, w2, mass, p, out
 ):  # pragma: no cover - compiled
@@ -397,7 +397,7 @@ def _forms4(
         _store_forms(f, q, ben, w2[f], mass, out)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _store_forms(f, q, ben, s, mass, out):  # pragma: no cover - compiled
     """out[:, f] from the bending form's upper triangle and the rigid modal coordinates q."""
     nk = ben.shape[0]
@@ -417,7 +417,7 @@ def _store_forms(f, q, ben, s, mass, out):  # pragma: no cover - compiled
                 out[2, f, d, c] = bd.conjugate()
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _energies(
     amp, coef, tables, gaps, edge_station, cls, weights, rig, rig_s, w2, mass, p, out
 ):  # pragma: no cover - compiled

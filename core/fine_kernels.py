@@ -13,13 +13,13 @@ it). Cost per frequency: n kl (kl + ku) for n DOFs, bandwidths kl, ku. `subtract
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from core.compiled import kernel
 from core.segment_kernels import _lu, _lu_solve
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _assemble(rows, cols, vals, g2i, nb, kl, ab, cb, db, eb, rhs, kbi, kbb):  # pragma: no cover
     nf, ne = vals.shape
     for f in range(nf):
@@ -93,7 +93,7 @@ def assemble(
     return ab, cb, db, eb, rhs, kbi, kbb
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _band_lu(a, kl, ku, piv):  # pragma: no cover - compiled
     """In place: a (n, 2kl+ku+1) band rows -> multipliers and U; False if a pivot is 0."""
     n = a.shape[0]
@@ -128,7 +128,7 @@ def _band_lu(a, kl, ku, piv):  # pragma: no cover - compiled
     return ok
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _band_lu_solve(a, kl, ku, piv, b):  # pragma: no cover - compiled
     """Solve in place for the columns of b (n, k) given _band_lu's factors."""
     n, k = b.shape
@@ -155,7 +155,7 @@ def _band_lu_solve(a, kl, ku, piv, b):  # pragma: no cover - compiled
             b[i, j] *= inv
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _factor(ab, cb, db, eb, kl, ku, piv, yc, s, pz, bad):  # pragma: no cover - compiled
     nf, n = ab.shape[0], ab.shape[1]
     nbd = eb.shape[1]
@@ -176,7 +176,7 @@ def _factor(ab, cb, db, eb, kl, ku, piv, yc, s, pz, bad):  # pragma: no cover - 
             bad[f] = True
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _solve(ab, piv, yc, db, s, pz, rhs, kl, ku, bad):  # pragma: no cover - compiled
     nf, n = ab.shape[0], ab.shape[1]
     nbd = s.shape[1]
@@ -246,7 +246,7 @@ class Factors:
         return rhs
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _residual(rows, cols, vals, g2i, x, out):  # pragma: no cover - compiled
     nf, ne = vals.shape
     k = x.shape[2]
@@ -273,21 +273,21 @@ def subtract_product(rows, cols, vals, g2i, x, out) -> None:
     )
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def _two_sum(a, b):  # pragma: no cover - compiled
     s = a + b
     bb = s - a
     return s, (a - (s - bb)) + (b - bb)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def _split(a):  # pragma: no cover - compiled
     t = 134217729.0 * a  # 2^27 + 1
     hi = t - (t - a)
     return hi, a - hi
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def _two_prod(a, b):  # pragma: no cover - compiled
     p = a * b
     ah, al = _split(a)
@@ -295,7 +295,7 @@ def _two_prod(a, b):  # pragma: no cover - compiled
     return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def _dd_term(v, ln, p, n):  # pragma: no cover - compiled
     """n l^p v as a double-double (hi, lo), n a small integer, from exact double inputs."""
     h, e = v, 0.0
@@ -306,7 +306,7 @@ def _dd_term(v, ln, p, n):  # pragma: no cover - compiled
     return h, e2 + e * n
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _bracket(row, v, ln):  # pragma: no cover - compiled
     """Row `row` of K_s l^3 / EI on v = [u0, u0', u1, u1'], compensated."""
     if row == 0 or row == 2:
@@ -324,7 +324,7 @@ def _bracket(row, v, ln):  # pragma: no cover - compiled
     return -b if row == 2 else b
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _static_residual(dofs, length, scale, g2i, x, out):  # pragma: no cover - compiled
     nf = x.shape[0]
     k = x.shape[2]

@@ -8,13 +8,13 @@ an exception for the whole block.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from core.compiled import kernel
 from core.segment_kernels import _lu, _lu_solve
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _thomas(diag, upper, lower, rhs, out, bad):  # pragma: no cover - compiled
     n, nf = diag.shape[0], diag.shape[1]
     inv = np.empty((n, 2, 2), dtype=np.complex128)
@@ -110,7 +110,7 @@ def batched_solve(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return x, bad
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _energy(dofs, segs, q, out):  # pragma: no cover - compiled
     nf = dofs.shape[1]
     d = np.empty(4, dtype=np.complex128)
@@ -143,7 +143,7 @@ def add_quadratic_forms(dofs: np.ndarray, segs: np.ndarray, q: np.ndarray, out: 
     )
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _condense_one(k, fvec, lu, rhs, piv, kc, x_ib, y, feq):  # pragma: no cover - compiled
     """Condense one frequency's cell k (n, n), load fvec (n,) onto DOFs [0, 1, n-2, n-1]."""
     n = k.shape[0]
@@ -185,7 +185,7 @@ def _condense_one(k, fvec, lu, rhs, piv, kc, x_ib, y, feq):  # pragma: no cover 
     return ok
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _assemble_condense(
     segk, seg_of, pad_nodes, kd, force_nodes, station_nodes, ka, kc, x_ib, y, feq, bad
 ):  # pragma: no cover - compiled
@@ -260,7 +260,7 @@ def assemble_condense(
     return kc, x_ib, y, feq, bad
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _add_congruence(q, g, r0, work, out):  # pragma: no cover - compiled
     """out (m, m) += G^H q G, G = g[r0 : r0 + k] (k, m) rows of g, q (k, k); work (k, m)."""
     k, m = q.shape[0], g.shape[1]
@@ -278,7 +278,7 @@ def _add_congruence(q, g, r0, work, out):  # pragma: no cover - compiled
             out[a, b] += acc
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _chain_form(g, qs, seg_of, out):  # pragma: no cover - compiled
     nf, m = g.shape[0], g.shape[2]
     work = np.empty((4, m), dtype=np.complex128)
@@ -304,7 +304,7 @@ def chain_form(g: np.ndarray, qs: np.ndarray, seg_of: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _segment_points(dofs, nodes, shape, table, cols, out):  # pragma: no cover - compiled
     nf = dofs.shape[1]
     for p in range(nodes.size):

@@ -20,9 +20,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
+from core.compiled import kernel
 from core.kernels import _add_congruence
 from core.segment_kernels import _lu, _lu_solve
 
@@ -31,7 +31,7 @@ _CONVERGED = 1e-34  # |B_k| |C_k| / (|A_k| |D_k|): the neglected coupling, squar
 _NEAR_UNIT = 1e-3  # eigen-solution: |lambda| this close to 1 is taken as propagating (flux decides)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _inv2(m00, m01, m10, m11):  # pragma: no cover - compiled
     det = m00 * m11 - m01 * m10
     if det == 0:  # singular: NaN, as numpy's solve would leave the frequency
@@ -39,7 +39,7 @@ def _inv2(m00, m01, m10, m11):  # pragma: no cover - compiled
     return m11 / det, -m01 / det, -m10 / det, m00 / det
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _mul2(a, b):  # pragma: no cover - compiled
     return (
         a[0] * b[0] + a[1] * b[2],
@@ -49,12 +49,12 @@ def _mul2(a, b):  # pragma: no cover - compiled
     )
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _abs2(z):  # pragma: no cover - compiled
     return z.real * z.real + z.imag * z.imag
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _radius2(m00, m01, m10, m11):  # pragma: no cover - compiled
     """Spectral radius of a 2x2 matrix."""
     tr = m00 + m11
@@ -62,13 +62,13 @@ def _radius2(m00, m01, m10, m11):  # pragma: no cover - compiled
     return _nanmax(abs(0.5 * (tr + disc)), abs(0.5 * (tr - disc)))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _nanmax(x, y):  # pragma: no cover - compiled
     """max propagating NaN (as np.maximum)."""
     return np.nan if (x != x or y != y) else max(x, y)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _propagate2(kc, f, s_left, s_right, t_left, t_right):  # pragma: no cover - compiled
     """T_R = -(D + S_R)^-1 C, T_L = -(A + S_L)^-1 B of frequency f; their largest |lambda|."""
     sr, sl = s_right[f], s_left[f]
@@ -101,7 +101,7 @@ def _propagate2(kc, f, s_left, s_right, t_left, t_right):  # pragma: no cover - 
     return _nanmax(_radius2(tr[0], tr[1], tr[2], tr[3]), _radius2(tl[0], tl[1], tl[2], tl[3]))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _doubling(kc, s_left, s_right, t_left, t_right, rho, ok):  # pragma: no cover - compiled
     nf = kc.shape[0]
     for f in range(nf):
@@ -140,7 +140,7 @@ def _doubling(kc, s_left, s_right, t_left, t_right, rho, ok):  # pragma: no cove
         rho[f] = _propagate2(kc, f, s_left, s_right, t_left, t_right)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _repropagate(kc, s_left, s_right, t_left, t_right, rho, which):  # pragma: no cover
     for f in which:
         rho[f] = _propagate2(kc, f, s_left, s_right, t_left, t_right)
@@ -254,7 +254,7 @@ def propagate(t: np.ndarray, x0: np.ndarray, n_max: int) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _tail_points(t, x0, right, g, steps, nodes, shape, table, cols, out):  # pragma: no cover
     nf, npts = x0.shape[0], steps.size
     nodes_in_cell = g.shape[1] // 2
@@ -317,7 +317,7 @@ def tail_points(
     )
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _tail_energies(t, forms, j, x0, decays, out):  # pragma: no cover - compiled
     nf, k, m = forms.shape[0], forms.shape[1], forms.shape[2]
     lhs = np.empty((4, 4), dtype=np.complex128)

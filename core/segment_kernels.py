@@ -13,11 +13,12 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-import numba
 import numpy as np
 
+from core.compiled import kernel
 
-@numba.njit(cache=True, nogil=True)
+
+@kernel
 def _lu(a, piv):  # pragma: no cover - compiled
     """In-place LU with partial pivoting of the square a; False if a pivot is exactly 0."""
     n = a.shape[0]
@@ -47,7 +48,7 @@ def _lu(a, piv):  # pragma: no cover - compiled
     return ok
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _lu_solve(lu, piv, b):  # pragma: no cover - compiled
     """Solve in place for the columns of b (n, k) given _lu's factors."""
     n, k = b.shape
@@ -73,7 +74,7 @@ def _lu_solve(lu, piv, b):  # pragma: no cover - compiled
             b[r, j] *= inv
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _solve_all(a, b, out, bad):  # pragma: no cover - compiled
     nf, n = a.shape[0], a.shape[1]
     k = b.shape[2]
@@ -113,7 +114,7 @@ def solve_batched(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return out, bad
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _basis_t(r, e0, e1, ht):  # pragma: no cover - compiled
     """H^T of `timoshenko.segment_basis` at one frequency (rows: waves, columns: DOFs), from the
     waves' end values e_j = exp(-lambda_j L)."""
@@ -123,7 +124,7 @@ def _basis_t(r, e0, e1, ht):  # pragma: no cover - compiled
         ht[2 + j, 0], ht[2 + j, 1], ht[2 + j, 2], ht[2 + j, 3] = e, -r[j] * e, 1.0, -r[j]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _stiffness(lam, r, a, ei, length, out, bad):  # pragma: no cover - compiled
     nf = lam.shape[0]
     ht = np.empty((4, 4), dtype=np.complex128)
@@ -149,7 +150,7 @@ def _stiffness(lam, r, a, ei, length, out, bad):  # pragma: no cover - compiled
                 out[f, i, j] = pt[j, i]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _shape_values(lam, r, u, ia, ib, il, ev, ht, psi, piv):  # pragma: no cover - compiled
     """psi (4, nx) <- N(x)^T at one frequency, solving H^T N^T = psi^T (wave values psi).
 
@@ -168,7 +169,7 @@ def _shape_values(lam, r, u, ia, ib, il, ev, ht, psi, piv):  # pragma: no cover 
     _lu_solve(ht, piv, psi)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _shapes(lam, r, u, ia, ib, il, out):  # pragma: no cover - compiled
     nf, nx = lam.shape[0], ia.size
     ht = np.empty((4, 4), dtype=np.complex128)
@@ -182,7 +183,7 @@ def _shapes(lam, r, u, ia, ib, il, out):  # pragma: no cover - compiled
                 out[f, q, i] = psi[i, q]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _energy_form(lam, r, u, ia, ib, il, wq, out):  # pragma: no cover - compiled
     nf, nx = lam.shape[0], ia.size
     ht = np.empty((4, 4), dtype=np.complex128)

@@ -10,6 +10,7 @@ tails (`core.infinite`, `core.periodic`). Both agree with the naive Eq. (22) sol
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from functools import lru_cache
 
 import numpy as np
@@ -17,12 +18,33 @@ import numpy as np
 from core import absorber as absorber_mod
 from core import assembly, geometry, infinite, metrics, outputs, timoshenko
 from core.blocking import BLOCK, BLOCK_NODE_FREQUENCIES
+from core.fine_absorber import MIN_FINE_STATIONS
 from core.layout import Layout
 from core.params import Track
 from core.response import AbsorberField, Response
 from core.supports import pad_stiffness
 
 __all__ = ["BLOCK", "AbsorberField", "Response", "absorber_field", "pad_stiffness", "solve"]
+
+#: Variant x frequency points up to which a fresh process solves sooner with the interpreted
+#: kernels (`core.compiled`) than by first loading the compiled ones (0.5-0.7 s). Measured per
+#: frequency as plain Python (Dec 2026, quiet machine): infinite track bare 1.8 ms, with the
+#: default 1.2 m beam absorber (8 stations) 7 ms, rigid absorber 13 ms, 32 stations 32 ms;
+#: truncated tracks 40-700 ms and fine absorbers (banded, > 32 stations) 5-14 s, never worth it.
+INTERPRETED_MAX_POINTS = 8
+
+
+def interpreted_is_faster(work: Iterable[tuple[Track, int]]) -> bool:
+    """Whether a fresh process solves `work`, (track, frequency count) pairs, sooner with the
+    interpreted kernels: at most INTERPRETED_MAX_POINTS points in all, every track infinite, and
+    no absorber on the fine (banded) path."""
+    points = 0
+    for track, count in work:
+        ab = track.absorber
+        if not track.infinite or (ab is not None and ab.n_stations > MIN_FINE_STATIONS):
+            return False
+        points += count
+    return points <= INTERPRETED_MAX_POINTS
 
 
 @lru_cache(maxsize=32)

@@ -10,10 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
-import numba
 import numpy as np
 
 from core import segment_kernels
+from core.compiled import kernel
 from core.params import Rail
 
 
@@ -55,7 +55,7 @@ def rail_waves(rail: Rail, omega: np.ndarray) -> RailWaves:
     )
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _waves(w, rho, area, inertia, kg, e_c, lam, r):  # pragma: no cover - compiled
     """Per frequency: the two roots s of s^2 + b s + c = 0 (lambda^2), lambda = sqrt(s)."""
     a, ei = kg * area, e_c * inertia

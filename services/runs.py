@@ -133,8 +133,20 @@ def work_points(request: Any) -> int:
     return sum(v.frequency_count for v in request.resolve())
 
 
+def _choose_kernels(request: Any) -> None:
+    """Bind the interpreted kernels if `request` is solved sooner so (see run_study)."""
+    from core import compiled
+    from core.solver import interpreted_is_faster
+
+    work = [(v.to_core()[0], v.frequency_count) for v in request.resolve()]
+    if compiled.mode() is None and interpreted_is_faster(work):
+        chosen = compiled.bind("interpreted")
+        log.info("kernels: %s (%d points, sooner than loading the compiled kernels)", chosen,
+                 work_points(request))
+
+
 def run_study(request: Any, settings: Any, out_dir: Path, *, archive_in_out: bool = False,
-              **kwargs: Any) -> RunOutputs:
+              fresh_process: bool = False, **kwargs: Any) -> RunOutputs:
     """Compute one study through the embedded router, coordinator and local workers.
 
     The workers are services.local.local_plan's: an in-process worker, and worker processes only
@@ -145,10 +157,17 @@ def run_study(request: Any, settings: Any, out_dir: Path, *, archive_in_out: boo
     ``out_dir/<name>.mcap`` once the coordinator has closed it (an interrupted run leaves
     ``out_dir/<id>.mcap``, which the next run into `out_dir` resumes); otherwise it stays at
     ``settings.archive/<id>.mcap``.
+
+    `fresh_process`: this process has solved nothing yet and runs only this study (the CLI's
+    `run`); a study computed on the in-process worker alone and small enough
+    (core.solver.interpreted_is_faster) then runs the interpreted kernels, sparing the half
+    second that loading the compiled ones costs.
     """
     from services.local import EmbeddedService, local_plan
 
     plan = local_plan(settings, work_points(request), max_chunks(request, settings.chunk_size))
+    if fresh_process and plan.in_process and plan.processes == 0:
+        _choose_kernels(request)
     if archive_in_out:
         out_dir.mkdir(parents=True, exist_ok=True)
         settings = settings.model_copy(update={"archive": out_dir})

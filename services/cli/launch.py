@@ -20,4 +20,4 @@ def main() -> int:
     finally:
         gc.freeze()
         gc.enable()
-    return cli_main()
+    return cli_main(fresh_process=True)

@@ -92,14 +92,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     outputs = run_study(request, settings, out_dir, archive_in_out=not archive_chosen,
                         plots=not args.no_plots,
                         progress=None if args.quiet else ProgressBar,
-                        fallback_name=Path(args.study).stem)
-    print_summary(json.loads(outputs.results.read_text(encoding="utf-8")))
+                        fallback_name=Path(args.study).stem,
+                        fresh_process=getattr(args, "fresh_process", False))
+    results = json.loads(outputs.results.read_text(encoding="utf-8"))
+    print_summary(results)
     say(f"results: {outputs.results}")
     say(f"archive: {outputs.archive}")
     if outputs.plots:
         say(f"plots:   {len(outputs.plots)} PNG in {out_dir} "
              f"({', '.join(p.name for p in outputs.plots)})")
-    for line in summary_lines(json.loads(outputs.results.read_text(encoding="utf-8"))):
+    for line in summary_lines(results):
         say(line)
     return EXIT_OK
 
@@ -481,10 +483,14 @@ def _exit_fast() -> None:
     gc.freeze()
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the `railsweep` console script; returns the exit code."""
+def main(argv: Sequence[str] | None = None, *, fresh_process: bool = False) -> int:
+    """Entry point of the `railsweep` console script; returns the exit code.
+
+    `fresh_process`: this process exists for this one command (the console script), so `run`
+    may choose the solver's kernel mode for its study (services.runs.run_study)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.fresh_process = fresh_process
     configure_logging(log_level(args.verbose + args.verbose_after))
     try:
         return _run_command(args)

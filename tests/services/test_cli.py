@@ -12,11 +12,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from matplotlib.image import imread
 from mcap.reader import make_reader
 
+from core import compiled
+from core.solver import solve
 from schemas.results import ResultsDocument
+from schemas.study import StudyRequest
 from services.cli.documents import read_study_documents
 from services.cli.errors import UsageError
 from services.cli.main import build_parser
@@ -303,3 +307,40 @@ def test_verbose_and_quiet_are_accepted_before_or_after_the_subcommand(
         argv: list[str], verbosity: int, quiet: bool) -> None:
     args = build_parser().parse_args(argv)
     assert (args.verbose + args.verbose_after, args.quiet) == (verbosity, quiet)
+
+
+def test_a_one_frequency_run_solves_with_the_interpreted_kernels_to_the_same_numbers(
+        tmp_path: Path) -> None:
+    study = {"name": "one", "absorber": {"model": "beam", "length": 1.2},
+             "frequencies": {"values": [500.0, 1250.0]}}
+    path = tmp_path / "one.json"
+    path.write_text(json.dumps(study))
+    proc = railsweep("run", str(path), "--out", str(tmp_path / "out"), "--no-plots", "-v",
+                     "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "kernels: interpreted (2 points" in proc.stderr
+    doc = json.loads((tmp_path / "out" / "one.json").read_text())
+    (variant,) = StudyRequest.model_validate(study).resolve()
+    track, z_force, transfer_z = variant.to_core()
+    here = solve(track, variant.frequency_hz, z_force=z_force, transfer_z=transfer_z)
+    assert compiled.mode() == "compiled"
+    got = doc["variants"][0]["point_receptance"]
+    np.testing.assert_allclose(np.asarray(got["re"]) + 1j * np.asarray(got["im"]),
+                               here.point_receptance, rtol=1e-9)
+
+
+def test_a_bigger_run_and_an_in_process_run_keep_the_compiled_kernels(tmp_path: Path) -> None:
+    from services.cli import main as cli
+
+    study = {"name": "nine", "frequencies": {"start": 100, "stop": 900, "count": 9}}
+    path = tmp_path / "nine.json"
+    path.write_text(json.dumps(study))
+    proc = railsweep("run", str(path), "--out", str(tmp_path / "out"), "--no-plots", "-v",
+                     "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "kernels:" not in proc.stderr  # 9 points: compiled, bound at the first kernel call
+    one = tmp_path / "one.json"
+    one.write_text(json.dumps({"name": "one", "frequencies": {"values": [500.0]}}))
+    assert cli.main(["run", str(one), "--out", str(tmp_path / "in"), "--no-plots", "-q",
+                     "--listen", f"tcp/127.0.0.1:{free_port()}"]) == 0
+    assert compiled.mode() == "compiled"  # a test process is no fresh process

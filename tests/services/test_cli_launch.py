@@ -19,11 +19,16 @@ def test_the_console_script_and_python_m_go_through_the_launcher() -> None:
 
 
 def test_a_command_runs_with_the_collector_on(monkeypatch: pytest.MonkeyPatch) -> None:
-    seen: list[bool] = []
-    monkeypatch.setattr(cli, "main", lambda: seen.append(gc.isenabled()) or 7)
+    seen: list[tuple[bool, bool]] = []
+
+    def command(*, fresh_process: bool) -> int:
+        seen.append((gc.isenabled(), fresh_process))
+        return 7
+
+    monkeypatch.setattr(cli, "main", command)
     try:
         assert launch.main() == 7
     finally:
         gc.unfreeze()
-    assert seen == [True]
+    assert seen == [(True, True)]  # and told it runs in a process of its own
     assert gc.isenabled()

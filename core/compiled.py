@@ -1,0 +1,120 @@
+"""The solver's kernels: numba-compiled, or run as the plain Python they are written in.
+
+Every inner loop of core/ is a `@kernel` function. Compiled (the default) they take microseconds
+per frequency, but a fresh process pays about half a second before its first compiled call
+(numba's target context and the cached machine code), more than a few frequencies take as
+plain Python (2-30 ms each on the infinite track with a dense absorber). So a process that will
+solve only a handful of frequencies may `bind("interpreted")` before its first kernel call: every
+kernel then runs as its Python source, numba is never imported, and the results agree with the
+compiled ones to round-off (tests/core/test_kernel_modes.py).
+
+The mode is process-wide and fixed once: by `bind`, or at the first kernel call (the environment
+variable RAILSWEEP_KERNELS, "compiled" or "interpreted", else compiled). Binding writes the chosen
+callables into the namespaces of the core modules, so kernels call kernels directly (numba sees
+dispatchers, Python sees functions); a `Kernel` held anywhere else forwards each call.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import sys
+import threading
+from collections.abc import Callable
+from typing import Any, Literal, TypeVar, cast, overload
+
+Mode = Literal["compiled", "interpreted"]
+MODES: tuple[Mode, ...] = ("compiled", "interpreted")
+ENV = "RAILSWEEP_KERNELS"
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+_lock = threading.Lock()
+_mode: Mode | None = None
+_kernels: list[Kernel] = []
+
+
+class Kernel:
+    """A kernel before the mode is bound; afterwards a forwarder to its compiled or plain form."""
+
+    def __init__(self, func: Callable[..., Any], options: dict[str, Any]) -> None:
+        self.py_func = func
+        self.options = options
+        self.target: Callable[..., Any] | None = None
+        functools.update_wrapper(self, func)
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        target = self.target
+        if target is None:
+            bind()
+            target = cast(Callable[..., Any], self.target)
+        return target(*args, **kwargs)
+
+    def __repr__(self) -> str:
+        name = f"{self.py_func.__module__}.{self.py_func.__qualname__}"
+        return f"<kernel {name} ({_mode or 'unbound'})>"
+
+
+def _target(func: Callable[..., Any], options: dict[str, Any], mode: Mode) -> Callable[..., Any]:
+    if mode == "interpreted":
+        return func
+    import numba  # only a compiled process pays for numba
+
+    return cast(Callable[..., Any], numba.njit(**options)(func))
+
+
+@overload
+def kernel(func: F) -> F: ...
+@overload
+def kernel(*, inline: Literal["always"]) -> Callable[[F], F]: ...
+def kernel(func: Any = None, *, inline: str | None = None) -> Any:
+    """Declare a kernel: numba.njit(cache=True, nogil=True[, inline]) once the mode is compiled.
+
+    Kernel bodies must be valid both as numba nopython code and as plain Python/numpy."""
+    options: dict[str, Any] = {"cache": True, "nogil": True}
+    if inline is not None:
+        options["inline"] = inline
+
+    def declare(f: F) -> F:
+        with _lock:
+            if _mode is not None:  # a module imported after binding gets its final callables
+                return cast(F, _target(f, options, _mode))
+            k = Kernel(f, options)
+            _kernels.append(k)
+            return cast(F, k)
+
+    return declare(func) if func is not None else declare
+
+
+def mode() -> Mode | None:
+    """The process's kernel mode, or None while no kernel has run and none was bound."""
+    return _mode
+
+
+def bind(preferred: Mode | None = None) -> Mode:
+    """Fix the process's kernel mode, unless it is fixed already; the mode in force.
+
+    RAILSWEEP_KERNELS, when set, wins over `preferred`; with neither it is "compiled". ValueError
+    for an unknown mode. Not undoable: compiled code may already hold the callables bound here.
+    """
+    global _mode
+    with _lock:
+        if _mode is not None:
+            return _mode
+        chosen = os.environ.get(ENV) or preferred or "compiled"
+        if chosen not in MODES:
+            raise ValueError(
+                f"{ENV}={chosen!r} is not a kernel mode; use one of {', '.join(MODES)}"
+            )
+        mode_ = cast(Mode, chosen)
+        for k in _kernels:
+            k.target = _target(k.py_func, k.options, mode_)
+        for name, module in list(sys.modules.items()):
+            if name == "core" or name.startswith("core."):
+                space = vars(module)
+                for attr, value in list(space.items()):
+                    if isinstance(value, Kernel) and value.target is not None:
+                        space[attr] = value.target
+        _kernels.clear()
+        _mode = mode_
+        return mode_
