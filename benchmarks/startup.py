@@ -10,7 +10,9 @@ run's parallel work then counts in full):
   fresh Python (target: at most 2x);
 - a 5,000-frequency `railsweep run --no-plots` against the same solve in-process, solver warm
   (the issue's target: at most 1.3x, set when that solve took 1.95 s), and against the floor no
-  CLI run can go below: a fresh process's dependency import plus that solve (target: 1.3x);
+  CLI run can go below: a fresh process's dependency import plus that solve (target: 1.3x),
+  and against a script doing the same solve in a fresh process (imports, loading the compiled
+  kernels, the solve: what the same numbers cost without railsweep's service around them);
 - the six standard plots of a two-variant study (receptance, decay rate, decay-rate bands, energy,
   rigid/bending, noise reduction) in a fresh Python, matplotlib's import apart (target: 0.5 s);
 - whether the progress output says "starting N workers" before the first chunk.
@@ -96,6 +98,16 @@ def python_seconds(code: str) -> float:
     return _clock() - t0
 
 
+SCRIPT_SOLVE = """
+import numpy as np
+from core.solver import solve
+from schemas.study import StudyRequest
+for v in StudyRequest.model_validate(%r).resolve():
+    track, z_force, transfer_z = v.to_core()
+    solve(track, np.asarray(v.frequency_hz), z_force=z_force, transfer_z=transfer_z)
+"""
+
+
 def in_process_solve_seconds(study: dict, repeat: int) -> float:
     """Median seconds of core.solver.solve over the study's variants, solver already warm."""
     import numpy as np
@@ -150,7 +162,7 @@ def main() -> int:
     n = max(1, args.repeat)
     with tempfile.TemporaryDirectory(prefix="railsweep-startup-") as tmp:
         work = Path(tmp)
-        imports, one, many, plots, plot_imports = [], [], [], [], []
+        imports, one, many, plots, plot_imports, script = [], [], [], [], [], []
         stderr_one = ""
         timed_run(PLOTTED, work)  # results for the plots; also warms the OS file cache
         plotted = work / "out" / "plotted.json"
@@ -159,6 +171,7 @@ def main() -> int:
             t, stderr_one = timed_run(ONE, work)
             one.append(t)
             many.append(timed_run(MANY, work)[0])
+            script.append(python_seconds(SCRIPT_SOLVE % MANY))
             p = plot_seconds(plotted, work / "plots")
             plots.append(p["plots_s"])
             plot_imports.append(p["import_s"])
@@ -169,6 +182,8 @@ def main() -> int:
         ("5,000-frequency run (--no-plots)", med(many), "in-process solve", solve_s, 1.3),
         ("5,000-frequency run (--no-plots)", med(many), "import + solve (floor)",
          med(imports) + solve_s, 1.3),
+        ("5,000-frequency run (--no-plots)", med(many), "script, fresh process", med(script),
+         1.3),
     ]
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; medians of {n}; "
           f"{'CPU' if CPU else 'wall'} seconds")

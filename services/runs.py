@@ -57,7 +57,8 @@ def wait_for_study(coord: Any, study_id: str, bar: ProgressSink | None = None,
     after = 0
     status = coord.get(study_id)
     while not status.final:
-        for event in coord.events(study_id, after=after, timeout=poll_seconds):
+        # only the ids matter here: no archive read to fill released chunk events back in
+        for event in coord.events_light(study_id, after=after, timeout=poll_seconds):
             after = max(after, event.id)
         status = coord.get(study_id)
         if bar is not None:
