@@ -8,16 +8,15 @@ solve only a handful of frequencies may `bind("interpreted")` before its first k
 kernel then runs as its Python source, numba is never imported, and the results agree with the
 compiled ones to round-off (tests/core/test_kernel_modes.py).
 
-The mode is process-wide and fixed once: by `bind`, or at the first kernel call (the environment
-variable RAILSWEEP_KERNELS, "compiled" or "interpreted", else compiled). Binding writes the chosen
-callables into the namespaces of the core modules, so kernels call kernels directly (numba sees
-dispatchers, Python sees functions); a `Kernel` held anywhere else forwards each call.
+The mode is process-wide and fixed once: by `bind`, or as "compiled" at the first kernel call.
+Binding writes the chosen callables into the namespaces of the core modules, so kernels call
+kernels directly (numba sees dispatchers, Python sees functions); a `Kernel` held anywhere else
+forwards each call.
 """
 
 from __future__ import annotations
 
 import functools
-import os
 import sys
 import threading
 from collections.abc import Callable
@@ -25,7 +24,6 @@ from typing import Any, Literal, TypeVar, cast, overload
 
 Mode = Literal["compiled", "interpreted"]
 MODES: tuple[Mode, ...] = ("compiled", "interpreted")
-ENV = "RAILSWEEP_KERNELS"
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -91,22 +89,17 @@ def mode() -> Mode | None:
     return _mode
 
 
-def bind(preferred: Mode | None = None) -> Mode:
-    """Fix the process's kernel mode, unless it is fixed already; the mode in force.
-
-    RAILSWEEP_KERNELS, when set, wins over `preferred`; with neither it is "compiled". ValueError
-    for an unknown mode. Not undoable: compiled code may already hold the callables bound here.
-    """
+def bind(preferred: Mode = "compiled") -> Mode:
+    """Fix the process's kernel mode to `preferred`, unless it is fixed already; the mode in
+    force. ValueError for an unknown mode. Not undoable: compiled code may already hold the
+    callables bound here."""
     global _mode
+    if preferred not in MODES:
+        raise ValueError(f"{preferred!r} is not a kernel mode; use one of {', '.join(MODES)}")
     with _lock:
         if _mode is not None:
             return _mode
-        chosen = os.environ.get(ENV) or preferred or "compiled"
-        if chosen not in MODES:
-            raise ValueError(
-                f"{ENV}={chosen!r} is not a kernel mode; use one of {', '.join(MODES)}"
-            )
-        mode_ = cast(Mode, chosen)
+        mode_ = preferred
         for k in _kernels:
             k.target = _target(k.py_func, k.options, mode_)
         for name, module in list(sys.modules.items()):

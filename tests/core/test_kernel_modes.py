@@ -71,12 +71,11 @@ def outputs() -> dict[str, np.ndarray]:
     return out
 
 
-def _python(code: str, *args: str, **env: str) -> subprocess.CompletedProcess[str]:
-    """`python -c code args` in a fresh process; RAILSWEEP_KERNELS only as given in `env`."""
-    environ = {k: v for k, v in os.environ.items() if k != compiled.ENV}
+def _python(code: str, *args: str) -> subprocess.CompletedProcess[str]:
+    """`python -c code args` in a fresh process."""
     return subprocess.run([sys.executable, "-c", code, *args], cwd=ROOT, capture_output=True,
                           text=True, timeout=300, check=False,
-                          env={**environ, "PYTHONPATH": str(ROOT), **env})
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
 
 
 def test_interpreted_kernels_agree_with_the_compiled_ones_on_every_solver_path(
@@ -109,14 +108,10 @@ print(compiled.mode(), compiled.bind("interpreted"))
     assert done.stdout.split() == ["compiled", "compiled"]
 
 
-def test_the_environment_variable_overrides_and_an_unknown_mode_is_refused() -> None:
-    code = "from core import compiled; print(compiled.bind('compiled'))"
-    done = _python(code, RAILSWEEP_KERNELS="interpreted")
-    assert done.stdout.strip() == "interpreted", done.stderr[-2000:]
-    done = _python(code, RAILSWEEP_KERNELS="fast")
-    assert done.returncode != 0
-    assert "RAILSWEEP_KERNELS='fast' is not a kernel mode; use one of compiled, interpreted" \
-        in done.stderr
+def test_an_unknown_mode_is_refused_even_once_bound() -> None:
+    with pytest.raises(ValueError, match="'fast' is not a kernel mode; use one of compiled, "
+                                         "interpreted"):
+        compiled.bind("fast")  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize(("work", "expected"), [
