@@ -56,6 +56,10 @@ log = logging.getLogger(__name__)
 FAULT_ENV = "RAILSWEEP_WORKER_FAULT"
 NAN_ENV = "RAILSWEEP_WORKER_NAN"
 QUERY_TIMEOUT_S = 15.0  # longer than the coordinator's long-poll hold (coordinator.HOLD_S)
+#: How long a stopping worker waits for its fetch thread before it closes its session, which ends
+#: a work query still pending at once. A query the cancellation did not reach would otherwise run
+#: on to QUERY_TIMEOUT_S, longer than a parent gives a stopping worker (local.STOP_TIMEOUT_S).
+FETCH_JOIN_S = 2.0
 DEFAULT_CAPACITY = 2  # chunks held at once: one computing, one fetched ahead (hides the round trip)
 BACKOFF_S = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)  # waits between attempts to reach the coordinator
 WAIT_NOTICE_S = 5.0  # how often a waiting worker says whom it is waiting for
@@ -286,7 +290,7 @@ class Worker:
                         self._local_cond.notify_all()
         finally:
             self.stop()
-            fetcher.join(timeout=QUERY_TIMEOUT_S + 5)
+            fetcher.join(timeout=FETCH_JOIN_S)  # then run() closes the session: see FETCH_JOIN_S
 
     def _held(self) -> list[str]:
         held = [t.chunk_id for t in self._local]
