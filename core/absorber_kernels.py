@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from core.compiled import kernel
-from core.segment_kernels import _lu, _lu_solve
+from core.segment_kernels import _lu, _lu_solve, solve_batched
 
 # Mirror symmetry. Stations placed symmetrically on a uniform bar give receptances B with
 # B[i, j] = B[i', j'] (i' = Mp - 1 - i). In the basis e_j + e_j' (j < h = Mp // 2; the centre
@@ -28,7 +28,19 @@ MAX_COMPILED_STATIONS = 16  # above this, the batched LAPACK solve is faster (pe
 
 
 @kernel
-def _condense(b1, b2, k1, k2, k3, stiff, loads, bad):  # pragma: no cover - compiled
+def _nan(stiff, loads, f):  # pragma: no cover - compiled
+    """Frequency f's outputs where its balance is singular: NaN, which marks the response
+    singular there (the rail solve meets a non-finite pivot)."""
+    mp = stiff.shape[1]
+    for i in range(mp):
+        for j in range(mp):
+            stiff[f, i, j] = np.nan
+            loads[f, 0, i, j] = np.nan
+            loads[f, 1, i, j] = np.nan
+
+
+@kernel
+def _condense(b1, b2, k1, k2, k3, stiff, loads):  # pragma: no cover - compiled
     nf, mp = b1.shape[0], b1.shape[1]
     n = 2 * mp
     s = np.empty((n, n), dtype=np.complex128)
@@ -45,7 +57,8 @@ def _condense(b1, b2, k1, k2, k3, stiff, loads, bad):  # pragma: no cover - comp
                 x[i, j] = k1 if i == j else 0.0
                 x[mp + i, j] = k3 if i == j else 0.0
         if not _lu(s, piv):
-            bad[f] = True
+            _nan(stiff, loads, f)
+            continue
         _lu_solve(s, piv, x)
         for i in range(mp):
             for j in range(mp):
@@ -67,13 +80,14 @@ def _balance(bm1, bm2, k1, k2, k3, s, x, piv):  # pragma: no cover - compiled
             s[m + i, m + j] = d + (k2 + k3) * bm2[i, j]
             x[i, j] = k1 if i == j else 0.0
             x[m + i, j] = k3 if i == j else 0.0
-    ok = _lu(s, piv)
+    if not _lu(s, piv):
+        return False
     _lu_solve(s, piv, x)
-    return ok
+    return True
 
 
 @kernel
-def _condense_mirror(b1, b2, k1, k2, k3, stiff, loads, bad):  # pragma: no cover - compiled
+def _condense_mirror(b1, b2, k1, k2, k3, stiff, loads):  # pragma: no cover - compiled
     nf, mp = b1.shape[0], b1.shape[1]
     h = mp // 2
     ne = mp - h  # even unknowns per bar: the pairs and the centre station (odd Mp)
@@ -101,7 +115,8 @@ def _condense_mirror(b1, b2, k1, k2, k3, stiff, loads, bad):  # pragma: no cover
         if h > 0:
             ok &= _balance(bo[0], bo[1], k1, k2, k3, so, xo, po)
         if not ok:
-            bad[f] = True
+            _nan(stiff, loads, f)
+            continue
         for b in range(2):
             for i in range(h):
                 for j in range(h):
@@ -135,7 +150,10 @@ def _solve_lapack(b1, b2, k1, k2, k3) -> np.ndarray:
     rhs = np.concatenate(
         [np.broadcast_to(k1 * eye, b1.shape), np.broadcast_to(k3 * eye, b1.shape)], axis=1
     )
-    lo = np.linalg.solve(s, rhs)  # (nf, 2m, m)
+    try:
+        lo = np.linalg.solve(s, rhs)  # (nf, 2m, m)
+    except np.linalg.LinAlgError:  # a singular frequency: NaN there, as the compiled kernels
+        lo, _ = solve_batched(s, rhs)
     return np.stack([lo[:, :m], lo[:, m:]], axis=1)
 
 
@@ -176,7 +194,8 @@ def condense_stations(
     k3: complex,
     mirror: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Rail stiffness (nf, Mp, Mp) and net bar loads (nf, 2, Mp, Mp) per rail displacement.
+    """Rail stiffness (nf, Mp, Mp) and net bar loads (nf, 2, Mp, Mp) per rail displacement;
+    NaN at a frequency where the balance is singular (the response is marked singular there).
 
     b1, b2 (nf, Mp, Mp): bottom and upper bar receptance between the stations (m/N); k1, k2, k3
     the complex spring stiffnesses (N/m). Loads L solve
@@ -187,20 +206,19 @@ def condense_stations(
     the receptance's first Mp - Mp // 2 rows are read).
     """
     nf, mp = b1.shape[0], b1.shape[1]
-    bad = np.zeros(nf, dtype=np.bool_)
     if mirror and mp > 1:
         if mp > 2 * MAX_COMPILED_STATIONS:
             loads = _mirror_lapack(b1, b2, k1, k2, k3)
             return loads[:, 0] + loads[:, 1], loads
-        kernel = _condense_mirror
+        condense = _condense_mirror
     elif mp > MAX_COMPILED_STATIONS:
         loads = _solve_lapack(b1, b2, k1, k2, k3)
         return loads[:, 0] + loads[:, 1], loads
     else:
-        kernel = _condense
+        condense = _condense
     stiff = np.empty((nf, mp, mp), dtype=np.complex128)
     loads = np.empty((nf, 2, mp, mp), dtype=np.complex128)
-    kernel(
+    condense(
         np.ascontiguousarray(b1, dtype=np.complex128),
         np.ascontiguousarray(b2, dtype=np.complex128),
         complex(k1),
@@ -208,6 +226,5 @@ def condense_stations(
         complex(k3),
         stiff,
         loads,
-        bad,
     )
     return stiff, loads

@@ -52,3 +52,47 @@ def test_mirror_split_solves_the_full_balance(name):
     assert np.all(np.max(np.abs(r2), axis=(1, 2)) < tol * size)
     # reciprocity: the condensed stiffness is complex symmetric
     assert np.all(np.max(np.abs(stiff - np.swapaxes(stiff, 1, 2)), axis=(1, 2)) < tol * scale)
+
+
+@pytest.mark.parametrize(("stations", "mirror"), [(8, False), (8, True), (7, True),
+                                                  (40, False), (40, True)])
+def test_a_singular_balance_gives_nan_at_its_frequency_and_exact_values_elsewhere(
+        stations: int, mirror: bool) -> None:
+    """With B2 = 0 the balance's determinant is det(I + (K1 + K2) B1): exactly singular for
+    B1 = -I / (K1 + K2), here with K1 = K2 = 1 so that the product is exactly -1. It used to
+    raise ZeroDivisionError (a failed block); 40 stations go through LAPACK, which raised
+    LinAlgError."""
+    rng = np.random.default_rng(7)
+    b1 = 1e-3 * (rng.normal(size=(3, stations, stations)) + 1j)
+    b1 = 0.5 * (b1 + b1[:, ::-1, ::-1])  # mirror symmetric, as the mirror split assumes
+    b2 = np.zeros_like(b1)
+    good_stiff, good_loads = absorber_kernels.condense_stations(b1, b2, 1.0, 1.0, 1.0, mirror)
+    b1[1] = -0.5 * np.eye(stations)
+    stiff, loads = absorber_kernels.condense_stations(b1, b2, 1.0, 1.0, 1.0, mirror)
+    assert np.isnan(stiff[1]).all() and np.isnan(loads[1]).all()
+    # to round-off (LAPACK's frequencies are re-solved by the project's pivoting LU)
+    for got, want in ((stiff, good_stiff), (loads, good_loads)):
+        assert_allclose(got[[0, 2]], want[[0, 2]], rtol=1e-12, atol=1e-14 * np.abs(want).max())
+
+
+@pytest.mark.parametrize("sleepers", ["infinite", 5])
+def test_a_nan_condensed_absorber_marks_the_response_singular_at_that_frequency_only(
+        sleepers: int | str, monkeypatch: pytest.MonkeyPatch) -> None:
+    from core.params import Track
+    from core.solver import solve
+
+    real = absorber_kernels.condense_stations
+
+    def singular_at_second(*args, **kwargs):
+        stiff, loads = real(*args, **kwargs)
+        stiff[1], loads[1] = np.nan, np.nan  # what a singular balance gives (test above)
+        return stiff, loads
+
+    hz = np.array([200.0, 700.0, 1500.0])
+    track = Track(sleepers_each_side=sleepers, absorber=Absorber())
+    good = solve(track, hz)
+    monkeypatch.setattr(absorber_kernels, "condense_stations", singular_at_second)
+    got = solve(track, hz)
+    assert got.singular is not None and got.singular.tolist() == [False, True, False]
+    assert np.isnan(got.point_receptance[1])
+    assert_allclose(got.point_receptance[[0, 2]], good.point_receptance[[0, 2]], rtol=1e-12)
