@@ -139,6 +139,8 @@ def _choose_kernels(request: Any) -> None:
     from core import compiled
     from core.solver import interpreted_is_faster
 
+    if getattr(request, "optimize", None) or getattr(request, "calibrate", None):
+        return  # a design study solves its base case once per trial: many points in all
     work = [(v.to_core()[0], v.frequency_count) for v in request.resolve()]
     if compiled.mode() is None and interpreted_is_faster(work):
         chosen = compiled.bind("interpreted")

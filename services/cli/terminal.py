@@ -154,8 +154,11 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[object]], *, title: st
 
 
 def print_summary(results: Mapping[str, Any]) -> None:
-    """The end-of-study summary tables (services.results.summary) of a results document."""
+    """The end-of-study summary tables (services.results.summary) of a results document; none
+    for a document without variants (a design study with no feasible trial)."""
     from services.results.summary import summarise, summary_tables
 
+    if not results.get("variants"):
+        return
     for title, headers, rows in summary_tables(summarise(results)):
         table(headers, rows, title=title)

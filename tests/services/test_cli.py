@@ -339,8 +339,34 @@ def test_a_bigger_run_and_an_in_process_run_keep_the_compiled_kernels(tmp_path: 
                      "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "kernels:" not in proc.stderr  # 9 points: compiled, bound at the first kernel call
+    path.write_text(json.dumps(_small_design()))
+    proc = railsweep("run", str(path), "--out", str(tmp_path / "design"), "--no-plots", "-v",
+                     "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "kernels:" not in proc.stderr  # 7 frequencies, but once per trial
     one = tmp_path / "one.json"
     one.write_text(json.dumps({"name": "one", "frequencies": {"values": [500.0]}}))
     assert cli.main(["run", str(one), "--out", str(tmp_path / "in"), "--no-plots", "-q",
                      "--listen", f"tcp/127.0.0.1:{free_port()}"]) == 0
     assert compiled.mode() == "compiled"  # a test process is no fresh process
+
+
+def _small_design() -> dict[str, Any]:
+    """examples/optimize-absorber.json on the 7 frequencies its bands read, 4 trials (seeded):
+    none of them meets its ISO 3095 constraint."""
+    design = json.loads((EXAMPLES / "optimize-absorber.json").read_text())
+    design["frequencies"] = {"values": [500.0, 630.0, 800.0, 1000.0, 1250.0, 1600.0, 2000.0]}
+    design["optimize"]["trials"] = 4
+    return design
+
+
+def test_a_design_study_with_no_feasible_trial_ends_saying_so(tmp_path: Path) -> None:
+    path = tmp_path / "design.json"
+    path.write_text(json.dumps(_small_design()))
+    proc = railsweep("run", str(path), "--out", str(tmp_path / "out"), "--no-plots",
+                     "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]  # it crashed in the summary table
+    assert "no feasible trial" in proc.stdout
+    doc = json.loads((tmp_path / "out" / "optimize-absorber.json").read_text())
+    assert doc["variants"] == [] and doc["optimization"]["best"] is None
+    assert (tmp_path / "out" / "optimize-absorber.mcap").exists()
