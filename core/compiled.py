@@ -99,15 +99,17 @@ def bind(preferred: Mode = "compiled") -> Mode:
     with _lock:
         if _mode is not None:
             return _mode
-        mode_ = preferred
-        for k in _kernels:
-            k.target = _target(k.py_func, k.options, mode_)
+        targets = {id(k): _target(k.py_func, k.options, preferred) for k in _kernels}
+        # namespaces first: a kernel reachable through `target` (another thread may call it
+        # before this returns) must find its callees bound, not Kernel objects numba cannot type
         for name, module in list(sys.modules.items()):
             if name == "core" or name.startswith("core."):
                 space = vars(module)
                 for attr, value in list(space.items()):
-                    if isinstance(value, Kernel) and value.target is not None:
-                        space[attr] = value.target
+                    if isinstance(value, Kernel) and id(value) in targets:
+                        space[attr] = targets[id(value)]
+        for k in _kernels:
+            k.target = targets[id(k)]
         _kernels.clear()
-        _mode = mode_
-        return mode_
+        _mode = preferred
+        return preferred

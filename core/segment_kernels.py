@@ -50,7 +50,8 @@ def _lu(a, piv):  # pragma: no cover - compiled
 
 @kernel
 def _lu_solve(lu, piv, b):  # pragma: no cover - compiled
-    """Solve in place for the columns of b (n, k) given _lu's factors."""
+    """Solve in place for the columns of b (n, k) given _lu's factors; a zero pivot (a singular
+    matrix) gives NaN, compiled and interpreted alike (no ZeroDivisionError, no warning)."""
     n, k = b.shape
     for c in range(n):
         p = piv[c]
@@ -64,7 +65,8 @@ def _lu_solve(lu, piv, b):  # pragma: no cover - compiled
                 for j in range(k):
                     b[r, j] -= m * b[c, j]
     for r in range(n - 1, -1, -1):
-        inv = 1.0 / lu[r, r]
+        d = lu[r, r]
+        inv = 1.0 / d if d != 0 else complex(np.nan, np.nan)
         for c in range(r + 1, n):
             m = lu[r, c]
             if m != 0:

@@ -26,25 +26,37 @@ from core.supports import pad_stiffness
 
 __all__ = ["BLOCK", "AbsorberField", "Response", "absorber_field", "pad_stiffness", "solve"]
 
-#: Variant x frequency points up to which a fresh process solves sooner with the interpreted
-#: kernels (`core.compiled`) than by first loading the compiled ones (0.5-0.7 s). Measured per
-#: frequency as plain Python (Dec 2026, quiet machine): infinite track bare 1.8 ms, with the
-#: default 1.2 m beam absorber (8 stations) 7 ms, rigid absorber 13 ms, 32 stations 32 ms;
-#: truncated tracks 40-700 ms and fine absorbers (banded, > 32 stations) 5-14 s, never worth it.
-INTERPRETED_MAX_POINTS = 8
+#: Seconds of solving as plain Python worth sparing a fresh process the compiled kernels' load
+#: (0.5-0.7 s) for: below it the interpreted kernels (`core.compiled`) finish sooner.
+INTERPRETED_BUDGET_S = 0.25
+#: Upper bounds, ms per frequency as plain Python: a base, each absorber station, each sleeper
+#: of a truncated track, each km to the farthest transfer point. Measured (Dec 2026, quiet
+#: machine, process time): infinite track bare 1.7 ms, 8/16/32-station beam absorber 7.6/14.5/
+#: 30.6, rigid 7.7; truncated, 8 stations, 5/20/50/150/400 sleepers each side 10/17/20/29/50,
+#: bare 20/400 sleepers 2.5/13.7, 32 stations on 20 sleepers 49; a transfer point 10/100 km away
+#: +5/+75. The fine (banded, > 32 stations) absorber: 355 ms at 40 stations, never worth it.
+_MS_BASE, _MS_STATION, _MS_SLEEPER, _MS_KM = 2.0, 1.5, 0.1, 0.75
+#: More points than this can never fit the budget (each costs at least _MS_BASE).
+INTERPRETED_MAX_POINTS = int(INTERPRETED_BUDGET_S * 1e3 / _MS_BASE)
 
 
-def interpreted_is_faster(work: Iterable[tuple[Track, int]]) -> bool:
-    """Whether a fresh process solves `work`, (track, frequency count) pairs, sooner with the
-    interpreted kernels: at most INTERPRETED_MAX_POINTS points in all, every track infinite, and
-    no absorber on the fine (banded) path."""
-    points = 0
-    for track, count in work:
-        ab = track.absorber
-        if not track.infinite or (ab is not None and ab.n_stations > MIN_FINE_STATIONS):
-            return False
-        points += count
-    return points <= INTERPRETED_MAX_POINTS
+def interpreted_seconds(track: Track, frequencies: int, transfer_z: Iterable[float] = ()) -> float:
+    """Upper estimate (s) of solving `frequencies` frequencies of `track` with the interpreted
+    kernels; inf for a fine (banded) absorber."""
+    ab = track.absorber
+    stations = 0 if ab is None else ab.n_stations
+    if stations > MIN_FINE_STATIONS:
+        return float("inf")
+    sleepers = 0 if track.infinite else int(track.sleepers_each_side)
+    far_km = max((abs(float(z)) for z in transfer_z), default=0.0) / 1e3
+    ms = _MS_BASE + _MS_STATION * stations + _MS_SLEEPER * sleepers + _MS_KM * far_km
+    return frequencies * ms / 1e3
+
+
+def interpreted_is_faster(work: Iterable[tuple[Track, int, Iterable[float]]]) -> bool:
+    """Whether a fresh process solves `work`, (track, frequency count, transfer positions in m)
+    per variant, sooner with the interpreted kernels: within INTERPRETED_BUDGET_S in all."""
+    return sum(interpreted_seconds(*item) for item in work) <= INTERPRETED_BUDGET_S
 
 
 @lru_cache(maxsize=32)

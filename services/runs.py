@@ -134,18 +134,29 @@ def work_points(request: Any) -> int:
     return sum(v.frequency_count for v in request.resolve())
 
 
-def _choose_kernels(request: Any) -> None:
-    """Bind the interpreted kernels if `request` is solved sooner so (see run_study)."""
+def _choose_kernels(request: Any, coord: Any) -> None:
+    """Bind the interpreted kernels if `request` is solved sooner so (see run_study): not for a
+    design study (it solves its base case once per trial), nor while the coordinator holds other
+    work (unfinished studies it resumed from the archive directory)."""
     from core import compiled
-    from core.solver import interpreted_is_faster
+    from core.solver import INTERPRETED_MAX_POINTS, interpreted_is_faster
 
     if getattr(request, "optimize", None) or getattr(request, "calibrate", None):
-        return  # a design study solves its base case once per trial: many points in all
-    work = [(v.to_core()[0], v.frequency_count) for v in request.resolve()]
-    if compiled.mode() is None and interpreted_is_faster(work):
+        return
+    points = work_points(request)
+    if points > INTERPRETED_MAX_POINTS or compiled.mode() is not None:
+        return
+    stats = coord.stats()
+    if stats["chunks_pending"] or stats["chunks_leased"]:
+        return
+    work = []
+    for variant in request.resolve():
+        track, _, transfer_z = variant.to_core()
+        work.append((track, variant.frequency_count, transfer_z))
+    if interpreted_is_faster(work):
         chosen = compiled.bind("interpreted")
         log.info("kernels: %s (%d points, sooner than loading the compiled kernels)", chosen,
-                 work_points(request))
+                 points)
 
 
 def run_study(request: Any, settings: Any, out_dir: Path, *, archive_in_out: bool = False,
@@ -161,22 +172,22 @@ def run_study(request: Any, settings: Any, out_dir: Path, *, archive_in_out: boo
     ``out_dir/<id>.mcap``, which the next run into `out_dir` resumes); otherwise it stays at
     ``settings.archive/<id>.mcap``.
 
-    `fresh_process`: this process has solved nothing yet and runs only this study (the CLI's
+    `fresh_process`: this process has solved nothing yet and exists for this study (the CLI's
     `run`); a study computed on the in-process worker alone and small enough
     (core.solver.interpreted_is_faster) then runs the interpreted kernels, sparing the half
-    second that loading the compiled ones costs.
+    second that loading the compiled ones costs (see _choose_kernels for when it does not).
     """
     from services.local import EmbeddedService, local_plan
 
     plan = local_plan(settings, work_points(request), max_chunks(request, settings.chunk_size))
-    if fresh_process and plan.in_process and plan.processes == 0:
-        _choose_kernels(request)
     if archive_in_out:
         out_dir.mkdir(parents=True, exist_ok=True)
         settings = settings.model_copy(update={"archive": out_dir})
     service = EmbeddedService(settings, processes=plan.processes, in_process=plan.in_process)
     log.info("local workers: %s", service.describe_workers())
     with service as coord:
+        if fresh_process and plan.in_process and plan.processes == 0:
+            _choose_kernels(request, coord)  # after the restore: it may have queued work
         # workers go as soon as the study is final: their exit overlaps writing the outputs
         outputs = run_on(coord, request, out_dir, copy_archive=False,
                          when_final=service.signal_stop_workers, **kwargs)

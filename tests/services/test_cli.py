@@ -316,9 +316,13 @@ def test_a_one_frequency_run_solves_with_the_interpreted_kernels_to_the_same_num
     path = tmp_path / "one.json"
     path.write_text(json.dumps(study))
     proc = railsweep("run", str(path), "--out", str(tmp_path / "out"), "--no-plots", "-v",
-                     "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path)
+                     "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path,
+                     env={"PYTHONPROFILEIMPORTTIME": "1"})  # every import, on stderr
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "kernels: interpreted (2 points" in proc.stderr
+    imported = {line.rsplit("|", 1)[-1].strip() for line in proc.stderr.splitlines()
+                if line.startswith("import time:")}
+    assert "core.solver" in imported and "numba" not in imported
     doc = json.loads((tmp_path / "out" / "one.json").read_text())
     (variant,) = StudyRequest.model_validate(study).resolve()
     track, z_force, transfer_z = variant.to_core()
@@ -329,16 +333,18 @@ def test_a_one_frequency_run_solves_with_the_interpreted_kernels_to_the_same_num
                                here.point_receptance, rtol=1e-9)
 
 
-def test_a_bigger_run_and_an_in_process_run_keep_the_compiled_kernels(tmp_path: Path) -> None:
+def test_a_bigger_run_and_an_in_process_run_keep_the_compiled_kernels(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from services import runs
     from services.cli import main as cli
 
-    study = {"name": "nine", "frequencies": {"start": 100, "stop": 900, "count": 9}}
-    path = tmp_path / "nine.json"
+    study = {"name": "bigger", "frequencies": {"start": 100, "stop": 900, "count": 200}}
+    path = tmp_path / "bigger.json"
     path.write_text(json.dumps(study))
     proc = railsweep("run", str(path), "--out", str(tmp_path / "out"), "--no-plots", "-v",
                      "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "kernels:" not in proc.stderr  # 9 points: compiled, bound at the first kernel call
+    assert "kernels:" not in proc.stderr  # 200 x 2 ms > the 0.25 s budget: compiled
     path.write_text(json.dumps(_small_design()))
     proc = railsweep("run", str(path), "--out", str(tmp_path / "design"), "--no-plots", "-v",
                      "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path)
@@ -346,9 +352,11 @@ def test_a_bigger_run_and_an_in_process_run_keep_the_compiled_kernels(tmp_path: 
     assert "kernels:" not in proc.stderr  # 7 frequencies, but once per trial
     one = tmp_path / "one.json"
     one.write_text(json.dumps({"name": "one", "frequencies": {"values": [500.0]}}))
+    asked: list[object] = []
+    monkeypatch.setattr(runs, "_choose_kernels", lambda *a: asked.append(a))
     assert cli.main(["run", str(one), "--out", str(tmp_path / "in"), "--no-plots", "-q",
                      "--listen", f"tcp/127.0.0.1:{free_port()}"]) == 0
-    assert compiled.mode() == "compiled"  # a test process is no fresh process
+    assert asked == []  # a test process is no fresh process: its mode is never chosen
 
 
 def _small_design() -> dict[str, Any]:
@@ -370,3 +378,22 @@ def test_a_design_study_with_no_feasible_trial_ends_saying_so(tmp_path: Path) ->
     doc = json.loads((tmp_path / "out" / "optimize-absorber.json").read_text())
     assert doc["variants"] == [] and doc["optimization"]["best"] is None
     assert (tmp_path / "out" / "optimize-absorber.mcap").exists()
+
+
+def test_a_tiny_run_that_resumes_other_studies_keeps_the_compiled_kernels(
+        tmp_path: Path, bus_settings: Any, start_coordinator: Any) -> None:
+    """`run` resumes unfinished studies of its --out directory as background work, which its
+    in-process worker computes too: that work must not run as plain Python."""
+    out = tmp_path / "out"
+    coord = start_coordinator(bus_settings(archive=out))
+    coord.submit(StudyRequest.model_validate(
+        {"name": "left over", "track": {"sleepers_each_side": 30},
+         "frequencies": {"start": 100, "stop": 2000, "count": 300}}))
+    coord.stop()  # no worker ever came: its archive is unfinished
+    one = tmp_path / "one.json"
+    one.write_text(json.dumps({"name": "one", "frequencies": {"values": [500.0]}}))
+    proc = railsweep("run", str(one), "--out", str(out), "--no-plots", "-v",
+                     "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "resumed: " in proc.stderr  # the left-over study was picked up ...
+    assert "kernels:" not in proc.stderr  # ... so the run stayed compiled

@@ -55,4 +55,9 @@ def test_a_stopped_worker_leaves_in_time_even_if_its_work_query_is_not_cancelled
         thread.join(STOP_TIMEOUT_S)
         assert not thread.is_alive(), "a parent would have killed this worker"
         assert time.monotonic() - t0 < QUERY_TIMEOUT_S  # it did not wait the query out
+        deadline = time.monotonic() + 5.0  # and its fetch thread ended with the session
+        name = f"worker-fetch-{worker.worker_id}"
+        while any(t.name == name for t in threading.enumerate()):
+            assert time.monotonic() < deadline, "the fetch thread outlived its session"
+            time.sleep(0.05)  # another thread is ending: nothing to await
         queryable.undeclare()
