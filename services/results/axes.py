@@ -1,16 +1,14 @@
 """Figure, axes and legend of the standard plots (services.results.plots): fixed margins, fixed
 ticks, PNG bytes.
 
-Drawn for speed (the six standard plots of a run in about half a second): fixed margins in inches
-instead of a layout pass at draw time, the legend in a bottom margin sized by its rows, fixed
-tick locations limited to the data (matplotlib makes one costly Tick object per location,
-visible or not), third-octave grid lines as one LineCollection, titles at a fixed height, the
-Agg canvas directly and RGB PNGs.
-"""
+Drawn for speed (the six standard plots of a run in well under half a second): fixed margins in
+inches instead of a layout pass at draw time, the legend in a bottom margin sized by its rows,
+fixed tick locations limited to the data, third-octave grid lines as one LineCollection, titles
+at a fixed height, the Agg canvas directly; once drawn, the ticks are flattened into a few plain
+artists (services.results.ticks) and the pixels written by services.results.png."""
 
 from __future__ import annotations
 
-import io
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -23,6 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
 
 from core.metrics import NOMINAL_THIRD_OCTAVES
+from services.results.png import encode_png
 
 FIGSIZE_IN = (9.0, 6.0)
 DPI = 100
@@ -151,18 +150,8 @@ def legend(fig: Figure, axes: Sequence[Axes] | None = None,
     place(fig, len(axes), rows, x_labels_in)
 
 
-#: zlib level of the PNGs: 3 encodes in about half the time of PIL's default 6, files ~5% larger.
-PNG_COMPRESS_LEVEL = 3
-
-
 def figure_png(fig: Figure) -> bytes:
     """The figure as PNG bytes of PNG_SIZE pixels (RGB: the figures are opaque), at DPI."""
-    from PIL import Image  # matplotlib's own dependency
-
     canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
     canvas.draw()
-    image = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba())
-    buf = io.BytesIO()
-    image.convert("RGB").save(buf, format="png", compress_level=PNG_COMPRESS_LEVEL,
-                              dpi=(DPI, DPI))
-    return buf.getvalue()
+    return encode_png(np.asarray(canvas.buffer_rgba()), DPI)

@@ -14,7 +14,9 @@ from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
+from matplotlib.ticker import FixedFormatter, FixedLocator
 
 from core.metrics import ENERGY_REFERENCE
 from services.results.analysis import (
@@ -39,10 +41,11 @@ from services.results.axes import legend as _legend
 from services.results.axes import log_y as _log_y
 from services.results.axes import new_figure as _new_figure
 from services.results.series import QuantityUnavailable, VariantSeries, read_variants
+from services.results.ticks import flatten_ticks
 
 __all__ = ["DPI", "FIGSIZE_IN", "OCTAVE_CENTRES_HZ", "PNG_SIZE", "QUANTITIES", "TITLES",
-           "UnknownQuantity", "available_quantities", "figure_png", "frequency_axis", "hz_label",
-           "one_two_five", "plot_quantity", "write_standard_plots"]
+           "UnknownQuantity", "available_quantities", "draw_figure", "figure_png",
+           "frequency_axis", "hz_label", "one_two_five", "plot_quantity", "write_standard_plots"]
 
 
 _ENERGY_UNIT = "m\u00b3 s\u207b\u00b2 N\u207b\u00b2"
@@ -256,12 +259,19 @@ def draw_noise_reduction(fig: Figure, axes: list[Axes], variants: Sequence[Varia
     centres = reductions[0].band_centres_hz
     x = np.arange(len(centres))
     width = 0.8 / n
-    for i, r in enumerate(reductions):
-        ax.bar(x - 0.4 + (i + 0.5) * width, np.nan_to_num(r.per_band_db), width=width,
-               color=f"C{i}", label=f"{r.label}: overall {r.overall_a_db:.1f} dB(A), "
-                                   f"{r.overall_db:.1f} dB with bands weighted equally")
+    for i, r in enumerate(reductions):  # one collection of bars per variant: cheap to draw
+        left = x - 0.4 + i * width
+        top = np.nan_to_num(r.per_band_db)
+        bars = PolyCollection([[(a, 0.0), (a + width, 0.0), (a + width, b), (a, b)]
+                               for a, b in zip(left, top, strict=True)],
+                              facecolors=f"C{i}", linewidths=0.0,
+                              label=f"{r.label}: overall {r.overall_a_db:.1f} dB(A), "
+                                    f"{r.overall_db:.1f} dB with bands weighted equally")
+        ax.add_collection(bars)
     ax.axhline(0.0, color="k", linewidth=0.8)
-    ax.set_xticks(x, [hz_label(c) for c in centres], rotation=60, fontsize="small")
+    ax.xaxis.set_major_locator(FixedLocator(x.tolist()))
+    ax.xaxis.set_major_formatter(FixedFormatter([hz_label(c) for c in centres]))
+    ax.tick_params(axis="x", labelrotation=60, labelsize="small")
     ax.set_xlabel("one-third-octave band centre frequency, Hz")
     ax.set_ylabel("reduction, dB (10 log\u2081\u2080 rail energy without / with)")
     ax.grid(True, axis="y", alpha=0.3)
@@ -302,10 +312,18 @@ def plot_quantity(results: Mapping[str, Any], quantity: str) -> bytes:
     variants = read_variants(results)
     if not any(np.isfinite(v.point_receptance).any() for v in variants):
         raise QuantityUnavailable("no frequency of the study has been computed yet")
+    return figure_png(draw_figure(variants, quantity,
+                                  f"{_study_name(results)}: {TITLES[quantity]}"))
+
+
+def draw_figure(variants: Sequence[VariantSeries], quantity: str, title: str) -> Figure:
+    """The standard plot `quantity` of `variants`, complete and ready to render: its ticks are
+    flattened (services.results.ticks), so it must not be drawn on afterwards."""
     nrows, draw = QUANTITIES[quantity]
     fig, axes = _new_figure(nrows)
-    draw(fig, axes, variants, f"{_study_name(results)}: {TITLES[quantity]}")
-    return figure_png(fig)
+    draw(fig, axes, variants, title)
+    flatten_ticks(fig)
+    return fig
 
 
 def available_quantities(results: Mapping[str, Any]) -> list[str]:

@@ -20,10 +20,13 @@ from services.results.plots import (
     PNG_SIZE,
     QUANTITIES,
     available_quantities,
+    draw_figure,
+    hz_label,
     plot_quantity,
     write_standard_plots,
 )
 from services.results.series import QuantityUnavailable, read_variants, variant_labels
+from services.results.ticks import tick_labels
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -178,13 +181,10 @@ def test_a_partial_study_plots_what_it_has(small_results: dict[str, Any]) -> Non
 
 
 def _drawn(results: dict[str, Any], quantity: str) -> Any:
-    from services.results.plots import _new_figure
-
-    nrows, draw = QUANTITIES[quantity]
-    fig, axes = _new_figure(nrows)
-    draw(fig, axes, read_variants(results), f"small: {quantity}")
+    """The figure plot_quantity renders (ticks flattened), drawn; and its axes."""
+    fig = draw_figure(read_variants(results), quantity, f"small: {quantity}")
     fig.canvas.draw()
-    return fig, axes
+    return fig, fig.axes
 
 
 @pytest.mark.parametrize("quantity", [q for q in QUANTITIES if q != "noise_reduction"])
@@ -193,11 +193,17 @@ def test_frequency_axes_are_labelled_at_octave_centres_in_hz(small_results: dict
     fig, axes = _drawn(small_results, quantity)
     ax = axes[-1]
     lo, hi = ax.get_xlim()
-    labels = [t.get_text() for t, x in zip(ax.get_xticklabels(), ax.get_xticks(), strict=True)
-              if lo <= x <= hi]
+    labels = tick_labels(ax, "x")  # Texts of the figure, drawn with it
+    assert labels and all(t.figure is fig and t.get_visible() for t in labels)
+    texts = [t.get_text() for t in labels]
     octaves = ["63", "125", "250", "500", "1k", "2k", "4k"]
-    assert len(labels) >= 4 and labels == octaves[octaves.index(labels[0]):][:len(labels)], labels
-    assert not any("10^" in s or "$" in s for s in labels)
+    assert len(texts) >= 4 and texts == octaves[octaves.index(texts[0]):][:len(texts)], texts
+    for t in labels:  # each at its frequency, within the axes
+        f = t.get_position()[0]
+        assert lo <= f <= hi and hz_label(f) == t.get_text()
+    assert not any("10^" in s or "$" in s for s in texts)
+    for upper in axes[:-1]:  # shared frequency axis: labelled once, below the lowest panel
+        assert tick_labels(upper, "x") == []
 
 
 @pytest.mark.parametrize("quantity", list(QUANTITIES))
@@ -231,11 +237,6 @@ def test_titles_say_what_the_plot_is(small_results: dict[str, Any]) -> None:
                for t in legend.get_texts())
 
 
-def _drawn_tick_labels(axis: Any) -> list[Any]:
-    """The tick labels an axis draws: those of its ticks within the view limits."""
-    return [t.label1 for t in axis._update_ticks() if t.label1.get_visible()]
-
-
 def _text_boxes(fig: Any) -> list[tuple[str, Any]]:
     """(text, window extent) of every non-empty visible text of the figure: titles, labels,
     visible tick labels, legend entries."""
@@ -243,7 +244,7 @@ def _text_boxes(fig: Any) -> list[tuple[str, Any]]:
     texts = [fig._suptitle, fig._supylabel, *[t for lg in fig.legends for t in lg.get_texts()]]
     for ax in fig.axes:
         texts += [ax.title, ax._left_title, ax.xaxis.label, ax.yaxis.label,
-                  *_drawn_tick_labels(ax.xaxis), *_drawn_tick_labels(ax.yaxis)]
+                  *tick_labels(ax, "x"), *tick_labels(ax, "y")]
     return [(t.get_text(), t.get_window_extent(renderer)) for t in texts
             if t is not None and t.get_visible() and t.get_text()]
 
@@ -275,7 +276,7 @@ def test_fixed_margins_keep_every_label_inside_the_figure_and_the_legend_clear_o
     (legend,) = fig.legends
     legend_box = legend.get_window_extent()
     lowest = axes[-1]
-    below = [lowest.xaxis.label, *[t for t in _drawn_tick_labels(lowest.xaxis) if t.get_text()]]
+    below = [lowest.xaxis.label, *tick_labels(lowest, "x")]
     for t in below:  # the legend sits below the x labels, not over them
         assert not legend_box.overlaps(t.get_window_extent()), (quantity, t.get_text())
     for upper, lower in zip(axes, axes[1:], strict=False):  # panel titles clear of the panel above

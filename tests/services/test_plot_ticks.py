@@ -1,0 +1,115 @@
+"""Flattened ticks draw what matplotlib's ticks draw; the PNG encoder writes what it is given."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.image import imread
+from PIL import Image
+
+from services.results.axes import new_figure
+from services.results.plots import QUANTITIES, draw_figure
+from services.results.png import encode_png
+from services.results.series import read_variants
+from services.results.ticks import flatten_ticks, tick_labels
+from tests.services.test_plots import results_for
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+@pytest.fixture(scope="module")
+def small_variants() -> Any:
+    return read_variants(results_for(json.loads((EXAMPLES / "small.json").read_text())))
+
+
+def _pixels(fig: Figure) -> np.ndarray:
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba()).copy()
+
+
+@pytest.mark.parametrize("quantity", list(QUANTITIES))
+def test_flattened_ticks_draw_exactly_the_pixels_of_matplotlibs_ticks(small_variants: Any,
+                                                                      quantity: str) -> None:
+    nrows, draw = QUANTITIES[quantity]
+    fig, axes = new_figure(nrows)
+    draw(fig, axes, small_variants, quantity)
+    reference = _pixels(fig)  # matplotlib's Tick objects: marks, labels, grid, axis labels
+    flattened = _pixels(draw_figure(small_variants, quantity, quantity))
+    assert reference.shape == flattened.shape
+    differing = np.any(reference != flattened, axis=2)
+    assert not differing.any(), f"{differing.sum()} pixels differ, e.g. at (row, col) " \
+                                f"{np.argwhere(differing)[:5].tolist()}"
+
+
+def test_a_flattened_figure_asks_matplotlib_for_no_tick_objects(small_variants: Any) -> None:
+    fig = draw_figure(small_variants, "energy", "energy")
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            assert len(axis.get_majorticklocs()) == 0 and len(axis.get_minorticklocs()) == 0
+    assert [t.get_text() for t in tick_labels(fig.axes[0], "y")]  # the labels are Texts instead
+
+
+def test_flattening_twice_adds_nothing(small_variants: Any) -> None:
+    fig = draw_figure(small_variants, "receptance", "receptance")
+    before = [len(ax.get_children()) for ax in fig.axes]
+    flatten_ticks(fig)
+    assert [len(ax.get_children()) for ax in fig.axes] == before
+
+
+def _plain_figure() -> tuple[Figure, Any]:
+    fig = Figure(figsize=(4, 3), dpi=100)
+    FigureCanvasAgg(fig)
+    return fig, fig.add_subplot()
+
+
+def test_an_offset_or_common_exponent_is_folded_into_each_label() -> None:
+    for values in ([1e6 + 1, 1e6 + 3], [2e-9, 7e-9]):  # matplotlib: "+1e6" / "1e-9" aside
+        fig, ax = _plain_figure()
+        ax.plot([0, 1], values)
+        flatten_ticks(fig)
+        labels = tick_labels(ax, "y")
+        assert len(labels) >= 3
+        for t in labels:  # each label alone names its value
+            assert float(t.get_text().replace("\u2212", "-")) == pytest.approx(
+                t.get_position()[1], rel=1e-9)
+
+
+def test_labels_only_within_the_view_and_minor_ticks_not_on_major_ones() -> None:
+    fig, ax = _plain_figure()
+    ax.plot([1.5, 7.5], [0.0, 1.0])
+    ax.set_xticks([0, 2, 4, 6, 8])
+    ax.set_xticks([2, 3, 5, 7, 9], minor=True)
+    ax.set_xlim(1.5, 7.5)  # after set_xticks, which widens the view to its ticks
+    flatten_ticks(fig)
+    assert [t.get_text() for t in tick_labels(ax, "x")] == ["2", "4", "6"]
+    minor_marks = [line for line in ax.lines if line.get_markersize() == 2.0]  # rc minor size
+    (marks,) = minor_marks
+    assert list(marks.get_xdata()) == [3, 5, 7]
+
+
+def test_png_holds_exactly_the_pixels_and_the_resolution() -> None:
+    rng = np.random.default_rng(7)
+    rgba = rng.integers(0, 256, size=(31, 47, 4), dtype=np.uint8)
+    for image in (rgba, np.ascontiguousarray(rgba[:, :, :3])):
+        data = encode_png(image, 100)
+        decoded = Image.open(io.BytesIO(data))  # PIL's decoder checks the chunks' CRCs
+        assert decoded.mode == "RGB" and decoded.size == (47, 31)
+        assert decoded.info["dpi"] == pytest.approx((100, 100), abs=0.01)
+        np.testing.assert_array_equal(np.asarray(decoded), rgba[:, :, :3])
+        np.testing.assert_array_equal(
+            np.rint(imread(io.BytesIO(data), format="png") * 255).astype(np.uint8),
+            rgba[:, :, :3])
+
+
+def test_png_refuses_what_is_not_an_8_bit_rgb_image() -> None:
+    with pytest.raises(ValueError, match="uint8"):
+        encode_png(np.zeros((4, 4, 3), dtype=float), 100)
+    with pytest.raises(ValueError, match="shape"):
+        encode_png(np.zeros((4, 4), dtype=np.uint8), 100)
