@@ -81,11 +81,16 @@ def frequency_axis(ax: Axes, third_octaves: str = "ticks") -> None:
     ax.xaxis.set_minor_formatter(NullFormatter())
 
 
+#: rcParams in force while a standard plot is made, flattened and drawn: titles at a fixed height
+#: (no top tick labels to clear: no title placement pass per draw), and text without hinting
+#: (FreeType's hinter made text a third dearer to draw; at 10 points it looks the same).
+STYLE: dict[str, Any] = {"axes.titley": 1.0, "text.hinting": "no_hinting"}
+
+
 def new_figure(nrows: int = 1) -> tuple[Figure, list[Axes]]:
     fig = Figure(figsize=FIGSIZE_IN, dpi=DPI)  # no layout engine: margins are fixed
     FigureCanvasAgg(fig)
-    # titles at a fixed height (no top tick labels to clear): no title placement pass per draw
-    with rc_context({"axes.titley": 1.0}):
+    with rc_context(STYLE):
         axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0]
     place(fig, nrows)
     return fig, list(axes)
@@ -150,8 +155,14 @@ def legend(fig: Figure, axes: Sequence[Axes] | None = None,
     place(fig, len(axes), rows, x_labels_in)
 
 
+def render(fig: Figure) -> np.ndarray:
+    """Draw the figure (in STYLE, on its Agg canvas); its RGBA pixels, a view of the canvas."""
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    with rc_context(STYLE):
+        canvas.draw()
+    return np.asarray(canvas.buffer_rgba())
+
+
 def figure_png(fig: Figure) -> bytes:
     """The figure as PNG bytes of PNG_SIZE pixels (RGB: the figures are opaque), at DPI."""
-    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
-    canvas.draw()
-    return encode_png(np.asarray(canvas.buffer_rgba()), DPI)
+    return encode_png(render(fig), DPI)

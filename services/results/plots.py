@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib import rc_context
 from matplotlib.axes import Axes
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
@@ -31,6 +32,7 @@ from services.results.axes import (  # re-exported: the plots' sizes and axes he
     FIGSIZE_IN,
     OCTAVE_CENTRES_HZ,
     PNG_SIZE,
+    STYLE,
     X_LABELS_IN,
     figure_png,
     frequency_axis,
@@ -322,7 +324,8 @@ def draw_figure(variants: Sequence[VariantSeries], quantity: str, title: str) ->
     nrows, draw = QUANTITIES[quantity]
     fig, axes = _new_figure(nrows)
     draw(fig, axes, variants, title)
-    flatten_ticks(fig)
+    with rc_context(STYLE):  # the tick labels measured as they will be drawn
+        flatten_ticks(fig)
     return fig
 
 

@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 from matplotlib.image import imread
 from PIL import Image
 
-from services.results.axes import new_figure
+from services.results.axes import new_figure, render
 from services.results.plots import QUANTITIES, draw_figure
 from services.results.png import encode_png
 from services.results.series import read_variants
@@ -30,8 +30,7 @@ def small_variants() -> Any:
 
 
 def _pixels(fig: Figure) -> np.ndarray:
-    fig.canvas.draw()
-    return np.asarray(fig.canvas.buffer_rgba()).copy()
+    return render(fig).copy()
 
 
 @pytest.mark.parametrize("quantity", list(QUANTITIES))

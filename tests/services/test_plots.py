@@ -16,6 +16,7 @@ from core.solver import solve
 from schemas.results import ResultsDocument, build_results_document
 from schemas.study import StudyRequest
 from services.results.analysis import iso3095_curve, noise_reductions
+from services.results.axes import render
 from services.results.plots import (
     PNG_SIZE,
     QUANTITIES,
@@ -183,7 +184,7 @@ def test_a_partial_study_plots_what_it_has(small_results: dict[str, Any]) -> Non
 def _drawn(results: dict[str, Any], quantity: str) -> Any:
     """The figure plot_quantity renders (ticks flattened), drawn; and its axes."""
     fig = draw_figure(read_variants(results), quantity, f"small: {quantity}")
-    fig.canvas.draw()
+    render(fig)
     return fig, fig.axes
 
 
