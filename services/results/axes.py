@@ -10,6 +10,7 @@ artists (services.results.ticks) and the pixels written by services.results.png.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from contextlib import AbstractContextManager
 from typing import Any
 
 import numpy as np
@@ -81,16 +82,18 @@ def frequency_axis(ax: Axes, third_octaves: str = "ticks") -> None:
     ax.xaxis.set_minor_formatter(NullFormatter())
 
 
-#: rcParams in force while a standard plot is made, flattened and drawn: titles at a fixed height
-#: (no top tick labels to clear: no title placement pass per draw), and text without hinting
-#: (FreeType's hinter made text a third dearer to draw; at 10 points it looks the same).
-STYLE: dict[str, Any] = {"axes.titley": 1.0, "text.hinting": "no_hinting"}
+def plot_style() -> AbstractContextManager[None]:
+    """The rcParams in force while a standard plot is made, flattened and drawn: titles at a
+    fixed height (no top tick labels to clear: no title placement pass per draw), and text
+    without hinting (FreeType's hinter made text a third dearer to draw; at 10 points on these
+    PNGs it looks the same)."""
+    return rc_context({"axes.titley": 1.0, "text.hinting": "no_hinting"})
 
 
 def new_figure(nrows: int = 1) -> tuple[Figure, list[Axes]]:
     fig = Figure(figsize=FIGSIZE_IN, dpi=DPI)  # no layout engine: margins are fixed
     FigureCanvasAgg(fig)
-    with rc_context(STYLE):
+    with plot_style():
         axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0]
     place(fig, nrows)
     return fig, list(axes)
@@ -156,9 +159,10 @@ def legend(fig: Figure, axes: Sequence[Axes] | None = None,
 
 
 def render(fig: Figure) -> np.ndarray:
-    """Draw the figure (in STYLE, on its Agg canvas); its RGBA pixels, a view of the canvas."""
+    """Draw the figure (in plot_style, on its Agg canvas); its RGBA pixels, a view of the
+    canvas's buffer."""
     canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
-    with rc_context(STYLE):
+    with plot_style():
         canvas.draw()
     return np.asarray(canvas.buffer_rgba())
 

@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib import rc_context
 from matplotlib.axes import Axes
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
@@ -32,12 +31,12 @@ from services.results.axes import (  # re-exported: the plots' sizes and axes he
     FIGSIZE_IN,
     OCTAVE_CENTRES_HZ,
     PNG_SIZE,
-    STYLE,
     X_LABELS_IN,
     figure_png,
     frequency_axis,
     hz_label,
     one_two_five,
+    plot_style,
 )
 from services.results.axes import legend as _legend
 from services.results.axes import log_y as _log_y
@@ -324,7 +323,7 @@ def draw_figure(variants: Sequence[VariantSeries], quantity: str, title: str) ->
     nrows, draw = QUANTITIES[quantity]
     fig, axes = _new_figure(nrows)
     draw(fig, axes, variants, title)
-    with rc_context(STYLE):  # the tick labels measured as they will be drawn
+    with plot_style():  # the tick labels measured as they will be drawn
         flatten_ticks(fig)
     return fig
 
