@@ -31,6 +31,7 @@ from matplotlib.lines import Line2D
 from matplotlib.markers import TICKDOWN, TICKLEFT, TICKRIGHT, TICKUP
 from matplotlib.text import Text
 from matplotlib.ticker import NullLocator, ScalarFormatter
+from matplotlib.transforms import TransformedPatchPath
 
 #: The gid of the tick label Texts flatten_ticks adds, per axis ("x" or "y").
 LABEL_GID = {"x": "tick-label-x", "y": "tick-label-y"}
@@ -192,17 +193,19 @@ def flatten_ticks(fig: Figure) -> None:
         plan.axis.set_major_locator(NullLocator())
         plan.axis.set_minor_locator(NullLocator())
     renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]  # the Agg canvas
+    patch_paths = {ax: TransformedPatchPath(ax.patch) for ax in axes}
     for plan in plans:
         grid = _grid(plan)
         if grid is not None:
             plan.axes.add_collection(grid, autolim=False)
-        for locs, which in ((plan.major, "major"), (plan.minor, "minor")):
-            marks = _tick_marks(plan, locs, which)
-            if marks is not None:
-                plan.axes.add_artist(marks)
+        marks = [_tick_marks(plan, locs, which)
+                 for locs, which in ((plan.major, "major"), (plan.minor, "minor"))]
         labels = _tick_labels(plan)
-        for text in labels:
-            plan.axes.add_artist(text)
+        for artist in [*(m for m in marks if m is not None), *labels]:
+            # the axes' clip path given once (add_artist would make one per artist); unused,
+            # as these are drawn outside the axes unclipped
+            artist.set_clip_path(patch_paths[plan.axes])
+            plan.axes.add_artist(artist)
         _place_axis_label(plan, labels, renderer, fig.dpi)
     _FLATTENED.update(axes)
 
