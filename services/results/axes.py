@@ -9,8 +9,9 @@ artists (services.results.ticks) and the pixels written by services.results.png.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
-from contextlib import AbstractContextManager
+import threading
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -82,21 +83,29 @@ def frequency_axis(ax: Axes, third_octaves: str = "ticks") -> None:
     ax.xaxis.set_minor_formatter(NullFormatter())
 
 
-def plot_style() -> AbstractContextManager[None]:
-    """The rcParams in force while a standard plot is made, flattened and drawn: titles at a
-    fixed height (no top tick labels to clear: no title placement pass per draw), and text
-    without hinting (FreeType's hinter made text a third dearer to draw; at 10 points on these
-    PNGs it looks the same)."""
-    return rc_context({"axes.titley": 1.0, "text.hinting": "no_hinting"})
+#: Held while plot_style's rcParams are in force: rcParams are global, and two rc_contexts
+#: overlapping in two threads (the API renders plots in a thread pool) would leave one's values
+#: behind for good.
+_STYLE_LOCK = threading.RLock()
+
+
+@contextmanager
+def plot_style() -> Iterator[None]:
+    """The rcParams in force while a standard plot's ticks are measured and while it is drawn:
+    text without hinting (FreeType's hinter made text a third dearer to draw; at 10 points on
+    these PNGs it looks the same). One thread at a time."""
+    with _STYLE_LOCK, rc_context({"text.hinting": "no_hinting"}):
+        yield
 
 
 def new_figure(nrows: int = 1) -> tuple[Figure, list[Axes]]:
     fig = Figure(figsize=FIGSIZE_IN, dpi=DPI)  # no layout engine: margins are fixed
     FigureCanvasAgg(fig)
-    with plot_style():
-        axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0]
+    axes = list(fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0])
+    for ax in axes:  # titles at a fixed height (no top tick labels to clear): no placement pass
+        ax.set_title("", y=1.0)
     place(fig, nrows)
-    return fig, list(axes)
+    return fig, axes
 
 
 def place(fig: Figure, nrows: int, legend_rows: int = 0, x_labels_in: float = X_LABELS_IN

@@ -112,3 +112,30 @@ def test_png_refuses_what_is_not_an_8_bit_rgb_image() -> None:
         encode_png(np.zeros((4, 4, 3), dtype=float), 100)
     with pytest.raises(ValueError, match="shape"):
         encode_png(np.zeros((4, 4), dtype=np.uint8), 100)
+
+
+def test_plots_drawn_in_parallel_threads_leave_the_global_rcparams_as_they_were(
+        small_variants: Any) -> None:
+    import threading
+
+    import matplotlib as mpl
+
+    from services.results.axes import figure_png
+
+    before = dict(mpl.rcParams)
+    errors: list[BaseException] = []
+
+    def draw() -> None:
+        try:
+            for quantity in ("receptance", "energy", "noise_reduction"):
+                figure_png(draw_figure(small_variants, quantity, quantity))
+        except BaseException as exc:  # reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=draw) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert not errors
+    assert dict(mpl.rcParams) == before  # plot_style's values not left behind
