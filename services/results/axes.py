@@ -1,7 +1,7 @@
 """Figure, axes and legend of the standard plots (services.results.plots): fixed margins, fixed
 ticks, PNG bytes.
 
-Drawn for speed (the six standard plots of a run in well under half a second): fixed margins in
+Drawn for speed (the six standard plots of a run in under half a second): fixed margins in
 inches instead of a layout pass at draw time, the legend in a bottom margin sized by its rows,
 fixed tick locations limited to the data, third-octave grid lines as one LineCollection, titles
 at a fixed height, the Agg canvas directly; once drawn, the ticks are flattened into a few plain
