@@ -68,7 +68,8 @@ def frequency_axis(ax: Axes, third_octaves: str = "ticks") -> None:
     lines of one LineCollection (much cheaper to draw than ~20 minor Tick objects an axes).
     """
     lo, hi = ax.dataLim.intervalx if ax.has_data() else (np.nan, np.nan)
-    ax.set_xscale("log")
+    if ax.get_xscale() != "log":  # shared x axes share their scale: set once per figure
+        ax.set_xscale("log")
     ax.xaxis.set_major_locator(FixedLocator(_within(OCTAVE_CENTRES_HZ, lo, hi)))
     ax.xaxis.set_major_formatter(FuncFormatter(lambda f, _pos: hz_label(f)))
     thirds = _within(NOMINAL_THIRD_OCTAVES, lo, hi)
