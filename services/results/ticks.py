@@ -11,7 +11,8 @@ just outside its tick labels, where matplotlib's own layout puts it.
 What is drawn still comes from matplotlib's ordinary calls (the locators, the formatters,
 `Axis.set_tick_params`, `Axes.grid`, `Axes.tick_params`), so a plot is written as usual and
 flattened last. Supported is what the standard plots use: ticks and labels on the bottom and
-left sides (matplotlib's defaults), any tick direction, numeric label rotation, major grid lines.
+left sides (matplotlib's defaults), any tick direction, numeric label rotation, labels and grid
+lines at the major ticks only (minor ticks are marks).
 """
 
 from __future__ import annotations
