@@ -1,17 +1,17 @@
 """Figure, axes and legend of the standard plots (services.results.plots): fixed margins, fixed
 ticks, PNG bytes.
 
-Drawn for speed (the six standard plots of a run in about half a second): fixed margins in inches
-instead of a layout pass at draw time, the legend in a bottom margin sized by its rows, fixed
-tick locations limited to the data (matplotlib makes one costly Tick object per location,
-visible or not), third-octave grid lines as one LineCollection, titles at a fixed height, the
-Agg canvas directly and RGB PNGs.
-"""
+Drawn for speed (the six standard plots of a run in under half a second): fixed margins in
+inches instead of a layout pass at draw time, the legend in a bottom margin sized by its rows,
+fixed tick locations limited to the data, third-octave grid lines as one LineCollection, titles
+at a fixed height, the Agg canvas directly; once drawn, the ticks are flattened into a few plain
+artists (services.results.ticks) and the pixels written by services.results.png."""
 
 from __future__ import annotations
 
-import io
-from collections.abc import Iterable, Sequence
+import threading
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -23,6 +23,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
 
 from core.metrics import NOMINAL_THIRD_OCTAVES
+from services.results.png import encode_png
 
 FIGSIZE_IN = (9.0, 6.0)
 DPI = 100
@@ -67,7 +68,8 @@ def frequency_axis(ax: Axes, third_octaves: str = "ticks") -> None:
     lines of one LineCollection (much cheaper to draw than ~20 minor Tick objects an axes).
     """
     lo, hi = ax.dataLim.intervalx if ax.has_data() else (np.nan, np.nan)
-    ax.set_xscale("log")
+    if ax.get_xscale() != "log":  # shared x axes share their scale: set once per figure
+        ax.set_xscale("log")
     ax.xaxis.set_major_locator(FixedLocator(_within(OCTAVE_CENTRES_HZ, lo, hi)))
     ax.xaxis.set_major_formatter(FuncFormatter(lambda f, _pos: hz_label(f)))
     thirds = _within(NOMINAL_THIRD_OCTAVES, lo, hi)
@@ -82,14 +84,29 @@ def frequency_axis(ax: Axes, third_octaves: str = "ticks") -> None:
     ax.xaxis.set_minor_formatter(NullFormatter())
 
 
+#: Held while plot_style's rcParams are in force: rcParams are global, and two rc_contexts
+#: overlapping in two threads (the API renders plots in a thread pool) would leave one's values
+#: behind for good.
+_STYLE_LOCK = threading.RLock()
+
+
+@contextmanager
+def plot_style() -> Iterator[None]:
+    """The rcParams in force while a standard plot's ticks are measured and while it is drawn:
+    text without hinting (FreeType's hinter made text a third dearer to draw; at 10 points on
+    these PNGs it looks the same). One thread at a time."""
+    with _STYLE_LOCK, rc_context({"text.hinting": "no_hinting"}):
+        yield
+
+
 def new_figure(nrows: int = 1) -> tuple[Figure, list[Axes]]:
     fig = Figure(figsize=FIGSIZE_IN, dpi=DPI)  # no layout engine: margins are fixed
     FigureCanvasAgg(fig)
-    # titles at a fixed height (no top tick labels to clear): no title placement pass per draw
-    with rc_context({"axes.titley": 1.0}):
-        axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0]
+    axes = list(fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0])
+    for ax in axes:  # titles at a fixed height (no top tick labels to clear): no placement pass
+        ax.set_title("", y=1.0)
     place(fig, nrows)
-    return fig, list(axes)
+    return fig, axes
 
 
 def place(fig: Figure, nrows: int, legend_rows: int = 0, x_labels_in: float = X_LABELS_IN
@@ -151,18 +168,15 @@ def legend(fig: Figure, axes: Sequence[Axes] | None = None,
     place(fig, len(axes), rows, x_labels_in)
 
 
-#: zlib level of the PNGs: 3 encodes in about half the time of PIL's default 6, files ~5% larger.
-PNG_COMPRESS_LEVEL = 3
+def render(fig: Figure) -> np.ndarray:
+    """Draw the figure (in plot_style, on its Agg canvas); its RGBA pixels, a view of the
+    canvas's buffer."""
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    with plot_style():
+        canvas.draw()
+    return np.asarray(canvas.buffer_rgba())
 
 
 def figure_png(fig: Figure) -> bytes:
     """The figure as PNG bytes of PNG_SIZE pixels (RGB: the figures are opaque), at DPI."""
-    from PIL import Image  # matplotlib's own dependency
-
-    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
-    canvas.draw()
-    image = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba())
-    buf = io.BytesIO()
-    image.convert("RGB").save(buf, format="png", compress_level=PNG_COMPRESS_LEVEL,
-                              dpi=(DPI, DPI))
-    return buf.getvalue()
+    return encode_png(render(fig), DPI)
