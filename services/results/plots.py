@@ -351,6 +351,8 @@ def write_standard_plots(results: Mapping[str, Any], out_dir: Path, prefix: str 
     """Write each available standard plot as `out_dir/<prefix><quantity>.png`; the paths."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    if quantities is None and not results.get("variants") and "optimization" in results:
+        return []  # a design study that found no feasible trial: its design plots say so
     names = list(quantities) if quantities is not None else available_quantities(results)
     paths = []
     for name in names:

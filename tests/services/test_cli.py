@@ -371,13 +371,20 @@ def _small_design() -> dict[str, Any]:
 def test_a_design_study_with_no_feasible_trial_ends_saying_so(tmp_path: Path) -> None:
     path = tmp_path / "design.json"
     path.write_text(json.dumps(_small_design()))
-    proc = railsweep("run", str(path), "--out", str(tmp_path / "out"), "--no-plots",
+    out = tmp_path / "out"
+    proc = railsweep("run", str(path), "--out", str(out),
                      "--listen", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr[-3000:]  # it crashed in the summary table
+    assert proc.returncode == 0, proc.stderr[-3000:]  # it crashed in the plots, then the summary
     assert "no feasible trial" in proc.stdout
-    doc = json.loads((tmp_path / "out" / "optimize-absorber.json").read_text())
+    doc = json.loads((out / "optimize-absorber.json").read_text())
     assert doc["variants"] == [] and doc["optimization"]["best"] is None
-    assert (tmp_path / "out" / "optimize-absorber.mcap").exists()
+    assert (out / "optimize-absorber.mcap").exists()
+    design_plots = {"optimize-absorber-history.png", "optimize-absorber-pareto.png",
+                    "optimize-absorber-params.png"}
+    assert {p.name for p in out.glob("*.png")} == design_plots  # no standard plot to draw
+    again = railsweep("plot", str(out / "optimize-absorber.json"), "--out", str(tmp_path / "p"))
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert {p.name for p in (tmp_path / "p").glob("*.png")} == design_plots
 
 
 def test_a_tiny_run_that_resumes_other_studies_keeps_the_compiled_kernels(
