@@ -31,11 +31,13 @@ STOP_TIMEOUT_S = 10.0  # a worker finishing its chunk gets this long after SIGTE
 #: Variant x frequency points from which `railsweep run` spawns worker processes besides its
 #: in-process worker. A spawned worker needs 1.5 s (quiet machine) to 2.5 s (loaded) of
 #: interpreter start, imports and solver warm-up before its first chunk, and takes CPU from the
-#: in-process worker meanwhile. Chosen by measurement (run_study of the beam-absorber track, log
-#: grid 50-3000 Hz, in-process worker alone / with one process, 2 cores at load 2.5, Dec 2026):
-#: 10,000 points 1.98 / 3.87 s, 25,000 4.71 / 6.21 s, 50,000 8.70 / 8.63 s, 100,000 13.7 / 13.7 s.
-#: Below ~50,000 points spawning only costs; above, it pays wherever a core is free.
-SPAWN_MIN_POINTS = 50_000
+#: in-process worker meanwhile. Measured: run_study of the beam-absorber track, log grid 50-3000
+#: Hz, in-process worker alone / with one process, wall s, 2 cores. Quiet (load 0.8, Dec 2026,
+#: two runs each): 10,000 points 1.78-1.90 / 1.65-1.83, 25,000 2.99-3.33 / 2.39-2.85, 50,000
+#: 4.98-5.58 / 3.16-3.38, 100,000 9.7-11.8 / 6.2-6.7, 300,000 29.8-30.2 / 16.9-17.9. Loaded
+#: (load 2.5, the earlier choice of 50,000): 10,000 1.98 / 3.87, 25,000 4.71 / 6.21, 50,000
+#: 8.70 / 8.63, 100,000 13.7 / 13.7. Spawning pays from about 25,000 points where a core is free.
+SPAWN_MIN_POINTS = 25_000
 
 
 @dataclass(frozen=True)
