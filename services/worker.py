@@ -30,7 +30,7 @@ import socket
 import threading
 import time
 import uuid
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Callable
 from typing import Any
 
@@ -76,15 +76,42 @@ def new_worker_id() -> str:
     return f"{host or 'host'}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
 
 
+#: Validated variants kept by content hash: every chunk of a variant carries the same document,
+#: and validating it (its whole frequency grid and content hash) costs O(frequencies) per chunk,
+#: 2 ms at 100,000 frequencies.
+VARIANT_CACHE = 8
+_variants: OrderedDict[str, tuple[dict[str, Any], Any]] = OrderedDict()
+_variants_lock = threading.Lock()
+
+
+def task_variant(task: ChunkTask) -> Any:
+    """The task's schemas.variant.Variant, validated once per distinct document."""
+    from schemas.variant import Variant
+
+    key = task.variant.get("content_hash")
+    if isinstance(key, str):
+        with _variants_lock:
+            hit = _variants.get(key)
+            if hit is not None and hit[0] == task.variant:  # same hash, same document
+                _variants.move_to_end(key)
+                return hit[1]
+    variant = Variant.model_validate(task.variant)
+    if isinstance(key, str):
+        with _variants_lock:
+            _variants[key] = (task.variant, variant)
+            while len(_variants) > VARIANT_CACHE:
+                _variants.popitem(last=False)
+    return variant
+
+
 def compute(task: ChunkTask) -> dict[str, np.ndarray]:
     """Solve one chunk: every output array of `core.solver.solve` for the task's variant."""
     from core.solver import solve
-    from schemas.variant import Variant
 
     fault = os.environ.get(FAULT_ENV)
     if fault:
         raise InjectedFault(fault)
-    variant = Variant.model_validate(task.variant)
+    variant = task_variant(task)
     track, z_force, transfer_z = variant.to_core()
     forces = bool(task.options.get("forces", variant.outputs.forces))
     response = solve(track, task.frequency_hz, z_force=z_force, transfer_z=transfer_z,
@@ -391,9 +418,7 @@ class Worker:
             log.warning("worker %s: chunk %s/%s attempt %d raised %s: %s", self.worker_id,
                         task.study_id, task.chunk_id, task.attempt, type(exc).__name__, error)
         else:
-            from schemas.variant import Variant  # loaded already by compute()
-
-            problem = non_finite(arrays, Variant.model_validate(task.variant))
+            problem = non_finite(arrays, task_variant(task))
             if problem:
                 error, arrays = f"the solver yielded non-finite values: {problem}", {}
                 log.warning("worker %s: chunk %s/%s attempt %d: %s", self.worker_id,
