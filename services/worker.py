@@ -85,7 +85,10 @@ _variants_lock = threading.Lock()
 
 
 def task_variant(task: ChunkTask) -> Any:
-    """The task's schemas.variant.Variant, validated once per distinct document."""
+    """The task's schemas.variant.Variant, validated once per distinct document: a document
+    equal (==) to one validated under the same content hash is that variant. (Python's == takes
+    1, 1.0 and True for one value, so such respellings of a cached document are not refused
+    again; they name the same numbers.)"""
     from schemas.variant import Variant
 
     key = task.variant.get("content_hash")

@@ -4,7 +4,7 @@ Layers, top to bottom (a module may import its own unit or a unit of a lower lay
 the same or a higher layer; every import counts, also those inside functions):
 
     cli -> paper | api | client -> runs -> local -> coordinator | worker -> archive | results
-        | design -> bus -> settings | ids | logs -> schemas -> core
+        | design -> bus -> settings | ids | logs | drawing -> schemas -> core
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ PACKAGES = ("core", "schemas", "services")
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("core",),
     ("schemas",),
-    ("services.settings", "services.ids", "services.logs"),
+    ("services.settings", "services.ids", "services.logs", "services.drawing"),
     ("services.bus",),
     ("services.archive", "services.results", "services.design"),
     ("services.coordinator", "services.worker"),

@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 
 from core.metrics import ISO3095_LIMIT, band_average
 from schemas.design import grid_bands
+from services.drawing import exclusive_drawing
 
 FIGSIZE_IN = (9.0, 6.0)
 DPI = 100
@@ -37,7 +38,8 @@ def _figure(nrows: int = 1, ncols: int = 1) -> tuple[Figure, list[Axes]]:
 
 def _png(fig: Figure) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
+    with exclusive_drawing():  # not while a standard plot holds its rcParams
+        fig.savefig(buf, format="png", dpi=DPI)
     return buf.getvalue()
 
 

@@ -11,6 +11,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from core.metrics import ENERGY_REFERENCE
+from services.drawing import exclusive_drawing
 from services.paper.studies import PaperStudy
 from services.results.analysis import energy_level_db
 from services.results.plots import frequency_axis
@@ -30,7 +31,8 @@ def _figure(nrows: int, ncols: int = 1) -> tuple[Figure, np.ndarray]:
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, format="png", dpi=PAPER_DPI)
+    with exclusive_drawing():  # not while a standard plot holds its rcParams
+        fig.savefig(path, format="png", dpi=PAPER_DPI)
     return path
 
 

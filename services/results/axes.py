@@ -9,7 +9,6 @@ artists (services.results.ticks) and the pixels written by services.results.png.
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
@@ -23,7 +22,9 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
 
 from core.metrics import NOMINAL_THIRD_OCTAVES
+from services.drawing import exclusive_drawing
 from services.results.png import encode_png
+from services.results.ticks import check_flattened
 
 FIGSIZE_IN = (9.0, 6.0)
 DPI = 100
@@ -87,15 +88,12 @@ def frequency_axis(ax: Axes, third_octaves: str = "ticks") -> None:
 #: Held while plot_style's rcParams are in force: rcParams are global, and two rc_contexts
 #: overlapping in two threads (the API renders plots in a thread pool) would leave one's values
 #: behind for good.
-_STYLE_LOCK = threading.RLock()
-
-
 @contextmanager
 def plot_style() -> Iterator[None]:
     """The rcParams in force while a standard plot's ticks are measured and while it is drawn:
     text without hinting (FreeType's hinter made text a third dearer to draw; at 10 points on
     these PNGs it looks the same). One thread at a time."""
-    with _STYLE_LOCK, rc_context({"text.hinting": "no_hinting"}):
+    with exclusive_drawing(), rc_context({"text.hinting": "no_hinting"}):
         yield
 
 
@@ -172,6 +170,7 @@ def render(fig: Figure) -> np.ndarray:
     """Draw the figure (in plot_style, on its Agg canvas); its RGBA pixels, a view of the
     canvas's buffer."""
     canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    check_flattened(fig)
     with plot_style():
         canvas.draw()
     return np.asarray(canvas.buffer_rgba())

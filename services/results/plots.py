@@ -268,6 +268,7 @@ def draw_noise_reduction(fig: Figure, axes: list[Axes], variants: Sequence[Varia
                               facecolors=f"C{i}", linewidths=0.0,
                               label=f"{r.label}: overall {r.overall_a_db:.1f} dB(A), "
                                     f"{r.overall_db:.1f} dB with bands weighted equally")
+        bars.sticky_edges.y.append(0.0)  # as ax.bar: the bars stand on the axis' edge
         ax.add_collection(bars)
     ax.axhline(0.0, color="k", linewidth=0.8)
     ax.xaxis.set_major_locator(FixedLocator(x.tolist()))
@@ -349,10 +350,10 @@ def available_quantities(results: Mapping[str, Any]) -> list[str]:
 def write_standard_plots(results: Mapping[str, Any], out_dir: Path, prefix: str = "",
                          quantities: Iterable[str] | None = None) -> list[Path]:
     """Write each available standard plot as `out_dir/<prefix><quantity>.png`; the paths."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     if quantities is None and not results.get("variants") and "optimization" in results:
         return []  # a design study that found no feasible trial: its design plots say so
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
     names = list(quantities) if quantities is not None else available_quantities(results)
     paths = []
     for name in names:

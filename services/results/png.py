@@ -18,6 +18,7 @@ COMPRESS_LEVEL = 3
 
 _SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _INCH_M = 0.0254
+_MAX_CHUNK = 2**31 - 1  # bytes in one PNG chunk (rows are stored uncompressed at worst)
 
 
 def _chunk(kind: bytes, data: bytes) -> bytes:
@@ -32,6 +33,12 @@ def encode_png(rgb: np.ndarray, dpi: float) -> bytes:
         raise ValueError(f"expected an (height, width, 3 or 4) uint8 image, got "
                          f"{image.dtype} of shape {image.shape}")
     height, width = image.shape[:2]
+    if height == 0 or width == 0:
+        raise ValueError(f"a PNG needs at least one pixel, got {width} x {height}")
+    if not dpi > 0:
+        raise ValueError(f"dpi must be positive, got {dpi!r}")
+    if height * (1 + 3 * width) > _MAX_CHUNK:
+        raise ValueError(f"{width} x {height} pixels do not fit one PNG chunk")
     if image.shape[2] == 4:  # PIL (matplotlib's dependency) drops alpha faster than numpy
         from PIL import Image
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any, cast
-from weakref import WeakSet
+from weakref import WeakKeyDictionary
 
 import matplotlib as mpl
 import numpy as np
@@ -37,7 +37,9 @@ from matplotlib.transforms import TransformedPatchPath
 #: The gid of the tick label Texts flatten_ticks adds, per axis ("x" or "y").
 LABEL_GID = {"x": "tick-label-x", "y": "tick-label-y"}
 
-_FLATTENED: WeakSet[Axes] = WeakSet()
+#: Flattened axes -> their (x, y) view limits then: ticks drawn for other limits would lie.
+_FLATTENED: WeakKeyDictionary[Axes, tuple[tuple[float, ...], tuple[float, ...]]] = (
+    WeakKeyDictionary())
 
 #: Tick marker per (axis, direction): the marker of matplotlib's tick1line.
 _MARKERS: dict[tuple[str, str], Any] = {
@@ -91,6 +93,10 @@ def _plan(ax: Axes, axis: Axis, name: str) -> _Plan:
     labels = [s for s, k in zip(labels_all, keep, strict=True) if k]
     minor_all = [float(v) for v in axis.get_minor_locator()()]
     minor_keep = _in_view(axis, minor_all)
+    shown = [v for v, k in zip(minor_all, minor_keep, strict=True) if k]
+    if any(axis.get_minor_formatter().format_ticks(shown)):
+        raise ValueError(f"flatten_ticks draws no minor tick labels, and the {name} axis' minor "
+                         "formatter gives some: set a NullFormatter or label major ticks")
     # a minor tick on a major one is not drawn twice (matplotlib's remove_overlapping_locs)
     minor = [v for v, k in zip(minor_all, minor_keep, strict=True)
              if k and not np.isclose(major, v, rtol=1e-10, atol=0).any()]
@@ -122,7 +128,7 @@ def _tick_marks(plan: _Plan, locs: list[float], which: str) -> Line2D | None:
                   markersize=params.get("length", _tick_rc(plan.name, which, "size")),
                   markeredgewidth=params.get("width", _tick_rc(plan.name, which, "width")),
                   color=colour, markeredgecolor=colour, transform=transform, clip_on=False,
-                  zorder=Line2D.zorder + (0.01 if which == "major" else 0.0))
+                  zorder=plan.axis.get_zorder())
 
 
 def _grid(plan: _Plan) -> LineCollection | None:
@@ -140,7 +146,7 @@ def _grid(plan: _Plan) -> LineCollection | None:
         linewidths=params.get("grid_linewidth", _rc("grid.linewidth")),
         linestyles=params.get("grid_linestyle", _rc("grid.linestyle")),
         alpha=params.get("grid_alpha", _rc("grid.alpha")), transform=transform,
-        zorder=Line2D.zorder - 0.5 if _rc("axes.axisbelow") == "line" else 2.5)
+        zorder=plan.axis.get_zorder())  # where matplotlib draws the axis (set_axisbelow)
 
 
 def _tick_labels(plan: _Plan) -> list[Text]:
@@ -161,7 +167,8 @@ def _tick_labels(plan: _Plan) -> list[Text]:
     style: dict[str, Any] = {"fontsize": params.get("labelsize", _rc(f"{name}tick.labelsize")),
              "color": colour, "rotation": rotation if isinstance(rotation, int | float) else 0,
              "rotation_mode": params.get("rotation_mode"), "va": va, "ha": ha,
-             "transform": transform, "clip_on": False, "gid": LABEL_GID[name]}
+             "transform": transform, "clip_on": False, "gid": LABEL_GID[name],
+             "zorder": plan.axis.get_zorder()}
     return [Text(v, 0.0, s, **style) if name == "x" else Text(0.0, v, s, **style)
             for v, s in zip(plan.major, plan.labels, strict=True) if s]
 
@@ -208,7 +215,19 @@ def flatten_ticks(fig: Figure) -> None:
             artist.set_clip_path(patch_paths[plan.axes])
             plan.axes.add_artist(artist)
         _place_axis_label(plan, labels, renderer, fig.dpi)
-    _FLATTENED.update(axes)
+    for ax in axes:
+        ax.set_autoscale_on(False)  # more data later must not move the limits under the ticks
+        _FLATTENED[ax] = (tuple(ax.get_xlim()), tuple(ax.get_ylim()))
+
+
+def check_flattened(fig: Figure) -> None:
+    """RuntimeError if a flattened axes of `fig` has other view limits than when its ticks
+    were flattened (they would mark the wrong values)."""
+    for ax in fig.axes:
+        then = _FLATTENED.get(ax)
+        if then is not None and then != (tuple(ax.get_xlim()), tuple(ax.get_ylim())):
+            raise RuntimeError("an axes' limits changed after flatten_ticks: set limits before "
+                               "flattening its ticks")
 
 
 def tick_labels(ax: Axes, name: str) -> list[Text]:
