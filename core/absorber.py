@@ -99,8 +99,7 @@ def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:
     xs = np.asarray(absorber.station_positions())
     mp = xs.size
     length = absorber.length
-    c = 1 + 1j * absorber.loss_factor
-    k1, k2, k3 = absorber.k1 * c, absorber.k2 * c, absorber.k3_value * c
+    k1, k2, k3 = absorber.complex_springs
     grid = bar_waves.grid(length, xs, _points_per_interval(absorber, xs, float(w.max())))
     qz = grid.quad_z
     rec: list[np.ndarray] = []

@@ -26,6 +26,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.polynomial.legendre import leggauss
 
+from core.bars import wavenumber
 from core.compiled import kernel
 from core.params import Bar
 from core.segment_kernels import _lu, _lu_solve
@@ -214,8 +215,8 @@ def _waves(
 def waves(bar: Bar, g: BarGrid, omega: np.ndarray) -> BarWaves:
     """The bar's waves and station receptance at angular frequencies `omega` (rad/s, > 0)."""
     w = np.atleast_1d(np.asarray(omega, dtype=float))
-    ei = bar.bending_stiffness * (1 + 1j * bar.loss_factor)
-    k = np.ascontiguousarray((bar.mass_per_length * w**2 / ei) ** 0.25, dtype=np.complex128)
+    ei = bar.complex_bending_stiffness
+    k = np.ascontiguousarray(wavenumber(bar, w), dtype=np.complex128)
     amp = np.ascontiguousarray(-1.0 / (4 * ei * k**3), dtype=np.complex128)
     nf, mp = w.size, g.station_edge.size
     nc, n = g.offsets.shape

@@ -126,6 +126,13 @@ def rigid_receptance(
     return modal_receptance(bar, length, omega, z, z1, n_modes=2)
 
 
+def wavenumber(bar: Bar, omega: np.ndarray) -> np.ndarray:
+    """Bending wavenumber k (nf,), 1/m: the principal fourth root of rho A w^2 / EI* (Re k > 0,
+    Im k < 0) at angular frequencies `omega` (rad/s)."""
+    w = np.asarray(omega, dtype=float)
+    return (bar.mass_per_length * w**2 / bar.complex_bending_stiffness) ** 0.25
+
+
 def exact_receptance(
     bar: Bar, length: float, omega: np.ndarray, z: np.ndarray, z1: np.ndarray
 ) -> np.ndarray:
@@ -138,8 +145,8 @@ def exact_receptance(
     w = np.atleast_1d(np.asarray(omega, dtype=float))
     z = np.atleast_1d(np.asarray(z, dtype=float))
     z1 = np.atleast_1d(np.asarray(z1, dtype=float))
-    ei = bar.bending_stiffness * (1 + 1j * bar.loss_factor)
-    k = (bar.mass_per_length * w**2 / ei) ** 0.25  # principal root: Re k > 0, Im k < 0
+    ei = bar.complex_bending_stiffness
+    k = wavenumber(bar, w)
     amp = -1.0 / (4 * ei * k**3)
     # BCs (u''/k^2, u'''/k^3 at z=0 and z=L) of the Green's part cancelled by the four waves
     coef = bar_kernels.free_end_coefficients(k, amp, z1, length)  # (nf, 4, n1)
@@ -197,8 +204,8 @@ def receptance_split(
     """
     w = np.atleast_1d(np.asarray(omega, dtype=float))
     if model == "beam" and not np.any(w < 0.1 * natural_frequencies(bar, length, 3)[2]):
-        ei = bar.bending_stiffness * (1 + 1j * bar.loss_factor)
-        k = (bar.mass_per_length * w**2 / ei) ** 0.25
+        ei = bar.complex_bending_stiffness
+        k = wavenumber(bar, w)
         amp = -1.0 / (4 * ei * k**3)
         z1 = np.atleast_1d(np.asarray(z1, dtype=float))
         coef = bar_kernels.free_end_coefficients(k, amp, z1, length)

@@ -184,7 +184,7 @@ def _beam_bar(bar, length: float, xs: np.ndarray, w: np.ndarray, b: int):
     mp = xs.size
     nf = w.size
     z0 = xs[0]
-    k_max = float(np.abs(fine_bars.wavenumber(bar, np.array([w.max()])))[0])
+    k_max = float(np.abs(bars.wavenumber(bar, np.array([w.max()])))[0])
     coo, zq, wq, shapes, dofs, static = [], [], [], [], [], []
     r_dofs = np.array([2 * b, 2 * b + 1])
     lengths = np.round(np.diff(xs), 12)
@@ -253,8 +253,7 @@ def condense(absorber: Absorber, omega: np.ndarray) -> FineAbsorber:
     xs = np.asarray(absorber.station_positions())
     mp = xs.size
     length = absorber.length
-    c = 1 + 1j * absorber.loss_factor
-    k1, k2, k3 = absorber.k1 * c, absorber.k2 * c, absorber.k3_value * c
+    k1, k2, k3 = absorber.complex_springs
     pair = (absorber.bottom, absorber.upper)
     j = np.arange(mp)
     coo = []

@@ -24,16 +24,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.polynomial.legendre import leggauss
 
+from core.bars import wavenumber
 from core.params import Bar
 
 SERIES_REACH = 2.0  # |k| l at which the basis switches from power series to waves
 _SERIES_TERMS = 14
 
-
-def wavenumber(bar: Bar, omega: np.ndarray) -> np.ndarray:
-    """Bending wavenumber k (nf,), 1/m, principal fourth root of rho A w^2 / EI*."""
-    ei = bar.bending_stiffness * (1 + 1j * bar.loss_factor)
-    return (bar.mass_per_length * np.asarray(omega, dtype=float) ** 2 / ei) ** 0.25 + 0j
 
 
 def _series(k: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -102,7 +98,7 @@ def gauss_points(k_max: float, length: float) -> int:
 
 def static_stiffness(bar: Bar, length: float) -> np.ndarray:
     """The piece's static stiffness (4, 4) (cubic Hermite, EI*): rigid motions in its kernel."""
-    ei = bar.bending_stiffness * (1 + 1j * bar.loss_factor)
+    ei = bar.complex_bending_stiffness
     a = length
     return (ei / a**3) * np.array(
         [
@@ -131,7 +127,7 @@ def segment(bar: Bar, omega: np.ndarray, length: float, xq: np.ndarray):
     keep none of D's digits; D carries the piece's inertia.
     """
     k = wavenumber(bar, omega)
-    ei = bar.bending_stiffness * (1 + 1j * bar.loss_factor)
+    ei = bar.complex_bending_stiffness
     ks = static_stiffness(bar, length)
     v, dyn = _basis(k, length, np.array([0.0, length]))
     h, p = _ends(v, ei)
@@ -156,7 +152,7 @@ def overhang(bar: Bar, omega: np.ndarray, length: float, station_left: bool, xq:
     xq from x = 0 of the piece.
     """
     k = wavenumber(bar, omega)
-    ei = bar.bending_stiffness * (1 + 1j * bar.loss_factor)
+    ei = bar.complex_bending_stiffness
     xs, xf = (0.0, length) if station_left else (length, 0.0)
     ends = _basis(k, length, np.array([xs, xf]))[0]
     kap = _scale(k, length)[:, None]

@@ -94,6 +94,11 @@ class Bar:
         _positive("bar.mass_per_length", self.mass_per_length)
         _non_negative("bar.loss_factor", self.loss_factor)
 
+    @property
+    def complex_bending_stiffness(self) -> complex:
+        """EI (1 + i eta), N m^2: the bending stiffness with the bar's loss factor."""
+        return self.bending_stiffness * (1 + 1j * self.loss_factor)
+
     @classmethod
     def from_section(
         cls,
@@ -224,6 +229,12 @@ class Absorber:
     @property
     def k3_value(self) -> float:
         return self.k2 / 4.0 if self.k3 is None else self.k3
+
+    @property
+    def complex_springs(self) -> tuple[complex, complex, complex]:
+        """K1, K2, K3 (1 + i eta), N/m: the springs with their loss factor."""
+        c = 1 + 1j * self.loss_factor
+        return self.k1 * c, self.k2 * c, self.k3_value * c
 
     def station_positions(self) -> tuple[float, ...]:
         """Station positions (m) in the bar's local coordinate, 0 <= z <= length."""

@@ -32,7 +32,7 @@ def test_short_piece_inertia_is_the_consistent_mass(length):
     w = 2 * np.pi * np.array([0.1, 1.0])
     _, d, _ = fine_bars.segment(BAR, w, length, np.array([0.5 * length]))
     m = _consistent_mass(BAR, length)
-    kl = np.abs(fine_bars.wavenumber(BAR, w)) * length
+    kl = np.abs(bars.wavenumber(BAR, w)) * length
     # D = -w^2 M + O(w^4): the next term is (k l)^4 / O(100) of the first
     for i in range(w.size):
         assert_allclose(d[i] / -(w[i] ** 2), m, rtol=0, atol=(kl[i] ** 4 + 1e-14) * np.abs(m).max())
@@ -47,7 +47,7 @@ def test_series_and_wave_bases_give_one_piece(length, monkeypatch):
         monkeypatch.setattr(fine_bars, "SERIES_REACH", reach)
         ks, d, n = fine_bars.segment(BAR, w, length, xq)
         out.append((ks + d, n))
-    kl = np.abs(fine_bars.wavenumber(BAR, w)) * length
+    kl = np.abs(bars.wavenumber(BAR, w)) * length
     near = (kl > 0.3) & (kl < 4)  # where both bases are well conditioned
     assert np.any(near)
     (ka, na), (kb, nb) = out
