@@ -465,9 +465,9 @@ def _energies(
         out[0, f] = out[1, f] + out[2, f]
 
 
-def _call(kernel, bw: BarWaves, rigid, rigid_at_stations, omega, mass, p, out):
+def _call(loop, bw: BarWaves, rigid, rigid_at_stations, omega, mass, p, out):
     g = bw.grid
-    kernel(
+    loop(
         bw.amp,
         bw.coef,
         bw.tables,
@@ -504,8 +504,8 @@ def energy_forms(
     """
     nf, k = p.shape[0], p.shape[2]
     out = np.empty((3, nf, k, k), dtype=np.complex128)
-    kernel = _forms4 if k == 4 else _forms
-    return _call(kernel, bw, rigid, rigid_at_stations, omega, mass_per_length, p, out)
+    loop = _forms4 if k == 4 else _forms
+    return _call(loop, bw, rigid, rigid_at_stations, omega, mass_per_length, p, out)
 
 
 def energies(
