@@ -85,7 +85,7 @@ def _closed_form(absorber: Absorber, bar: Bar, omega: np.ndarray) -> bool:
     tenth of its first bending mode (below it `bars.beam_receptance` takes the modal sum)."""
     if absorber.model != "beam":
         return False
-    return not np.any(omega < 0.1 * bars.natural_frequencies(bar, absorber.length, 3)[2])
+    return not np.any(bars.modal_range(bar, absorber.length, omega))
 
 
 def condense(absorber: Absorber, omega: np.ndarray) -> CondensedAbsorber:

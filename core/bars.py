@@ -156,6 +156,12 @@ def exact_receptance(
 LOW_FREQUENCY_MODES = 80
 
 
+def modal_range(bar: Bar, length: float, omega: np.ndarray) -> np.ndarray:
+    """Mask of the angular frequencies (rad/s) below a tenth of the first free-free bending
+    frequency, where `beam_receptance` takes the modal sum instead of the closed form."""
+    return np.asarray(omega) < 0.1 * natural_frequencies(bar, length, 3)[2]
+
+
 def beam_receptance(
     bar: Bar, length: float, omega: np.ndarray, z: np.ndarray, z1: np.ndarray
 ) -> np.ndarray:
@@ -167,7 +173,7 @@ def beam_receptance(
     there the modal sum with LOW_FREQUENCY_MODES modes is accurate to ~1e-7.
     """
     w = np.atleast_1d(np.asarray(omega, dtype=float))
-    low = w < 0.1 * natural_frequencies(bar, length, 3)[2]
+    low = modal_range(bar, length, w)
     if not np.any(low):
         return exact_receptance(bar, length, w, z, z1)
     out = np.empty((w.size, np.atleast_1d(z).size, np.atleast_1d(z1).size), dtype=complex)
@@ -203,7 +209,7 @@ def receptance_split(
     parts, without a full-size temporary (large fresh arrays cost page faults per block).
     """
     w = np.atleast_1d(np.asarray(omega, dtype=float))
-    if model == "beam" and not np.any(w < 0.1 * natural_frequencies(bar, length, 3)[2]):
+    if model == "beam" and not np.any(modal_range(bar, length, w)):
         ei = bar.complex_bending_stiffness
         k = wavenumber(bar, w)
         amp = -1.0 / (4 * ei * k**3)
