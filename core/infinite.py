@@ -222,12 +222,11 @@ def solve_block(
     kd = pad_stiffness(track.support, w)
     ca = absorber_mod.condense(track.absorber, w) if track.absorber is not None else None
     seg = assembly.segment_cache(wv)
-    known = {}
-    if lay.loaded_sig is not None:  # the loaded region cell is the tail cell with the load
-        known[lay.loaded_sig] = assembly.condense_cell(lay.loaded_sig, nf, seg, kd, ca)
-        kc, x_ib, _, _, bad_cell = known[lay.loaded_sig]
-    else:
-        kc, x_ib, _, _, bad_cell = assembly.condense_cell(lay.cell_sig, nf, seg, kd, ca)
+    # the loaded region cell, when there is one, is the tail cell with the load: one condensation
+    sig = lay.loaded_sig if lay.loaded_sig is not None else lay.cell_sig
+    condensed = assembly.condense_cell(sig, nf, seg, kd, ca)
+    known = {sig: condensed} if lay.loaded_sig is not None else {}
+    kc, x_ib, _, _, bad_cell = condensed
     kc = kc.copy()
     half = [0.5 * kd if pad else np.zeros(nf) for pad in lay.end_pads]
     kc[:, 0, 0] += half[0]
