@@ -486,8 +486,9 @@ def _exit_fast() -> None:
 def main(argv: Sequence[str] | None = None, *, fresh_process: bool = False) -> int:
     """Entry point of the `railsweep` console script; returns the exit code.
 
-    `fresh_process`: this process exists for this one command (the console script), so `run`
-    may choose the solver's kernel mode for its study (services.runs.run_study)."""
+    `fresh_process`: this process exists for this one command (the console script): `run` may
+    choose the solver's kernel mode for its study (services.runs.run_study), and the process's
+    last garbage collections are skipped (`_exit_fast`)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     args.fresh_process = fresh_process
@@ -504,5 +505,5 @@ def main(argv: Sequence[str] | None = None, *, fresh_process: bool = False) -> i
         sys.stderr.write(f"railsweep {args.command}: interrupted\n")
         return EXIT_INTERRUPTED
     finally:
-        if argv is None:  # the console script, about to exit
+        if fresh_process:  # the console script, about to exit
             _exit_fast()
