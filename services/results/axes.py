@@ -85,9 +85,6 @@ def frequency_axis(ax: Axes, third_octaves: str = "ticks") -> None:
     ax.xaxis.set_minor_formatter(NullFormatter())
 
 
-#: Held while plot_style's rcParams are in force: rcParams are global, and two rc_contexts
-#: overlapping in two threads (the API renders plots in a thread pool) would leave one's values
-#: behind for good.
 @contextmanager
 def plot_style() -> Iterator[None]:
     """The rcParams in force while a standard plot's ticks are measured and while it is drawn:
