@@ -34,9 +34,8 @@ import back.
 from __future__ import annotations
 
 import itertools
-import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Annotated, Any
 
 from pydantic import (
@@ -54,7 +53,6 @@ from pydantic import (
 
 from schemas.base import (
     DEFAULT_MAX_WORK,
-    MAX_NAME_LENGTH,
     MAX_SWEEP_PATHS,
     MAX_SWEEP_VALUES,
     MAX_VARIANTS,
@@ -89,6 +87,7 @@ from schemas.parameters import (
     excitation_z,
 )
 from schemas.paths import PathError, check_json, check_path, flatten, merge, set_path
+from schemas.sweep import NotSeparable, SweepVariants, expand, label_of
 from schemas.variant import (
     ResolvedAbsorber,
     ResolvedExcitation,
@@ -168,7 +167,7 @@ class StudyRequest(StudyCase):
         None, exclude_if=lambda v: v is None,
         description="rolling noise in dB(A) from roughness and speed, per variant (schemas.noise)")
 
-    _variants: list[Variant] = PrivateAttr(default_factory=list)
+    _variants: Sequence[Variant] = PrivateAttr(default_factory=list)
 
     @model_validator(mode="after")
     def _resolve(self, info: ValidationInfo) -> StudyRequest:
@@ -187,7 +186,9 @@ class StudyRequest(StudyCase):
             self._variants = [_variant(self, 0, None, {})]
             check_design(self, max_work)
         elif self.sweep is not None:
-            self._variants = _expand_sweep(self, self.sweep, max_work)
+            # context {"case_by_case": True}: the reference expansion (tests compare with it)
+            self._variants = (expand_sweep_cases if context.get("case_by_case")
+                              else _expand_sweep)(self, self.sweep, max_work)
         elif self.variants is not None:
             self._variants = _expand_variants(self, self.variants, max_work)
         else:
@@ -217,13 +218,15 @@ class StudyRequest(StudyCase):
             raise ValueError("tags must be distinct")
         return tags
 
-    def resolve(self) -> list[Variant]:
-        """Every variant of the study, fully resolved, in order (index 0..n-1).
+    def resolve(self) -> Sequence[Variant]:
+        """Every variant of the study, fully resolved, in order (index 0..n-1): a list, or for
+        a sweep a `schemas.sweep.SweepVariants` that builds each variant when indexed.
 
         A design study (optimize, calibrate) resolves to its base case; its trials' variants
         come from schemas.design_study.trial_variant as the optimiser asks for them.
         """
-        return list(self._variants)
+        return self._variants if isinstance(self._variants, SweepVariants) \
+            else list(self._variants)
 
     def trial_variant(self, params: Mapping[str, Any], index: int,
                       label: str | None = None) -> Variant:
@@ -233,7 +236,7 @@ class StudyRequest(StudyCase):
         doc = _copy_groups(_base_document(self))
         for path, value in params.items():
             set_path(doc, StudyCase, path, value)
-        return _variant(StudyCase.model_validate(doc), index, label or _label(params),
+        return _variant(StudyCase.model_validate(doc), index, label or label_of(params),
                         dict(params))
 
     def bare_variant(self, index: int) -> Variant:
@@ -245,7 +248,7 @@ class StudyRequest(StudyCase):
     @property
     def work(self) -> int:
         """Total frequencies to solve, summed over the variants."""
-        return sum(v.frequency_count for v in self._variants)
+        return total_work(self._variants)
 
 
 def _work_loc(request: StudyRequest) -> Loc:
@@ -266,8 +269,10 @@ def _work_error(request: StudyRequest, work: int, max_work: int, variants: int,
         None)])
 
 
-def total_work(variants: list[Variant]) -> int:
+def total_work(variants: Sequence[Variant]) -> int:
     """Sum over variants of their frequency count."""
+    if isinstance(variants, SweepVariants):
+        return variants.work
     return sum(v.frequency_count for v in variants)
 
 
@@ -300,21 +305,6 @@ def _variant(case: StudyCase, index: int, label: str | None,
 
 def _case_loc(loc: Loc) -> Loc:
     return loc[1:] if loc[:1] == ("parameters",) else loc
-
-
-def _json_text(value: Any) -> str:
-    # json.dumps writes a finite float or an int as its repr: that, without the encoder's
-    # setup, for the numbers that are nearly every swept value (NaN stays json's "NaN")
-    if type(value) is int or (type(value) is float and math.isfinite(value)):
-        return repr(value)
-    return json.dumps(value, separators=(',', ':'))
-
-
-def _label(assignments: Mapping[str, Any]) -> str | None:
-    text = ", ".join(f"{path}={_json_text(value)}" for path, value in assignments.items())
-    if not text:
-        return None
-    return text if len(text) <= MAX_NAME_LENGTH else text[:MAX_NAME_LENGTH - 3] + "..."
 
 
 def _base_document(request: StudyRequest) -> dict[str, Any]:
@@ -357,7 +347,32 @@ class _Errors:
 
 
 def _expand_sweep(request: StudyRequest, sweep: dict[str, list[Any]],
-                  max_work: int) -> list[Variant]:
+                  max_work: int) -> Sequence[Variant]:
+    """The sweep's variants: block by block (schemas.sweep) when that vouches for every one,
+    else case by case (`expand_sweep_cases`, which names every error)."""
+    checked = _sweep_checks(request, sweep, max_work)
+    base = _base_document(request)
+    shared = _untouched_groups(base, {p.split(".")[0] for p in sweep})
+
+    def copy_doc(doc: Mapping[str, Any]) -> dict[str, Any]:
+        return {k: shared[k] if k in shared else _copy_groups(v) if isinstance(v, dict)
+                else v for k, v in doc.items()}
+
+    def set_value(doc: dict[str, Any], path: str, value: Any) -> None:
+        set_path(doc, StudyCase, path, value)
+
+    def resolve(doc: Mapping[str, Any]) -> Variant:
+        return _variant(StudyCase.model_validate(doc), 0, None, {})
+
+    try:
+        return expand(base, sweep, set_value, resolve, copy_doc, max_work)
+    except NotSeparable:
+        return expand_sweep_cases(request, sweep, max_work, checked=checked)
+
+
+def _sweep_checks(request: StudyRequest, sweep: dict[str, list[Any]], max_work: int) -> int:
+    """The checks before any case is resolved (paths, repeated values, variant count, work
+    of an unswept grid); the number of variants."""
     errors = _Errors()
     allowed = frozenset(CASE_GROUPS)
     for path, values in sweep.items():
@@ -383,6 +398,15 @@ def _expand_sweep(request: StudyRequest, sweep: dict[str, list[Any]],
     if not any(p.split(".")[0] == "frequencies" for p in sweep) \
             and count * request.frequencies.count > max_work:
         raise _work_error(request, count * request.frequencies.count, max_work, count)
+    return count
+
+
+def expand_sweep_cases(request: StudyRequest, sweep: dict[str, list[Any]], max_work: int,
+                       checked: int | None = None) -> list[Variant]:
+    """The sweep's variants, each case validated on its own (the reference the block-wise
+    expansion is tested against, and the one that reports errors)."""
+    count = _sweep_checks(request, sweep, max_work) if checked is None else checked
+    errors = _Errors()
     base = _base_document(request)
     paths = list(sweep)
     shared = _untouched_groups(base, {p.split(".")[0] for p in paths})
@@ -406,7 +430,7 @@ def _expand_sweep(request: StudyRequest, sweep: dict[str, list[Any]],
             path, j, parts = best
             return ("sweep", path, j, *(loc[len(parts):] if loc[:len(parts)] == parts else ()))
 
-        label = _label(assignments)
+        label = label_of(assignments)
         note = f"with {label}: "
         doc = {k: shared[k] if k in shared else _copy_groups(v) if isinstance(v, dict) else v
                for k, v in base.items()}
@@ -459,7 +483,7 @@ def _expand_variants(request: StudyRequest, documents: list[dict[str, Any]],
         try:
             case = StudyCase.model_validate(merge(base, overrides, StudyCase))
             flat = flatten(overrides)
-            variant = _variant(case, index, label or _label(flat), flat)
+            variant = _variant(case, index, label or label_of(flat), flat)
         except ValidationError as exc:
             errors.add(relocated(exc, "StudyRequest", prefix=("variants", index)))
             continue

@@ -132,10 +132,18 @@ def content_hash(parameters: ResolvedParameters, frequency_hz: np.ndarray,
     The models' JSON has a fixed key order (their field order, versioned by HASH_VERSION) and
     Python's shortest float repr; -0.0 is written as 0.0 (the same physics).
     """
+    return content_hash_from(parameters.model_dump_json(), outputs.model_dump_json(),
+                             frequency_hz.size, frequency_digest(frequency_hz))
+
+
+def content_hash_from(parameters_json: str, outputs_json: str, frequency_count: int,
+                      frequencies_digest: str) -> str:
+    """`content_hash` from its parts: the parameters' and outputs' model JSON, the number of
+    frequencies and their `frequency_digest` (a sweep's variants share a grid's digest)."""
     digest = hashlib.sha256(HASH_VERSION.encode())
-    for part in (parameters.model_dump_json(), outputs.model_dump_json()):
+    for part in (parameters_json, outputs_json):
         digest.update(b"\n" + _NEGATIVE_ZERO.sub(b"0.0", part.encode()))
-    digest.update(f"\n{frequency_hz.size}\n{frequency_digest(frequency_hz)}".encode())
+    digest.update(f"\n{frequency_count}\n{frequencies_digest}".encode())
     return digest.hexdigest()
 
 

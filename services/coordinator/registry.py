@@ -26,6 +26,7 @@ from schemas import json_numbers
 from schemas.keys import Keys
 from schemas.messages import ChunkResult
 from schemas.status import StudyEvent, StudyStatus, WorkerInfo
+from schemas.sweep import content_hashes, frequency_arrays
 from schemas.variant import json_sha256
 from services.archive.lock import DirectoryLock
 from services.archive.marks import write_cancel_mark
@@ -126,7 +127,7 @@ class Registry:
                         "new key for a new study")
                 return existing.snapshot()
         design = coordination.is_design(request)
-        variants = [] if design else list(request.resolve())
+        variants = [] if design else request.resolve()
         work = coordination.work(request) if design else request.work
         # callers validate with context={"max_work": settings.max_work} (the API does); this
         # guards those that did not, with the same one cap
@@ -137,8 +138,7 @@ class Registry:
                 "frequency grid")
         study_id = uuid.uuid4().hex
         chunk_size = aligned_chunk_size(self.settings.chunk_size)
-        plan = plan_chunks([v.content_hash for v in variants], [v.frequency_hz for v in variants],
-                           chunk_size)
+        plan = plan_chunks(content_hashes(variants), frequency_arrays(variants), chunk_size)
         study = Study(id=study_id, request=request, variants=variants,
                       plan={c.chunk_id: c for c in plan}, name=getattr(request, "name", None),
                       tags=list(getattr(request, "tags", None) or []),

@@ -10,7 +10,7 @@ a resumed study finds its missing chunks.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any
@@ -20,6 +20,7 @@ import numpy as np
 from schemas.messages import ChunkResult
 from schemas.status import FINAL_STATES, StudyEvent, StudyState, StudyStatus
 from schemas.study import StudyRequest
+from schemas.sweep import content_hash_at, frequency_hz_at, snapshot
 from schemas.variant import Variant
 from services.archive.writer import ArchiveWriter
 from services.coordinator.planning import ChunkPlan
@@ -37,7 +38,7 @@ class Study:
 
     id: str
     request: StudyRequest
-    variants: list[Variant]
+    variants: Sequence[Variant]  # a list, or a sweep's SweepVariants
     plan: dict[str, ChunkPlan]
     name: str | None = None
     tags: list[str] = field(default_factory=list)
@@ -99,7 +100,7 @@ class Study:
         index = chunk.variants[0]
         grid = self._grids.get(index)
         if grid is None:
-            grid = self.variants[index].frequency_hz
+            grid = frequency_hz_at(self.variants, index)
             grid.flags.writeable = False
             self._grids[index] = grid
             while len(self._grids) > FREQ_CACHE:
@@ -219,7 +220,7 @@ def variant_arrays(study: Study, index: int,
     arrays) replaces the study's own results once it was released.
     """
     source = study.results if chunk_arrays is None else chunk_arrays
-    vid = study.variants[index].content_hash
+    vid = content_hash_at(study.variants, index)
     chunks = sorted((c for c in study.plan.values() if c.variant_id == vid and c.chunk_id in
                      study.results and source.get(c.chunk_id) is not None),
                     key=lambda c: c.start)
@@ -245,7 +246,7 @@ def results_inputs(study: Study, chunk_arrays: ChunkArrays | None = None) -> dic
         if arrays is not None:
             by_hash.setdefault(study.plan[chunk_id].variant_id, []).append(arrays)
     return {"request": study.request, "arrays": by_hash, "study_id": study.id,
-            "status": study.status, "variants": list(study.variants), "modes": study.modes}
+            "status": study.status, "variants": snapshot(study.variants), "modes": study.modes}
 
 
 def results_document(inputs: dict[str, Any]) -> dict[str, Any]:
