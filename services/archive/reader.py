@@ -1,14 +1,15 @@
 """The MCAP archive of a study: written as results arrive, read back, recovered after a crash.
 
 One file per study, ``<archive_dir>/<study_id>.mcap`` (the id is server-generated and checked by
-`check_study_id`), zstd-chunked. Archive format 2 (records.SCHEMA_VERSION, in every channel's
-metadata ``schema_version`` and the header's library ``railsweep-archive/2``) has one `protobuf`
+`check_study_id`), zstd-chunked. Archive format 3 (records.SCHEMA_VERSION, in every channel's
+metadata ``schema_version`` and the header's library ``railsweep-archive/3``) has one `protobuf`
 channel and four `json` channels described by `jsonschema` schemas:
 
 ========== ============================ ===============================================
 topic      schema                        messages
 ========== ============================ ===============================================
-/study     records.StudyRecord           one: the request, its resolved variants, plan
+/study     records.StudyRecord           one: the request, its resolved variants (a
+                                         sweep's by content hash), plan
 /chunk     chunk.proto ChunkRecord       one per accepted chunk result (each chunk once),
            (protobuf FileDescriptorSet)  arrays as packed little-endian buffers
 /progress  schemas.messages.ProgressEvent progress events
@@ -17,8 +18,9 @@ topic      schema                        messages
            Record
 ========== ============================ ===============================================
 
-Format 1 archives (JSON /chunk records, records.ChunkRecord) still read, replay and resume (a
-resume rewrites them in format 2); `ArchivedStudy.format_version` says which one was read.
+Format 2 archives (every variant document on /study) and format 1 archives (JSON /chunk records,
+records.ChunkRecord) still read, replay and resume (a resume rewrites their chunks in today's
+format; the /study record stays as it was); `ArchivedStudy.format_version` says which one was read.
 
 Log and publish times are ns since the Unix epoch. The writer flushes a closed MCAP chunk after
 every message, so a SIGKILL loses at most the message being written; `read_archive` recovers every
@@ -86,7 +88,7 @@ TEMP_SUFFIX = ".mcap.rewrite"
 PROFILE = "railsweep"
 LIBRARY = f"railsweep-archive/{SCHEMA_VERSION}"
 MAGIC = b"\x89MCAP0\r\n"
-READABLE_VERSIONS = (1, 2)  # archive formats this reader decodes
+READABLE_VERSIONS = (1, 2, 3)  # archive formats this reader decodes
 
 #: topic -> the pydantic model whose JSON schema describes it (every channel but /chunk, which
 #: is protobuf in format 2; format 1 had records.ChunkRecord there)
@@ -267,7 +269,14 @@ class ArchivedStudy:
 
     @property
     def variants(self) -> list[dict[str, Any]]:
+        """The variant documents recorded ([] for a format-3 sweep: see `variant_count`)."""
         return self.study.variants
+
+    @property
+    def variant_count(self) -> int:
+        """Number of variants of the study (a format-3 sweep records their hashes only)."""
+        hashes = self.study.variant_hashes
+        return len(self.study.variants) if hashes is None else len(hashes)
 
 
 def _decode_chunk(raw: RawMessage) -> ArchivedChunk:

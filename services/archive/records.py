@@ -2,9 +2,11 @@
 
 The small records (study, progress, summary, trial) are `json` messages described by a
 `jsonschema` schema (the pydantic model's `model_json_schema()`), so Foxglove and the mcap library
-read them without railsweep. Archive format 2 (SCHEMA_VERSION) stores /chunk records as protobuf
-(services.archive.chunk_codec); format 1 stored them as the JSON `ChunkRecord` below, which the
-reader still decodes.
+read them without railsweep. Archive format 3 (SCHEMA_VERSION) writes a sweep's variants as their
+content hashes only (`StudyRecord.variant_hashes`: the variants are the request's sweep expanded
+again, schemas.sweep); format 2 wrote every variant document. Since format 2 /chunk records are
+protobuf (services.archive.chunk_codec); format 1 stored them as the JSON `ChunkRecord` below,
+which the reader still decodes.
 
 Arrays are stored flat in C order with their dtype and shape; complex arrays as separate `re` and
 `im` lists. Finite floats are written with Python's shortest round-trip repr, so decoding gives
@@ -34,7 +36,8 @@ from schemas.arrays import DTYPES, ArrayDtype, dtype_name
 from schemas.study import StudyRequest
 from schemas.variant import Variant
 
-SCHEMA_VERSION = 2  # the archive format this code writes (1: JSON /chunk records)
+SCHEMA_VERSION = 3  # the archive format this code writes (1: JSON /chunk records, 2: every
+#: variant document on /study)
 JSON_CHUNKS_VERSION = 1
 
 TOPIC_STUDY = "/study"
@@ -157,7 +160,12 @@ class StudyRecord(_Record):
     study_id: str
     request: dict[str, Any] = Field(description="the study request (schemas.study.StudyRequest)")
     variants: list[dict[str, Any]] = Field(
-        description="its resolved variants in order (schemas.variant.Variant)")
+        default_factory=list,
+        description="its resolved variants in order (schemas.variant.Variant); empty for a "
+                    "sweep, whose variants are its request expanded again")
+    variant_hashes: list[str] | None = Field(
+        None, description="a sweep's variants' content hashes in order (format 3), checked "
+                          "against its request expanded again when read")
     chunk_ids: list[str] | None = Field(
         None, description="every planned chunk id, if the coordinator recorded its plan")
     meta: dict[str, Any] = Field(default_factory=dict,

@@ -36,7 +36,9 @@ def describe(study: ArchivedStudy) -> str:
              f"  archive: {study.path} ({state})",
              f"  format: railsweep archive {study.format_version} "
              f"({'protobuf' if study.format_version >= 2 else 'JSON'} chunk records)",
-             f"  variants: {len(study.variants)}, chunks archived: {chunks}"]
+             f"  variants: {study.variant_count}"
+             + (" (a sweep's, by content hash)" if study.study.variant_hashes is not None else "")
+             + f", chunks archived: {chunks}"]
     times = [c.log_time_ns for c in study.chunks.values()]
     if times:
         span = (max(times) - study.start_ns) / 1e9

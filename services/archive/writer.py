@@ -18,6 +18,7 @@ from pydantic import BaseModel
 
 from schemas.export import json_schema_bytes
 from schemas.messages import ChunkResult, ProgressEvent, StudySummary
+from schemas.sweep import SweepVariants
 from services.archive import chunk_codec
 from services.archive.reader import (
     CHANNEL_MODELS,
@@ -111,17 +112,20 @@ class ArchiveWriter:
         """Start the archive of a new study and write its /study record.
 
         `request` and `variants` are the StudyRequest and its resolved Variants (models or their
-        JSON); `chunk_ids` the planned chunks (what a resume compares with); `meta` free JSON.
+        JSON; a sweep's SweepVariants are recorded by their content hashes); `chunk_ids` the
+        planned chunks (what a resume compares with); `meta` free JSON.
 
         FileExistsError if the study already has an archive (use `resume`); on any other
         OSError (disk full, quota) the file is removed again.
         """
         path = archive_path(archive_dir, study_id)
         path.parent.mkdir(parents=True, exist_ok=True)
+        sweep = variants if isinstance(variants, SweepVariants) else None
         record = StudyRecord(
             study_id=study_id,
             request=_as_json(request),
-            variants=[_as_json(v) for v in variants],
+            variants=[] if sweep is not None else [_as_json(v) for v in variants],
+            variant_hashes=None if sweep is None else list(sweep.content_hashes),
             chunk_ids=list(chunk_ids) if chunk_ids is not None else None,
             meta=_as_json(meta or {}))
         self = cls(path, study_id, fsync=fsync)
@@ -151,7 +155,7 @@ class ArchiveWriter:
 
         The rewrite goes to a temp file replaced atomically over the original, so a crash during
         the rewrite leaves the original as it was. Each chunk is kept once; format-1 JSON chunk
-        records are rewritten as format-2 protobuf (arrays bitwise the same). `.study` holds what
+        records are rewritten as protobuf ones (arrays bitwise the same). `.study` holds what
         was recovered. ArchiveFinished if the archive was finished; FileNotFoundError if absent.
         """
         path = archive_path(archive_dir, study_id)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager
 from datetime import UTC, datetime
 from pathlib import Path
@@ -12,6 +12,7 @@ from typing import Any
 from core.errors import UnavailableError
 from schemas.status import StudyStatus
 from schemas.study import StudyRequest
+from schemas.sweep import content_hashes, frequency_arrays
 from schemas.variant import Variant
 from services.archive.marks import cancel_marked
 from services.archive.reader import (
@@ -20,6 +21,7 @@ from services.archive.reader import (
     read_archive,
     scan_archive_dir,
 )
+from services.archive.results import archived_variants
 from services.archive.writer import ArchiveWriter
 from services.coordinator.planning import (
     ChunkPlan,
@@ -31,15 +33,15 @@ from services.coordinator.study import Study, chunk_event_stub, now_utc
 log = logging.getLogger(__name__)
 
 
-def _restore_chunk_size(archived: ArchivedStudy, variants: list[Variant],
+def _restore_chunk_size(archived: ArchivedStudy, variants: Sequence[Variant],
                         default: int) -> tuple[int, list[ChunkPlan]]:
     """The chunk size whose plan reproduces the archive's recorded chunk ids, and that plan."""
     recorded = archived.study.chunk_ids
     meta = archived.study.meta or {}
     candidates = [meta.get("chunk_size"), aligned_chunk_size(default), default]
     candidates += sorted({len(c.frequency_hz) for c in archived.chunks.values()}, reverse=True)
-    ids = [v.content_hash for v in variants]
-    freqs = [v.frequency_hz for v in variants]
+    ids = content_hashes(variants)
+    freqs = frequency_arrays(variants)
     first: list[ChunkPlan] | None = None
     for size in candidates:
         if not isinstance(size, int) or size < 1:
@@ -67,7 +69,7 @@ def study_from_archive(archived: ArchivedStudy, chunk_size: int) -> Study:
     from schemas.base import ACCEPTED_MAX_WORK
     # a study accepted once is restored whatever today's max_work
     request = StudyRequest.model_validate(archived.request, context={"max_work": ACCEPTED_MAX_WORK})
-    variants = [Variant.model_validate(v) for v in archived.variants]
+    variants = archived_variants(archived, request)
     size, plan = _restore_chunk_size(archived, variants, chunk_size)
     meta = archived.study.meta or {}
     created = (datetime.fromisoformat(meta["created"]) if meta.get("created")

@@ -29,7 +29,7 @@ from services.archive.reader import (
     read_archive,
     scan_archive_dir,
 )
-from services.archive.records import InvalidStudyId, check_study_id
+from services.archive.records import SCHEMA_VERSION, InvalidStudyId, check_study_id
 from services.archive.writer import ArchiveWriter
 from tests.support.archives import chunk_as_dict
 
@@ -152,7 +152,7 @@ def test_mcap_reader_sees_schemas_channels_counts_and_summary(tmp_path: Path) ->
         assert set(channels) == set(CHANNEL_MODELS) | {"/chunk"}
         for topic, channel in channels.items():
             schema = schemas[channel.schema_id]
-            assert channel.metadata == {"schema_version": "2"}
+            assert channel.metadata == {"schema_version": str(SCHEMA_VERSION)}
             if topic == "/chunk":  # binary records, described by chunk.proto's descriptor set
                 assert (channel.message_encoding, schema.encoding) == ("protobuf", "protobuf")
                 assert schema.name == "railsweep.archive.v2.ChunkRecord"

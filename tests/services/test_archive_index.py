@@ -15,8 +15,9 @@ from services.archive.reader import (
     scan_archive_dir,
     study_from_messages,
 )
+from services.archive.records import SCHEMA_VERSION
 from tests.services.test_archive import write_study
-from tests.services.test_archive_v1_fixture import DONE
+from tests.services.test_archive_fixtures import V1
 
 
 def heads(study) -> list[tuple]:
@@ -36,7 +37,7 @@ def test_the_index_gives_what_reading_every_record_gives(tmp_path: Path) -> None
     assert indexed.progress == whole.progress and indexed.summary == whole.summary
     assert indexed.study == whole.study and indexed.start_ns == whole.start_ns
     assert indexed.message_counts == whole.message_counts
-    assert indexed.format_version == 2
+    assert indexed.format_version == SCHEMA_VERSION
 
 
 def test_the_chunk_records_are_not_read(tmp_path: Path) -> None:
@@ -64,8 +65,8 @@ def test_the_chunk_records_are_not_read(tmp_path: Path) -> None:
 
 
 def test_an_archive_without_an_index_is_read_whole(tmp_path: Path) -> None:
-    assert read_indexed(DONE) is None  # format 1: no /index
-    (tmp_path / DONE.name).write_bytes(DONE.read_bytes())
+    assert read_indexed(V1.done) is None  # format 1: no /index
+    (tmp_path / V1.done.name).write_bytes(V1.done.read_bytes())
     (study,) = scan_archive_dir(tmp_path, finished_arrays=False)
     assert study.complete and len(study.chunks) == 2 and study.format_version == 1
 
