@@ -157,8 +157,7 @@ class SweepVariants(Sequence[Variant]):
         for piece in ("{", ",", "}"):
             self._reference_json[piece] = piece
         self._pieces = self._template()
-        self.content_hashes: list[str] = [self._hash(self._choice(i))
-                                          for i in range(self._length)]
+        self.content_hashes: list[str] = [self._hash(choice) for choice in self._all_choices()]
 
     # ----- Sequence
 
@@ -206,10 +205,14 @@ class SweepVariants(Sequence[Variant]):
 
     def frequency_count(self, index: int) -> int:
         """Number of frequencies of variant `index`."""
+        if "frequencies" not in self._owner:
+            return self._reference.frequency_count
         return self._case(self._choice(index), "frequencies").frequency_count
 
     def frequency_hz(self, index: int) -> np.ndarray:
         """Frequencies of variant `index`, Hz (the grid's cached array: do not modify)."""
+        if "frequencies" not in self._owner:
+            return self._reference.frequency_hz
         return self._case(self._choice(index), "frequencies").frequency_hz
 
     # ----- building
@@ -233,6 +236,14 @@ class SweepVariants(Sequence[Variant]):
                 k = k * size + js[p]
             out.append(k)
         return out
+
+    def _all_choices(self) -> list[list[int]]:
+        """`_choice` of every variant in order, computed at once (numpy)."""
+        js = np.unravel_index(np.arange(self._length), self._sizes)
+        per_block = [np.ravel_multi_index([js[p] for p in positions], sizes)
+                     for positions, sizes in zip(self._block_positions, self._block_sizes,
+                                                 strict=True)]
+        return np.stack(per_block, axis=1).tolist()
 
     def _case(self, choice: list[int], owner: str) -> Variant:
         b = self._owner.get(owner)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -51,10 +52,16 @@ def create_app(settings: Settings, coordinator: Coordinator) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.coordinator = coordinator
+        # What exists at startup (modules, the app, ~150k objects) is never garbage: freezing
+        # it keeps the cyclic collector's full passes off it. Each such pass held the GIL for
+        # 70-110 ms during big submissions, and so stalled /healthz on the event loop.
+        gc.collect()
+        gc.freeze()
         try:
             yield
         finally:
             app.state.coordinator = None
+            gc.unfreeze()
 
     app = FastAPI(
         title="railsweep",

@@ -49,13 +49,29 @@ EVENTS_WAIT_S = 5.0
 EVENTS_THREADS = 256
 
 
-def events_limiter(request: Request) -> anyio.CapacityLimiter:
-    """The app's own CapacityLimiter for event-stream waits (made on first use, in the loop)."""
-    limiter: anyio.CapacityLimiter | None = getattr(request.app.state, "events_limiter", None)
+# Threads that parse, validate and plan submissions at once. Submitting is pure Python (the GIL
+# runs one at a time anyway); each further thread only lengthens the event loop's waits for the
+# interpreter: with three 10^4-variant POSTs on three threads /healthz waited up to 137 ms.
+SUBMIT_THREADS = 1
+
+
+def _app_limiter(request: Request, name: str, tokens: int) -> anyio.CapacityLimiter:
+    """The app's own CapacityLimiter `name` (made on first use, in the loop)."""
+    limiter: anyio.CapacityLimiter | None = getattr(request.app.state, name, None)
     if limiter is None:
-        limiter = anyio.CapacityLimiter(EVENTS_THREADS)
-        request.app.state.events_limiter = limiter
+        limiter = anyio.CapacityLimiter(tokens)
+        setattr(request.app.state, name, limiter)
     return limiter
+
+
+def events_limiter(request: Request) -> anyio.CapacityLimiter:
+    """The app's CapacityLimiter for event-stream waits."""
+    return _app_limiter(request, "events_limiter", EVENTS_THREADS)
+
+
+def submit_limiter(request: Request) -> anyio.CapacityLimiter:
+    """The app's CapacityLimiter for submissions (SUBMIT_THREADS)."""
+    return _app_limiter(request, "submit_limiter", SUBMIT_THREADS)
 
 
 def existing_study(study_id: StudyId, coord: CoordinatorDep) -> str:
@@ -129,7 +145,7 @@ class OffLoopSubmitRoute(APIRoute):
                 request = _validated(body, http_request.headers.get("content-type"), max_work)
                 return submit_study(request, response, coord, key)
 
-            status = await anyio.to_thread.run_sync(work)
+            status = await anyio.to_thread.run_sync(work, limiter=submit_limiter(http_request))
             # Location, and Idempotent-Replayed for a study this key already created
             return JSONResponse(status.model_dump(mode="json", by_alias=True), status_code=202,
                                 headers={k: v for k, v in response.headers.items()
