@@ -7,7 +7,8 @@ Printed side by side, in one run: the in-process solve of every variant (after t
 worker does), `railsweep run` (a fresh process, its own workers) and `railsweep serve --workers 2`
 (from the POST to done, workers connected before the clock starts) with their ratios to the
 in-process solve (targets 1.3x and 0.8x); serve's peak RSS through the study (VmHWM of the serve
-process, workers apart; target 400 MB) and after one JSON results GET; then serve restarted on the
+process, workers apart; target 400 MB) and after a JSON and a Parquet results GET (streamed a
+batch of variants at a time); then serve restarted on the
 same archive directory: seconds until the study answers, and that process's peak RSS. The
 machine may be shared: read the ratios, and rerun when other jobs were running.
 """
@@ -152,8 +153,10 @@ def served(doc: dict[str, Any], work: Path, workers: int) -> dict[str, float]:
         body = s.http.get(f"/v1/studies/{study_id}/results").content
         out["results_s"], out["results_mb"] = time.perf_counter() - t0, len(body) / 1e6
         out["rss_results"] = peak_rss_mb(s.proc.pid)
+        t0 = time.perf_counter()
         body = s.http.get(f"/v1/studies/{study_id}/results", params={"format": "parquet"}).content
-        out["parquet_mb"] = len(body) / 1e6
+        out["parquet_s"], out["parquet_mb"] = time.perf_counter() - t0, len(body) / 1e6
+        out["rss_parquet"] = peak_rss_mb(s.proc.pid)
     out["archive_mb"] = sum(p.stat().st_size for p in archive.glob("*.mcap")) / 1e6
     with Serve(archive, 0, work / "serve.log") as s:
         t0 = time.perf_counter()
@@ -193,7 +196,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{s['wall'] / solve_s:5.2f} (target <= 0.8)")
     print(f"serve peak RSS: {s['rss_study']:.0f} MB through the study (target <= 400), "
           f"{s['rss_results']:.0f} MB after a JSON results GET ({s['results_mb']:.1f} MB in "
-          f"{s['results_s']:.2f} s); Parquet {s['parquet_mb']:.1f} MB; archive "
+          f"{s['results_s']:.2f} s), {s['rss_parquet']:.0f} MB after a Parquet one "
+          f"({s['parquet_mb']:.1f} MB in {s['parquet_s']:.2f} s); archive "
           f"{s['archive_mb']:.1f} MB")
     print(f"restart on the archive: study answers after {s['restart_s']:.2f} s, peak RSS "
           f"{s['rss_restart']:.0f} MB")

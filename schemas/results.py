@@ -353,8 +353,13 @@ def build_results_document(
         docs.append(build_variant_result(v, source, modes, request.noise))
     return {
         "version": RESULTS_VERSION,
-        "study": {"id": study_id, "name": request.name, "status": status,
-                  "complete": all(d["complete"] for d in docs),
-                  "request": request.model_dump(mode="json")},
+        "study": study_head(request, study_id, status, all(d["complete"] for d in docs)),
         "variants": docs,
     }
+
+
+def study_head(request: StudyRequest, study_id: str | None, status: StudyState | None,
+               complete: bool) -> dict[str, Any]:
+    """The results document's `study` object: `complete` when every variant is."""
+    return {"id": study_id, "name": request.name, "status": status, "complete": complete,
+            "request": request.model_dump(mode="json")}

@@ -362,6 +362,13 @@ def frequency_arrays(variants: Sequence[Variant]) -> list[np.ndarray]:
     return [v.frequency_hz for v in variants]
 
 
+def frequency_count_at(variants: Sequence[Variant], index: int) -> int:
+    """Variant `index`'s number of frequencies."""
+    if isinstance(variants, SweepVariants):
+        return variants.frequency_count(index)
+    return variants[index].frequency_count
+
+
 def frequency_hz_at(variants: Sequence[Variant], index: int) -> np.ndarray:
     """Variant `index`'s frequencies, Hz."""
     if isinstance(variants, SweepVariants):

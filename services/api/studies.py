@@ -14,7 +14,7 @@ import anyio
 import anyio.to_thread
 from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, Response
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, StreamingResponse
+from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 from fastapi.routing import APIRoute
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from pydantic import ValidationError
@@ -25,16 +25,14 @@ from schemas.study import StudyRequest
 from services.api.deps import CoordinatorDep, StudyId, get_coordinator, get_settings
 from services.api.models import Page
 from services.api.parquet import MEDIA_TYPE as PARQUET_MEDIA_TYPE
-from services.api.parquet import results_parquet
 from services.api.problems import NOT_FOUND_RESPONSE, is_json, problem
-from services.api.responses import FiniteJSONResponse
+from services.api.results import results_response
 from services.coordinator.engine import Coordinator
 from services.coordinator.errors import IdempotencyConflict, StudyLimitExceeded
 from services.coordinator.study import now_utc
 from services.design.plots import DESIGN_PLOTS, PlotUnavailable, design_plot
 from services.results.plots import QUANTITIES, plot_quantity
 from services.results.series import QuantityUnavailable
-from services.results.tables import results_csv
 
 log = logging.getLogger(__name__)
 
@@ -256,23 +254,11 @@ def get_results(
     A cancelled or failed study leaves out, by default, the variants it never computed (instead
     of their full-length lists of nulls); ``?variants=all`` returns them.
     """
-    document = coord.results(study_id)
-    status = (document.get("study") or {}).get("status")
-    if (variants or ("computed" if status in ("cancelled", "failed") else "all")) == "computed":
-        document = {**document, "variants": [v for v in document.get("variants", [])
-                                             if _computed_any(v)]}
-    if format == "csv":
-        return PlainTextResponse(results_csv(document), media_type="text/csv")
-    if format == "parquet":
-        return Response(results_parquet(document), media_type=PARQUET_MEDIA_TYPE)
-    return FiniteJSONResponse(document)
-
-
-def _computed_any(variant: dict[str, Any]) -> bool:
-    """True when some frequency of the variant was computed (its `missing` does not cover all)."""
-    total = len(variant.get("frequency_hz") or [])
-    gaps = sum(stop - start for start, stop in variant.get("missing") or [])
-    return total > gaps
+    status = coord.get(study_id).status
+    computed = (variants or ("computed" if status in ("cancelled", "failed") else "all")) \
+        == "computed"
+    return results_response(coord.results_stream(study_id, computed_only=computed), format,
+                            computed)
 
 
 async def _event_stream(

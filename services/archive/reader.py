@@ -129,7 +129,7 @@ class RawMessage(NamedTuple):
     version: int = 1
 
 
-def _channel_version(channel: Channel) -> int:
+def channel_version(channel: Channel) -> int:
     try:
         return int(channel.metadata.get("schema_version", "1"))
     except ValueError:
@@ -155,7 +155,7 @@ class _ExactReads:
 
 
 # what a damaged (not merely truncated) record can raise while it is parsed
-_DAMAGE = (McapError, CRCValidationError, struct.error, zstandard.ZstdError, UnicodeDecodeError)
+DAMAGE = (McapError, CRCValidationError, struct.error, zstandard.ZstdError, UnicodeDecodeError)
 
 
 def _ends_with_magic(f: IO[bytes]) -> bool:
@@ -176,9 +176,9 @@ def _read_finished(f: IO[bytes]) -> list[RawMessage] | None:
         if reader.get_summary() is None:
             return None
         return [RawMessage(channel.topic, m.log_time, m.publish_time, bytes(m.data),
-                           channel.message_encoding, _channel_version(channel))
+                           channel.message_encoding, channel_version(channel))
                 for _, channel, m in reader.iter_messages(log_time_order=False)]
-    except _DAMAGE as exc:
+    except DAMAGE as exc:
         log.warning("archive summary unreadable (%s): scanning the data section instead", exc)
         return None
 
@@ -199,12 +199,12 @@ def _recover(f: IO[bytes]) -> list[RawMessage]:
                     raise ArchiveError(f"message on unknown channel {record.channel_id}")
                 out.append(RawMessage(channel.topic, record.log_time, record.publish_time,
                                       bytes(record.data), channel.message_encoding,
-                                      _channel_version(channel)))
+                                      channel_version(channel)))
     except InvalidMagic:
         raise
     except EndOfFile:
         pass  # an unfinished or truncated file: everything complete so far is in `out`
-    except _DAMAGE as exc:
+    except DAMAGE as exc:
         log.warning("archive damaged after %d messages (%s: %s): keeping those", len(out),
                     type(exc).__name__, exc)
     return out
@@ -279,7 +279,7 @@ class ArchivedStudy:
         return len(self.study.variants) if hashes is None else len(hashes)
 
 
-def _decode_chunk(raw: RawMessage) -> ArchivedChunk:
+def decode_chunk_record(raw: RawMessage) -> ArchivedChunk:
     if raw.encoding == "protobuf":
         try:
             pb = decode_chunk(raw.data)
@@ -323,7 +323,7 @@ def _chunk_head(raw: RawMessage) -> ArchivedChunk:
                              np.empty(0), {}, raw.log_time)
     m = _CHUNK_HEAD.match(raw.data)
     if m is None or int(m[1]) != JSON_CHUNKS_VERSION:
-        full = _decode_chunk(raw)
+        full = decode_chunk_record(raw)
         return ArchivedChunk(full.chunk_id, full.variant_id, full.worker_id, full.attempt,
                              full.elapsed_s, np.empty(0), {}, raw.log_time)
     return ArchivedChunk(chunk_id=m[3].decode(), variant_id=m[4].decode(),
@@ -357,7 +357,7 @@ def study_from_messages(path: Path, messages: Iterable[RawMessage],
             if study is None:
                 raise ArchiveError(f"{path}: {raw.topic} message before the /study record")
             if raw.topic == TOPIC_CHUNK:
-                chunk = _decode_chunk(raw) if arrays else _chunk_head(raw)
+                chunk = decode_chunk_record(raw) if arrays else _chunk_head(raw)
                 study.chunks.setdefault(chunk.chunk_id, chunk)
             elif raw.topic == TOPIC_PROGRESS:
                 study.progress.append(ProgressEvent.model_validate_json(raw.data))
@@ -398,10 +398,10 @@ def read_indexed(path: str | os.PathLike[str]) -> ArchivedStudy | None:
                                                      summary.channels.values()}:
                 return None
             messages = [RawMessage(channel.topic, m.log_time, m.publish_time, bytes(m.data),
-                                   channel.message_encoding, _channel_version(channel))
+                                   channel.message_encoding, channel_version(channel))
                         for _, channel, m in reader.iter_messages(topics=list(_INDEXED_TOPICS),
                                                                   log_time_order=False)]
-        except _DAMAGE as exc:
+        except DAMAGE as exc:
             log.warning("archive index of %s unreadable (%s): reading it whole", path, exc)
             return None
     index = [m for m in messages if m.topic == TOPIC_INDEX]

@@ -68,9 +68,7 @@ class ArchiveCache:
         try:
             archived = read_archive(path)
         except (ArchiveError, OSError) as exc:
-            raise ArchiveUnavailable(
-                f"the finished archive of study {study_id} cannot be read ({exc}); restore "
-                f"{path} from a copy") from exc
+            raise unreadable(study_id, path, exc) from exc
         with self._lock:
             self._cache[study_id] = archived
             while len(self._cache) > self.size:
@@ -84,3 +82,9 @@ class ArchiveCache:
         except (ArchiveError, OSError) as exc:
             raise ArchiveUnavailable(f"the archive of study {study_id} cannot be read back "
                                      f"({exc})") from exc
+
+
+def unreadable(study_id: str, path: Path, exc: BaseException) -> ArchiveUnavailable:
+    """The error for a finished archive that cannot be read (what the operator does about it)."""
+    return ArchiveUnavailable(f"the finished archive of study {study_id} cannot be read ({exc}); "
+                              f"restore {path} from a copy")

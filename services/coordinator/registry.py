@@ -31,11 +31,8 @@ from schemas.variant import json_sha256
 from services.archive.lock import DirectoryLock
 from services.archive.marks import write_cancel_mark
 from services.archive.reader import (
-    ArchivedStudy,
     archive_path,
-    iter_chunks_in_time_order,
 )
-from services.archive.results import document_from_chunks
 from services.archive.writer import ArchiveWriter
 from services.coordinator import design as coordination
 from services.coordinator.errors import (
@@ -49,12 +46,11 @@ from services.coordinator.held import ArchiveCache, HeldArrays
 from services.coordinator.held_queries import HeldQueries
 from services.coordinator.planning import aligned_chunk_size, plan_chunks
 from services.coordinator.restore import StudyNotRestored, unrestored_status
+from services.coordinator.results_view import ResultsView
 from services.coordinator.roster import Roster
 from services.coordinator.study import (
     Study,
     hydrate_events,
-    results_document,
-    results_inputs,
     variant_arrays,
 )
 from services.coordinator.work_queue import WorkQueue
@@ -76,7 +72,7 @@ RESTORE_WAIT_S = 20.0  # a call for a study not read yet waits this long for the
 ARCHIVE_PROBLEM_S = 30.0  # an archive failure keeps /readyz "not ready" this long (s)
 
 
-class Registry:
+class Registry(ResultsView):
     """Studies, idempotency keys, known workers and the work queue, changed under one lock."""
 
     def __init__(self, settings: Settings, *, background_restore: bool = False) -> None:
@@ -223,29 +219,6 @@ class Registry:
                 self._end_study(study, "cancelled", None)
             return study.snapshot()
 
-    def results(self, study_id: str) -> dict[str, Any]:
-        """The results document (partial while the study runs)."""
-        with self._lock:
-            study = self._study(study_id)
-            if study.design is not None and not study.released:
-                return coordination.results(study)
-            if not study.released:
-                inputs = results_inputs(study)
-                dropped = study.held_chunks() < study.chunks_done
-        if study.design is not None:
-            return coordination.results(study, self._archived_arrays(study_id))
-        if not study.released:
-            if dropped:  # some arrays are only on disk now
-                live = self._live_arrays(study_id)
-                with self._lock:
-                    inputs = results_inputs(study, live)
-            return results_document(inputs)
-        # final: its arrays are read back from the finished archive
-        chunks = [c for c in iter_chunks_in_time_order(self._archived_study(study_id))
-                  if c.chunk_id in study.results]
-        return document_from_chunks(study.request, study.variants, chunks, study_id=study.id,
-                                    status=study.status, modes=study.modes)
-
     def events(self, study_id: str, after: int = 0,
                timeout: float = 15.0) -> builtins.list[StudyEvent]:
         """Events with id > `after`; blocks until one exists, the study is final, or `timeout`."""
@@ -270,18 +243,6 @@ class Registry:
         if not study.released:  # a stream that fell behind: its chunks are read back from disk
             return self._live_arrays(study_id)
         return self._archived_arrays(study_id)
-
-    def _live_arrays(self, study_id: str) -> dict[str, dict[str, np.ndarray]]:
-        """Chunk id -> arrays of every accepted chunk of a study in flight: those held in memory,
-        the others read back from its (unfinished, flushed) archive."""
-        with self._lock:
-            study = self._study(study_id)
-            held = {cid: a for cid, a in study.results.items() if a is not None}
-            accepted = set(study.results)
-        archived = self._archives.in_flight(study_id)
-        out = {cid: c.arrays for cid, c in archived.chunks.items() if cid in accepted}
-        out.update(held)
-        return out
 
     def _hold_arrays(self, study_id: str, chunk_id: str, arrays: dict[str, np.ndarray],
                      event_id: int) -> None:
@@ -419,14 +380,6 @@ class Registry:
         if not study.released:
             return variant_arrays(study, index, self._live_arrays(study_id))
         return variant_arrays(study, index, self._archived_arrays(study_id))
-
-    def _archived_arrays(self, study_id: str) -> dict[str, dict[str, np.ndarray]]:
-        """Chunk id -> arrays of a finished study, read from its archive."""
-        return {cid: chunk.arrays for cid, chunk in self._archived_study(study_id).chunks.items()}
-
-    def _archived_study(self, study_id: str) -> ArchivedStudy:
-        """A finished study's archive, read back (the last ARCHIVE_CACHE read are kept)."""
-        return self._archives.finished(study_id)
 
     def chunk_log(self, study_id: str) -> builtins.list[ChunkResult]:
         """Accepted results of a study in arrival order (for tests and replay checks)."""

@@ -116,19 +116,28 @@ def result_rows(document: Mapping[str, Any]) -> tuple[list[str], list[dict[str, 
     header: dict[str, None] = dict.fromkeys(_IDENTITY + ("frequency_hz",))
     rows: list[dict[str, Any]] = []
     for position, variant in enumerate(document.get("variants", [])):
-        freqs = variant.get("frequency_hz") or []
-        identity = {"variant": variant.get("index", position), "label": variant.get("label"),
-                    "content_hash": variant.get("content_hash")}
-        columns = _with_derived([(name, values) for name, values
-                                 in _per_frequency(variant, "", len(freqs))
-                                 if name != "frequency_hz"])
-        for name, _ in columns:
+        columns = variant_columns(variant, position)
+        for name in columns:
             header.setdefault(name, None)
-        for i, f in enumerate(freqs):
-            row = {**identity, "frequency_hz": f}
-            row.update({name: values[i] for name, values in columns})
-            rows.append(row)
+        names = list(columns)
+        rows.extend(dict(zip(names, values, strict=True))
+                    for values in zip(*columns.values(), strict=True))
     return list(header), rows
+
+
+def variant_columns(variant: Mapping[str, Any], position: int = 0) -> dict[str, list[Any]]:
+    """One variant's part of the table, by column (`result_rows`'s names, in order): the
+    identity columns repeated, ``frequency_hz``, then every per-frequency series and the
+    magnitudes and levels derived from them. `position` is the variant's place in its document
+    (its index when it has none)."""
+    freqs = list(variant.get("frequency_hz") or [])
+    nf = len(freqs)
+    out: dict[str, list[Any]] = {
+        "variant": [variant.get("index", position)] * nf, "label": [variant.get("label")] * nf,
+        "content_hash": [variant.get("content_hash")] * nf, "frequency_hz": freqs}
+    out.update(_with_derived([(name, values) for name, values
+                              in _per_frequency(variant, "", nf) if name != "frequency_hz"]))
+    return out
 
 
 def column_unit(name: str) -> str | None:
