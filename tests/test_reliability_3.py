@@ -267,13 +267,15 @@ def test_a_results_call_on_a_document_with_non_finite_numbers_answers(tmp_path: 
     with Coordinator(settings) as coord, running(create_app(settings, coord)) as url:
         import httpx
 
-        original = coord.results
+        from services.coordinator.results_view import StreamedResults, whole
 
-        def with_overflow(study_id: str) -> dict[str, Any]:
-            document = original(study_id)
-            return {**document, "overflowed": [float("inf"), float("nan")]}
+        original = coord.results_stream
 
-        coord.results = with_overflow  # type: ignore[method-assign]
+        def with_overflow(study_id: str, computed_only: bool = False) -> StreamedResults:
+            document = original(study_id, computed_only).document()
+            return whole({**document, "overflowed": [float("inf"), float("nan")]})
+
+        coord.results_stream = with_overflow  # type: ignore[method-assign]
         request = StudyRequest.model_validate({"track": {"sleepers_each_side": 20},
                                                "frequencies": {"values": [100.0]}})
         study_id = coord.submit(request).id

@@ -97,3 +97,12 @@ def test_seeking_gives_the_archived_arrays_bitwise_and_names_a_missing_record(fi
             np.testing.assert_array_equal(got[cid].frequency_hz, archived.chunks[cid].frequency_hz)
         with pytest.raises(ArchiveError, match="missing where the index places them"):
             list(seeker.chunks({"0" * 24: archived.chunks[chosen[0]].log_time_ns}))
+
+
+def test_streamed_json_is_strict_with_non_finite_numbers_as_null() -> None:
+    docs = [{"complete": True, "x": [1.0, float("nan")]}, {"complete": False, "x": [float("inf")]}]
+    text = b"".join(json_chunks(1, {"id": "s"}, iter(docs))).decode()
+    assert json.loads(text) == {"version": 1, "variants": [
+        {"complete": True, "x": [1.0, None]}, {"complete": False, "x": [None]}],
+        "study": {"id": "s", "complete": False}}
+    assert "NaN" not in text and "Infinity" not in text
