@@ -26,7 +26,7 @@ from schemas import json_numbers
 from schemas.keys import Keys
 from schemas.messages import ChunkResult
 from schemas.status import StudyEvent, StudyStatus, WorkerInfo
-from schemas.sweep import content_hashes, frequency_arrays
+from schemas.sweep import content_hash_at, content_hashes, frequency_arrays
 from schemas.variant import json_sha256
 from services.archive.lock import DirectoryLock
 from services.archive.marks import write_cancel_mark
@@ -242,7 +242,7 @@ class Registry(ResultsView):
                     return held
         if not study.released:  # a stream that fell behind: its chunks are read back from disk
             return self._live_arrays(study_id)
-        return self._archived_arrays(study_id)
+        return self._archived_arrays(study_id, wanted)
 
     def _hold_arrays(self, study_id: str, chunk_id: str, arrays: dict[str, np.ndarray],
                      event_id: int) -> None:
@@ -379,7 +379,9 @@ class Registry(ResultsView):
                     return variant_arrays(study, index)
         if not study.released:
             return variant_arrays(study, index, self._live_arrays(study_id))
-        return variant_arrays(study, index, self._archived_arrays(study_id))
+        vid = content_hash_at(study.variants, index)
+        return variant_arrays(study, index, self._archived_arrays(
+            study_id, [c.chunk_id for c in study.plan.values() if c.variant_id == vid]))
 
     def chunk_log(self, study_id: str) -> builtins.list[ChunkResult]:
         """Accepted results of a study in arrival order (for tests and replay checks)."""

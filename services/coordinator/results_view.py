@@ -9,7 +9,7 @@ studies under its lock and never changes them.
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -186,8 +186,22 @@ class ResultsView:
         out.update(held)
         return out
 
-    def _archived_arrays(self, study_id: str) -> dict[str, dict[str, np.ndarray]]:
-        """Chunk id -> arrays of a finished study, read from its archive."""
+    def _archived_arrays(self, study_id: str, chunk_ids: Iterable[str] | None = None
+                         ) -> dict[str, dict[str, np.ndarray]]:
+        """Chunk id -> arrays of a finished study, read from its archive: of `chunk_ids` only
+        (found through its /index and read alone) when given and the archive has an index,
+        else of every chunk."""
+        if chunk_ids is not None:
+            path = archive_path(self.settings.archive, study_id)
+            try:
+                index = read_indexed(path)
+                if index is not None:
+                    wanted = {cid: index.chunks[cid].log_time_ns for cid in set(chunk_ids)
+                              if cid in index.chunks}
+                    with ChunkSeeker(path) as seeker:
+                        return {c.chunk_id: c.arrays for c in seeker.chunks(wanted)}
+            except (ArchiveError, OSError) as exc:
+                raise unreadable(study_id, path, exc) from exc
         return {cid: chunk.arrays for cid, chunk in self._archived_study(study_id).chunks.items()}
 
     def _archived_study(self, study_id: str) -> Any:

@@ -15,6 +15,7 @@ from schemas.json_numbers import dumps
 from schemas.study import StudyRequest
 from services.api.parquet import results_parquet
 from services.archive.reader import ArchiveError, iter_chunks_in_time_order, read_archive
+from services.archive.records import ArrayRecord, decode_array
 from services.archive.results import document_from_chunks
 from services.archive.seek import ChunkSeeker
 from services.coordinator import results_view
@@ -33,9 +34,9 @@ def canonical(doc: object) -> object:
 
 @pytest.fixture
 def finished(bus_settings, start_coordinator, thread_workers, monkeypatch):
-    """A finished six-variant study (three chunks each) and its reference document, built whole
-    from every archived chunk; batches of 200 frequencies (one variant and a bit) force many
-    seeks."""
+    """A finished six-variant study (a 160-frequency chunk each) and its reference document,
+    built whole from every archived chunk; batches of 200 frequencies (one variant each) force
+    a seek per variant."""
     monkeypatch.setattr(results_view, "BATCH_POINTS", 200)
     settings = bus_settings()
     coord = start_coordinator(settings)
@@ -106,3 +107,23 @@ def test_streamed_json_is_strict_with_non_finite_numbers_as_null() -> None:
         {"complete": True, "x": [1.0, None]}, {"complete": False, "x": [None]}],
         "study": {"id": "s", "complete": False}}
     assert "NaN" not in text and "Infinity" not in text
+
+
+def test_a_finished_variant_and_its_events_read_only_their_chunks(finished, monkeypatch) -> None:
+    """Plots (variant arrays) and replayed chunk events of a finished study seek their chunks:
+    the same arrays as the whole archive gives, without reading it whole."""
+    coord, study_id, reference = finished
+    archived = read_archive(coord.archive_path(study_id))
+    monkeypatch.setattr(type(coord._archives), "finished", lambda *a: pytest.fail("read whole"))
+    got = coord.variant_arrays(study_id, 4)
+    assert got is not None
+    want = reference["variants"][4]["point_receptance"]
+    np.testing.assert_array_equal(got["point_receptance"].real, want["re"])
+    np.testing.assert_array_equal(got["point_receptance"].imag, want["im"])
+    chunk_events = [e for e in coord.events(study_id, 0, timeout=0) if e.kind == "chunk"]
+    assert len(chunk_events) == len(archived.chunks) == 6
+    for event in chunk_events:
+        arrays = archived.chunks[event.data["chunk_id"]].arrays
+        for name in ("frequency_hz", "point_receptance", "en15461_receptance"):
+            got_array = decode_array(ArrayRecord.model_validate(event.data["arrays"][name]))
+            assert got_array.tobytes() == arrays[name].tobytes(), name
