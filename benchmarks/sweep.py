@@ -52,6 +52,10 @@ def in_process(doc: dict[str, Any]) -> float:
 
     warm_up()
     variants = StudyRequest.model_validate(doc, context={"max_work": 10**9}).resolve()
+    # the first variant solved once untimed: a cold kernel cache (a new checkout) would otherwise
+    # put compilation into the reference (8.4 s instead of 3.8 s measured side by side)
+    track, z, tz = variants[0].to_core()
+    solve(track, variants[0].frequency_hz[:512], z_force=z, transfer_z=tz).arrays()
     t0 = time.perf_counter()
     for v in variants:
         track, z, tz = v.to_core()
