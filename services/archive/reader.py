@@ -1,9 +1,10 @@
 """The MCAP archive of a study: written as results arrive, read back, recovered after a crash.
 
 One file per study, ``<archive_dir>/<study_id>.mcap`` (the id is server-generated and checked by
-`check_study_id`), zstd-chunked. Archive format 3 (records.SCHEMA_VERSION, in every channel's
-metadata ``schema_version`` and the header's library ``railsweep-archive/3``) has one `protobuf`
-channel and four `json` channels described by `jsonschema` schemas:
+`check_study_id`), in uncompressed MCAP chunks (earlier writers' zstd chunks read as well).
+Archive format 3 (records.SCHEMA_VERSION, in every channel's metadata ``schema_version`` and the
+header's library ``railsweep-archive/3``) has one `protobuf` channel and four `json` channels
+described by `jsonschema` schemas:
 
 ========== ============================ ===============================================
 topic      schema                        messages

@@ -50,6 +50,12 @@ from services.archive.records import (
 
 log = logging.getLogger(__name__)
 
+#: MCAP chunk compression: none. The chunk records are float64 arrays, which zstd shrank by 13 %
+#: (224.9 -> 195.7 MB for benchmarks/sweep.py's 393,216 points) for 1.9 ms of CPU per chunk, a
+#: third of the coordinator's; without it benchmarks/capacity.py accepts 286 results/s, not 174.
+#: Readers decode compressed chunks as well (archives written before).
+COMPRESSION = CompressionType.NONE
+
 
 def _schema_name(model: type[BaseModel]) -> str:
     return str(model.model_config.get("title") or model.__name__)
@@ -303,7 +309,7 @@ class ArchiveWriter:
     # ----- internals
 
     def _open(self, f: IO[bytes]) -> None:
-        writer = Writer(f, compression=CompressionType.ZSTD, chunk_size=8 * 1024 * 1024)
+        writer = Writer(f, compression=COMPRESSION, chunk_size=8 * 1024 * 1024)
         writer.start(profile=PROFILE, library=LIBRARY)
         metadata = {"schema_version": str(SCHEMA_VERSION)}
         for topic, model in CHANNEL_MODELS.items():

@@ -166,7 +166,7 @@ def test_mcap_reader_sees_schemas_channels_counts_and_summary(tmp_path: Path) ->
         counts = {summary.channels[cid].topic: n
                   for cid, n in summary.statistics.channel_message_counts.items()}
         assert counts == {"/study": 1, "/chunk": 4, "/progress": 4, "/index": 1, "/summary": 1}
-        assert summary.chunk_indexes and all(ci.compression == "zstd"
+        assert summary.chunk_indexes and all(ci.compression == ""  # floats hardly compress
                                              for ci in summary.chunk_indexes)
         # one MCAP chunk per flushed message (index and summary share the last): a crash loses
         # at most the message in flight
