@@ -20,6 +20,8 @@ MAX_SINGULAR_SHARE of a chunk's frequencies (at least one) may be marked singula
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from collections.abc import Mapping
 from typing import Any
 
@@ -55,9 +57,34 @@ _POSITIONS = ("frequency_hz", "z_force", "transfer_z")  # never non-finite
 MAX_SINGULAR_SHARE = 0.125  # of a chunk's frequencies that may be singular (lossless parts only)
 
 
+_CORE_CACHE: OrderedDict[str, Any] = OrderedDict()  # content hash -> variant.to_core()
+_CORE_CACHE_SIZE = 256  # variants whose core form is kept: a study's chunks in flight
+_CORE_LOCK = threading.Lock()
+
+
+def _core(variant: Any) -> Any:
+    """`variant.to_core()`, kept by content hash (which fixes the physics): each result of a
+    variant's chunks is checked against the same track, built and validated once (it cost
+    ~0.2 ms a chunk, built three times)."""
+    key = getattr(variant, "content_hash", None)
+    if not key:
+        return variant.to_core()
+    with _CORE_LOCK:
+        hit = _CORE_CACHE.get(key)
+        if hit is not None:
+            _CORE_CACHE.move_to_end(key)
+            return hit
+    hit = variant.to_core()
+    with _CORE_LOCK:
+        _CORE_CACHE[key] = hit
+        while len(_CORE_CACHE) > _CORE_CACHE_SIZE:
+            _CORE_CACHE.popitem(last=False)
+    return hit
+
+
 def loss_factors(variant: Any) -> list[float]:
     """Every loss factor of `variant`'s track (rail, pad, ballast; absorber springs and bars)."""
-    track = variant.to_core()[0]
+    track = _core(variant)[0]
     losses = [track.rail.loss_factor, track.support.pad_loss_factor,
               track.support.ballast_loss_factor]
     if track.absorber is not None:
@@ -85,13 +112,13 @@ def singular_problem(arrays: Mapping[str, np.ndarray], variant: Any) -> str | No
 def undamped(variant: Any) -> bool:
     """Whether `variant` (a schemas.variant.Variant) is an infinite track with a zero loss factor
     anywhere, so that its energies may be +infinity in pass bands (see the module docstring)."""
-    return bool(variant.to_core()[0].infinite) and min(loss_factors(variant)) == 0.0
+    return bool(_core(variant)[0].infinite) and min(loss_factors(variant)) == 0.0
 
 
 def en15461_count(variant: Any) -> int:
     """How many EN 15461 points of `variant` lie on its supported track (the solver's
     en15461_receptance columns)."""
-    track, z_force, _ = variant.to_core()
+    track, z_force, _ = _core(variant)
     return int(metrics.en15461_points(track, z_force).size)
 
 
@@ -146,7 +173,7 @@ def result_problem(arrays: Mapping[str, np.ndarray], variant: Any,
     expected_tz = np.asarray(variant.outputs.transfer_z, dtype=np.float64)
     n, nt = int(frequency_hz.size), int(expected_tz.size)
     # forces: the pads' always, the absorber springs' when the track has absorbers
-    force_arrays = (["pad_forces"] + (["spring_forces"] if variant.to_core()[0].absorber
+    force_arrays = (["pad_forces"] + (["spring_forces"] if _core(variant)[0].absorber
                                       is not None else [])) if forces else []
     missing = [name for name in [*REQUIRED, *force_arrays] if name not in arrays]
     if missing:
