@@ -36,5 +36,11 @@ def finite_json(value: Any) -> Any:
 
 
 def dumps(value: Any, **kwargs: Any) -> str:
-    """Strict JSON text of `value`, non-finite numbers as null (never raises for them)."""
-    return json.dumps(finite_json(value), allow_nan=False, **kwargs)
+    """Strict JSON text of `value`, non-finite numbers as null (never raises for them).
+
+    Encoded as it is first (the C encoder, which refuses a non-finite float or a numpy value):
+    copying a 54 MB results document through `finite_json` cost 0.45 s of its 2.2 s."""
+    try:
+        return json.dumps(value, allow_nan=False, **kwargs)
+    except (ValueError, TypeError):
+        return json.dumps(finite_json(value), allow_nan=False, **kwargs)
