@@ -62,6 +62,7 @@ def study_doc(chunks: int, chunk_size: int, blocks: int) -> dict[str, Any]:
 def precompute(doc: dict[str, Any], chunk_size: int) -> tuple[dict[float, dict[str, Any]], float]:
     """Arrays of each frequency block (keyed by its first frequency) and seconds per block."""
     from core.solver import solve
+    from schemas.chunk_check import compact  # what a worker sends
     from schemas.study import StudyRequest
 
     request = StudyRequest.model_validate(doc, context={"max_work": 10**9})
@@ -72,7 +73,7 @@ def precompute(doc: dict[str, Any], chunk_size: int) -> tuple[dict[float, dict[s
     t0 = time.perf_counter()
     for start in range(0, v.frequency_hz.size, chunk_size):
         f = v.frequency_hz[start:start + chunk_size]
-        out[float(f[0])] = solve(track, f, z_force=z, transfer_z=tz).arrays()
+        out[float(f[0])] = compact(solve(track, f, z_force=z, transfer_z=tz).arrays())
     per_block = (time.perf_counter() - t0) / len(out)
     return out, per_block
 

@@ -152,28 +152,38 @@ def band_mean(frequency_hz: np.ndarray, values: np.ndarray,
     return out.reshape((w.shape[0],) + v.shape[1:])
 
 
+def receptance_squared(u: np.ndarray) -> np.ndarray:
+    """|u|^2 of receptances `u` (m/N), m^2/N^2: all the band procedure needs of them (what
+    workers send instead of the complex values, half the bytes)."""
+    return np.abs(np.asarray(u)) ** 2
+
+
 def squared_transfer(frequency_hz: np.ndarray, u: np.ndarray,
-                     quantity: Quantity = "mobility") -> np.ndarray:
+                     quantity: Quantity = "mobility", *, squared: bool = False) -> np.ndarray:
     """|Y|^2 of the receptances `u` (nf, ...) m/N as `quantity`: receptance |u|^2,
-    mobility |omega u|^2, accelerance |omega^2 u|^2."""
+    mobility |omega u|^2, accelerance |omega^2 u|^2. `squared`: `u` holds |u|^2 already
+    (`receptance_squared`; the result is bitwise the same)."""
     if quantity not in _POWER:
         raise ValueError(f"quantity must be one of {', '.join(_POWER)}, got {quantity!r}")
     omega = 2 * np.pi * np.asarray(frequency_hz, dtype=float)
     u = np.asarray(u)
     scale = omega.reshape((-1,) + (1,) * (u.ndim - 1)) ** (2 * _POWER[quantity])
-    return scale * np.abs(u) ** 2
+    return scale * (u if squared else receptance_squared(u))
 
 
 def band_decay_rate_en15461(frequency_hz: np.ndarray, u: np.ndarray, x: np.ndarray,
                             nominal_hz: np.ndarray,
-                            quantity: Quantity = "mobility") -> np.ndarray:
+                            quantity: Quantity = "mobility", *,
+                            squared: bool = False) -> np.ndarray:
     """(nb,) EN 15461 band decay rates, dB/m, from transfer receptances.
 
     u (nf, n) complex, m/N: receptance at the points x (n,) m from the load (x[0] = 0, the load
-    point); frequencies in Hz. DR_b = 4.343 / sum_n (<|Y_n|^2>_b / <|Y_0|^2>_b) dx_n, the band
-    means of the module docstring. nan where a band has no frequency or a non-finite value.
+    point), or with `squared` its |u|^2 (m^2/N^2); frequencies in Hz. DR_b = 4.343 / sum_n
+    (<|Y_n|^2>_b / <|Y_0|^2>_b) dx_n, the band means of the module docstring. nan where a band
+    has no frequency or a non-finite value.
     """
     x = np.asarray(x, dtype=float)
-    y2 = band_mean(frequency_hz, squared_transfer(frequency_hz, u, quantity), nominal_hz)
+    y2 = band_mean(frequency_hz, squared_transfer(frequency_hz, u, quantity, squared=squared),
+                   nominal_hz)
     with np.errstate(invalid="ignore", divide="ignore"):
         return 4.343 / ((y2 / y2[:, :1]) @ metrics.en15461_weights(x))

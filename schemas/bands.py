@@ -15,6 +15,7 @@ from pydantic import Field, model_validator
 from core import bands as core_bands
 from core import metrics
 from schemas.base import Model
+from schemas.chunk_check import en15461_squared
 from schemas.variant import Variant
 
 Series = list[float | None]
@@ -95,11 +96,11 @@ def band_values(variant: Variant, arrays: Mapping[str, np.ndarray],
         "decay_rate_en15461_db_per_m": None, "decay_rate_unreliable": None,
         "energy_rail": None, "energy_bottom_bar": None, "energy_upper_bar": None,
         "units": dict(BAND_UNITS)}
-    u = arrays.get("en15461_receptance")
-    if variant.outputs.decay_rate_en15461 and u is not None:
+    u2 = en15461_squared(arrays)
+    if variant.outputs.decay_rate_en15461 and u2 is not None:
         track, z_force, _ = variant.to_core()
         x = metrics.en15461_points(track, z_force)
-        dr = core_bands.band_decay_rate_en15461(f, u, x, centres)
+        dr = core_bands.band_decay_rate_en15461(f, u2, x, centres, squared=True)
         out["decay_rate_en15461_db_per_m"] = series(dr, known_band)
         with np.errstate(invalid="ignore"):
             low = ~(dr >= metrics.en15461_reliability_limit(x))

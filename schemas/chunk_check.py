@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from core import bands as core_bands
 from core import metrics
 
 #: name -> (dtype, "f" if the frequency axis comes first); the arrays every result carries
@@ -46,8 +47,32 @@ REQUIRED: dict[str, tuple[str, bool]] = {
     "energy_bottom_bending": ("<f8", True),
     "energy_upper_rigid": ("<f8", True),
     "energy_upper_bending": ("<f8", True),
-    "en15461_receptance": ("<c16", True),
 }
+#: the receptances at the EN 15461 points (nf, points), in one of two forms, one per chunk:
+#: their |u|^2 (m^2/N^2), which is all the band procedure reads and what workers send (`compact`:
+#: half the bytes of the largest array of a chunk), or complex (m/N), as core.solver gives them
+#: and earlier workers and archives have them
+EN15461_SQUARED = "en15461_receptance_sq"
+EN15461_COMPLEX = "en15461_receptance"
+EN15461_FORMS: dict[str, str] = {EN15461_SQUARED: "<f8", EN15461_COMPLEX: "<c16"}
+
+
+def compact(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """`arrays` (core.solver's, by name) as a worker sends them: the EN 15461 receptances as
+    their |u|^2 (core.bands.receptance_squared); in place, and returned."""
+    u = arrays.pop(EN15461_COMPLEX, None)
+    if u is not None:
+        arrays[EN15461_SQUARED] = core_bands.receptance_squared(u)
+    return arrays
+
+
+def en15461_squared(arrays: Mapping[str, np.ndarray]) -> np.ndarray | None:
+    """|u|^2 (m^2/N^2) at the EN 15461 points from either form, or None if absent."""
+    if EN15461_SQUARED in arrays:
+        return np.asarray(arrays[EN15461_SQUARED])
+    if EN15461_COMPLEX in arrays:
+        return core_bands.receptance_squared(arrays[EN15461_COMPLEX])
+    return None
 #: arrays present only when forces are asked for: name -> (dtype, ndim)
 FORCES: dict[str, tuple[str, int]] = {"pad_forces": ("<c16", 2), "spring_forces": ("<c16", 4)}
 POSITION_TOLERANCE_M = 1e-9  # the solver may place the load on its node grid to rounding
@@ -116,8 +141,8 @@ def undamped(variant: Any) -> bool:
 
 
 def en15461_count(variant: Any) -> int:
-    """How many EN 15461 points of `variant` lie on its supported track (the solver's
-    en15461_receptance columns)."""
+    """How many EN 15461 points of `variant` lie on its supported track (the columns of its
+    EN 15461 receptances)."""
     track, z_force, _ = _core(variant)
     return int(metrics.en15461_points(track, z_force).size)
 
@@ -175,15 +200,22 @@ def result_problem(arrays: Mapping[str, np.ndarray], variant: Any,
     # forces: the pads' always, the absorber springs' when the track has absorbers
     force_arrays = (["pad_forces"] + (["spring_forces"] if _core(variant)[0].absorber
                                       is not None else [])) if forces else []
+    en_forms = [name for name in EN15461_FORMS if name in arrays]
     missing = [name for name in [*REQUIRED, *force_arrays] if name not in arrays]
+    if not en_forms:
+        missing.append(EN15461_SQUARED)
     if missing:
         return f"arrays missing: {', '.join(missing)}"
-    allowed = set(REQUIRED) | set(force_arrays)
+    allowed = set(REQUIRED) | set(force_arrays) | set(en_forms[:1])
     unknown = sorted(set(arrays) - allowed)
     if unknown:
         return f"unexpected arrays: {', '.join(unknown)}"
     for name, arr in arrays.items():
-        if name in REQUIRED:
+        if name in EN15461_FORMS:
+            dtype = EN15461_FORMS[name]
+            ok_shape = arr.shape == (n, en15461_count(variant))
+            want = str((n, en15461_count(variant)))
+        elif name in REQUIRED:
             dtype, freq_first = REQUIRED[name]
             shape: tuple[int, ...] | None = (n,) if freq_first else None
             if name == "z_force":
@@ -192,8 +224,6 @@ def result_problem(arrays: Mapping[str, np.ndarray], variant: Any,
                 shape = (nt,)
             elif name == "transfer_receptance":
                 shape = (n, nt)
-            elif name == "en15461_receptance":
-                shape = (n, en15461_count(variant))
             ok_shape = arr.shape == shape
             want = str(shape)
         else:

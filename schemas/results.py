@@ -15,9 +15,11 @@ import numpy as np
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from core.absorber.modes import absorber_modes
+from core.bands import receptance_squared
 from core.errors import DataError
 from schemas.bands import BandValues, band_values
 from schemas.base import ACCEPTED_MAX_WORK, Count, Model, Name
+from schemas.chunk_check import EN15461_COMPLEX, EN15461_SQUARED
 from schemas.noise import NoiseResult, NoiseSpec, variant_noise
 from schemas.outputs import OutputOptions
 from schemas.status import StudyState
@@ -229,6 +231,8 @@ def assemble(variant: Variant, chunks: Iterable[ChunkArrays]) -> tuple[dict[str,
             if name in _SCALAR_ARRAYS or name in _ARCHIVE_ONLY or name == "frequency_hz":
                 continue
             arr = np.asarray(value)
+            if name == EN15461_COMPLEX:  # an earlier worker's (or an in-process solve's) form
+                name, arr = EN15461_SQUARED, receptance_squared(arr)
             if arr.ndim == 0 or arr.shape[0] != cf.size:
                 raise ChunkMismatch(f"{name} has shape {arr.shape} for {cf.size} frequencies")
             if name not in out:

@@ -38,7 +38,7 @@ import numpy as np
 import zenoh
 
 from core.errors import ServiceError
-from schemas.chunk_check import non_finite
+from schemas.chunk_check import compact, non_finite
 from schemas.keys import Keys
 from schemas.messages import (
     CancelNotice,
@@ -109,7 +109,8 @@ def task_variant(task: ChunkTask) -> Any:
 
 
 def compute(task: ChunkTask) -> dict[str, np.ndarray]:
-    """Solve one chunk: every output array of `core.solver.solve` for the task's variant."""
+    """Solve one chunk: every output array of `core.solver.solve` for the task's variant, as
+    sent (schemas.chunk_check.compact: the EN 15461 receptances as |u|^2)."""
     from core.solver import solve
 
     fault = os.environ.get(FAULT_ENV)
@@ -120,7 +121,7 @@ def compute(task: ChunkTask) -> dict[str, np.ndarray]:
     forces = bool(task.options.get("forces", variant.outputs.forces))
     response = solve(track, task.frequency_hz, z_force=z_force, transfer_z=transfer_z,
                      forces=forces)
-    arrays = response.arrays()
+    arrays = compact(response.arrays())
     if os.environ.get(NAN_ENV):
         arrays["point_receptance"] = np.full_like(arrays["point_receptance"], np.nan)
     return arrays

@@ -4,7 +4,9 @@ The small records (study, progress, summary, trial) are `json` messages describe
 `jsonschema` schema (the pydantic model's `model_json_schema()`), so Foxglove and the mcap library
 read them without railsweep. Archive format 3 (SCHEMA_VERSION) writes a sweep's variants as their
 content hashes only (`StudyRecord.variant_hashes`: the variants are the request's sweep expanded
-again, schemas.sweep); format 2 wrote every variant document. Since format 2 /chunk records are
+again, schemas.sweep), and its chunk records hold the EN 15461 receptances as |u|^2
+(`en15461_receptance_sq`, schemas.chunk_check; readers take the complex form of earlier ones as
+well); format 2 wrote every variant document. Since format 2 /chunk records are
 protobuf (services.archive.chunk_codec); format 1 stored them as the JSON `ChunkRecord` below,
 which the reader still decodes.
 

@@ -1,7 +1,7 @@
 """The numbers a design study optimises or constrains, from one variant's solved arrays.
 
 Pure (imports only schemas and core): the arrays are `core.solver.Response.arrays()` or the
-coordinator's assembled chunks of the same names (`frequency_hz`, `en15461_receptance`,
+coordinator's assembled chunks of the same names (`frequency_hz`, `en15461_receptance_sq`,
 `energy_rail`; the rolling-noise quantities also `point_receptance` and the bars' energies), on
 the variant's whole frequency grid. Band values are those of the results documents' `bands`
 (core.bands: the EN 15461 band decay rate from band means of squared transfer mobilities, band
@@ -22,6 +22,7 @@ from core import metrics
 from core.errors import QuantityUnavailable
 from core.noise.power import noise_from_arrays
 from core.track.geometry import tiling_pitch
+from schemas.chunk_check import en15461_squared
 from schemas.design import QUANTITIES, CalibrateSpec, OptimizeSpec, grid_bands
 from schemas.design_study import frf_indices
 from schemas.measured_frf import DB_PER_NEPER, MeasuredFRF
@@ -41,13 +42,14 @@ def band_decay_rates(variant: Variant, arrays: Arrays, bands_hz: Sequence[float]
     """EN 15461 band decay rate (dB/m) in each band of nominal centre `bands_hz`: the results
     documents' `bands.decay_rate_en15461_db_per_m` (core.bands.band_decay_rate_en15461)."""
     f = _array(arrays, "frequency_hz")
-    if "en15461_receptance" not in arrays:
+    u2 = en15461_squared(arrays)
+    if u2 is None:
         raise QuantityUnavailable("the solved variant lacks 'en15461_receptance' (the receptance "
                                   "at the EN 15461 points); solve it again with this version")
     track, z_force, _ = variant.to_core()
     return np.asarray(core_bands.band_decay_rate_en15461(
-        f, np.asarray(arrays["en15461_receptance"]), metrics.en15461_points(track, z_force),
-        np.asarray(bands_hz, dtype=float)), dtype=float)
+        f, u2, metrics.en15461_points(track, z_force), np.asarray(bands_hz, dtype=float),
+        squared=True), dtype=float)
 
 
 def energy_reduction_db(frequency_hz: np.ndarray, energy_bare: np.ndarray,

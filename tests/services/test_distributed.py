@@ -8,6 +8,7 @@ import signal
 import pytest
 
 from core.solver import solve
+from schemas.chunk_check import compact
 from schemas.study import StudyRequest
 from services.archive.reader import read_archive
 from services.coordinator.engine import Coordinator
@@ -35,7 +36,7 @@ def assert_bitwise_equal_to_in_process(coord: Coordinator, study_id: str,
         expected = solve(track, variant.frequency_hz, z_force=z_force, transfer_z=transfer_z)
         got = coord.variant_arrays(study_id, index)
         assert got is not None
-        for name, arr in expected.arrays().items():
+        for name, arr in compact(expected.arrays()).items():  # the form workers send
             assert got[name].dtype == arr.dtype and got[name].shape == arr.shape, name
             assert got[name].tobytes() == arr.tobytes(), f"variant {index}: {name} differs"
 

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from schemas.chunk_check import EN15461_SQUARED
 from schemas.json_numbers import dumps
 from schemas.study import StudyRequest
 from services.api.parquet import results_parquet
@@ -124,6 +125,6 @@ def test_a_finished_variant_and_its_events_read_only_their_chunks(finished, monk
     assert len(chunk_events) == len(archived.chunks) == 6
     for event in chunk_events:
         arrays = archived.chunks[event.data["chunk_id"]].arrays
-        for name in ("frequency_hz", "point_receptance", "en15461_receptance"):
+        for name in ("frequency_hz", "point_receptance", EN15461_SQUARED):
             got_array = decode_array(ArrayRecord.model_validate(event.data["arrays"][name]))
             assert got_array.tobytes() == arrays[name].tobytes(), name

@@ -16,6 +16,7 @@ import pytest
 import zenoh
 
 from core.solver import solve
+from schemas.chunk_check import compact
 from schemas.keys import Keys
 from schemas.messages import CancelNotice, ChunkResult, ChunkTask, IdleReply, WorkRequest
 from schemas.study import StudyRequest
@@ -112,7 +113,7 @@ def test_worker_drops_garbage_replies_and_computes_the_next_real_task(
     assert result.error is None and result.worker_id == "w-test"
     track, z_force, transfer_z = variant.to_core()
     expected = solve(track, variant.frequency_hz, z_force=z_force, transfer_z=transfer_z)
-    for name, arr in expected.arrays().items():
+    for name, arr in compact(expected.arrays()).items():  # as workers send them
         assert result.arrays[name].tobytes() == arr.tobytes(), name
     assert worker.dropped >= 3  # two undecodable replies and one of the wrong kind
     assert all(r.worker_id == "w-test" and r.capacity == 2 and len(r.held) < 2
