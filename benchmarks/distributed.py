@@ -23,6 +23,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from core.solver import solve  # noqa: E402
+from schemas.chunk_check import compact  # noqa: E402
 from schemas.study import StudyRequest  # noqa: E402
 from services.coordinator.engine import Coordinator  # noqa: E402
 from services.local import LocalWorkers  # noqa: E402
@@ -52,7 +53,9 @@ def in_process(req: StudyRequest) -> tuple[float, dict]:
     track, z_force, transfer_z = variant.to_core()
     t0 = time.perf_counter()
     arrays = solve(track, variant.frequency_hz, z_force=z_force, transfer_z=transfer_z).arrays()
-    return time.perf_counter() - t0, arrays
+    elapsed = time.perf_counter() - t0
+    # in the form workers send (|u|^2 at the EN 15461 points), to compare bitwise
+    return elapsed, compact(arrays)
 
 
 def distributed(req: StudyRequest, workers: int, chunk_size: int,
