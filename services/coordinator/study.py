@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from schemas.chunk_check import compact
 from schemas.messages import ChunkResult
 from schemas.status import FINAL_STATES, StudyEvent, StudyState, StudyStatus
 from schemas.study import StudyRequest
@@ -226,7 +227,8 @@ def variant_arrays(study: Study, index: int,
                     key=lambda c: c.start)
     if not chunks:
         return None
-    parts = [a for c in chunks if (a := source.get(c.chunk_id)) is not None]
+    # one form of the EN 15461 receptances (|u|^2) even where a resumed study mixes them
+    parts = [compact(dict(a)) for c in chunks if (a := source.get(c.chunk_id)) is not None]
     out: dict[str, np.ndarray] = {}
     for name in parts[0]:
         if name in ("z_force", "transfer_z"):

@@ -85,3 +85,25 @@ def test_a_variant_whose_chunks_mix_the_forms_has_the_bands_of_either(solved) ->
     whole, _ = assemble(variant, [compact(dict(arrays))])
     assert known.all() and set(mixed) == set(whole) and EN15461_COMPLEX not in mixed
     assert band_values(variant, mixed, known) == band_values(variant, whole, known)
+
+
+def test_a_studys_variant_arrays_join_mixed_forms_as_one(solved) -> None:
+    """services.coordinator.study.variant_arrays (plots, the distributed checks) on a resumed
+    study: a complex first chunk, a squared second one, one |u|^2 array over the whole grid."""
+    from services.coordinator.planning import ChunkPlan
+    from services.coordinator.study import Study, variant_arrays
+
+    variant, f, arrays = solved
+    half = f.size // 2
+    first = {k: (v[:half] if np.ndim(v) and len(v) == f.size else v) for k, v in arrays.items()}
+    second = compact({k: (v[half:] if np.ndim(v) and len(v) == f.size else v)
+                      for k, v in arrays.items()})
+    vid = variant.content_hash
+    study = Study(id="s", request=StudyRequest.model_validate(
+        {"frequencies": {"values": [100.0]}}), variants=[variant],
+        plan={"a": ChunkPlan("a", vid, (0,), 0, half),
+              "b": ChunkPlan("b", vid, (0,), half, f.size)},
+        results={"a": first, "b": second})
+    joined = variant_arrays(study, 0)
+    assert joined is not None and EN15461_COMPLEX not in joined
+    assert joined[EN15461_SQUARED].tobytes() == compact(dict(arrays))[EN15461_SQUARED].tobytes()
