@@ -16,7 +16,8 @@ Frame layout (all integers little-endian)::
 dtypes are ``<f8`` (float64), ``<c16`` (complex128, real/imaginary interleaved), ``<i8`` and
 ``|b1``. The frame must end exactly after the last array: any other length, an unknown magic,
 version or dtype, or a header that is not a JSON object raises `MalformedMessage` (a ValueError),
-which callers log and drop. Decoded arrays are writable copies, bitwise equal to what was encoded.
+which callers log and drop. Decoded arrays are read-only views into one copy of the frame's bytes
+(copying each again cost the coordinator ~0.3 ms a chunk), bitwise equal to what was encoded.
 """
 
 from __future__ import annotations
@@ -142,7 +143,7 @@ def decode_frame(data: bytes | bytearray | memoryview) -> Frame:
             arrays[name] = np.empty(shape, dtype=dtype)
         else:
             arrays[name] = np.frombuffer(buf, dtype=dtype, count=count,
-                                         offset=pos).reshape(shape).copy()
+                                         offset=pos).reshape(shape)
         pos += size + _pad(size)
     if pos != len(buf):
         raise MalformedMessage(f"frame has {len(buf) - pos} unexpected trailing bytes")
