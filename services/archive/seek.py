@@ -64,9 +64,10 @@ class ChunkSeeker:
         """The chunk records of `wanted` (chunk id -> its log time, ns), each once, decoded;
         ArchiveError for one that is not where the index says."""
         found: set[str] = set()
-        for index in self._containing(set(wanted.values())):
+        times = set(wanted.values())
+        for index in self._containing(times):
             for raw in self._messages(index):
-                if raw.topic != TOPIC_CHUNK or raw.log_time not in wanted.values():
+                if raw.topic != TOPIC_CHUNK or raw.log_time not in times:
                     continue
                 chunk_id = chunk_id_of(raw)
                 if wanted.get(chunk_id) == raw.log_time and chunk_id not in found:
@@ -81,14 +82,12 @@ class ChunkSeeker:
         """The MCAP chunks whose time range holds one of `times`, in file order."""
         out: dict[int, ChunkIndex] = {}
         for t in times:
+            # every chunk starting at or before t, latest first, until one ends before t (log
+            # times only grow with the file: earlier chunks end earlier)
             i = bisect.bisect_right(self._starts, t)
-            while i > 0 and self._indexes[i - 1].message_start_time <= t:
-                index = self._indexes[i - 1]
-                if index.message_end_time >= t:
-                    out[index.chunk_start_offset] = index
+            while i > 0 and self._indexes[i - 1].message_end_time >= t:
                 i -= 1
-                if index.message_end_time < t and index.message_start_time < t:
-                    break  # times only grow with the file: earlier chunks end earlier
+                out[self._indexes[i].chunk_start_offset] = self._indexes[i]
         return [out[k] for k in sorted(out)]
 
     def _messages(self, index: ChunkIndex) -> Iterator[RawMessage]:
