@@ -15,11 +15,10 @@ import numpy as np
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from core.absorber.modes import absorber_modes
-from core.bands import receptance_squared
 from core.errors import DataError
 from schemas.bands import BandValues, band_values
 from schemas.base import ACCEPTED_MAX_WORK, Count, Model, Name
-from schemas.chunk_check import EN15461_COMPLEX, EN15461_SQUARED
+from schemas.chunk_check import compact
 from schemas.noise import NoiseResult, NoiseSpec, variant_noise
 from schemas.outputs import OutputOptions
 from schemas.status import StudyState
@@ -227,12 +226,11 @@ def assemble(variant: Variant, chunks: Iterable[ChunkArrays]) -> tuple[dict[str,
                 and np.allclose(np.ravel(chunk["transfer_z"]), transfer_z, rtol=0, atol=1e-12)):
             raise ChunkMismatch(f"arrays computed for transfer_z {np.ravel(chunk['transfer_z'])}"
                                 f" m, variant {variant.index} asks for {list(transfer_z)} m")
-        for name, value in chunk.items():
+        # one EN 15461 form (|u|^2) whatever an earlier worker or an in-process solve gave
+        for name, value in compact(dict(chunk)).items():
             if name in _SCALAR_ARRAYS or name in _ARCHIVE_ONLY or name == "frequency_hz":
                 continue
             arr = np.asarray(value)
-            if name == EN15461_COMPLEX:  # an earlier worker's (or an in-process solve's) form
-                name, arr = EN15461_SQUARED, receptance_squared(arr)
             if arr.ndim == 0 or arr.shape[0] != cf.size:
                 raise ChunkMismatch(f"{name} has shape {arr.shape} for {cf.size} frequencies")
             if name not in out:
