@@ -58,6 +58,10 @@ def without_bands(doc: dict) -> dict:
     results document after the v1 results.json was written, they are computed from the archived
     arrays when a document is built, so a v1 archive gets them too, but that fixture has none."""
     assert all(v.get("bands") is not None for v in doc["variants"])
+    return _no_bands(doc)
+
+
+def _no_bands(doc: dict) -> dict:
     return {**doc, "variants": [{k: x for k, x in v.items() if k != "bands"}
                                 for v in doc["variants"]]}
 
@@ -88,9 +92,18 @@ def test_an_old_archive_reads_as_its_version_with_its_results_document_unchanged
     assert (f"format: railsweep archive {fx.version} ({CHUNK_KIND[fx.version]} chunk records)"
             in describe(study))
     # the floats were stored as shortest round-trip decimals (v1) or their bytes (v2): decoding
-    # is exact, so the document built today is the one built when the archive was written,
-    # character for character
-    assert canonical(fx.comparable(results_document(study))) == canonical(fx.expected_document())
+    # is exact, so what the document takes from the archived arrays is what it was when the
+    # archive was written, character for character
+    doc, want = fx.comparable(results_document(study)), fx.expected_document()
+    assert canonical(_no_bands(doc)) == canonical(_no_bands(want))
+    if fx.with_bands:
+        # the band values are computed when a document is built (band means: a matrix product,
+        # whose last bits depend on the CPU's BLAS kernels); 1e-9 relative is far above that
+        # (~1e-12) and far below any change of the band procedure
+        got_bands = [v["bands"] for v in doc["variants"]]
+        want_bands = [v["bands"] for v in want["variants"]]
+        assert [sorted(b) for b in got_bands] == [sorted(b) for b in want_bands]
+        np.testing.assert_allclose(numbers(got_bands), numbers(want_bands), rtol=1e-9, atol=0.0)
 
 
 @FIXTURES
